@@ -20,7 +20,16 @@ setup(
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy', 'scipy', 'control', 'PyYAML', 'matplotlib',
                       'rosbags'],
-    extras_require={'test': ['pytest', 'hypothesis']},
+    extras_require={
+        'test': ['pytest', 'hypothesis'],
+        # URDF models (sioc_core.robots): Pinocchio for the dynamics, Crocoddyl and the
+        # example-robot-data URDFs to make optimal data. pin < 4.1: crocoddyl 3.2.1's
+        # wheels are built against libpinocchio 4.0 and, beside 4.1, compute wrong
+        # dynamics or crash (no pip conflict is reported). example-robot-data-loaders 5.0
+        # pins example-robot-data 5.0 (6.0 cannot be installed beside crocoddyl 3.2).
+        'robots': ['pin>=4.0,<4.1', 'crocoddyl>=3.2.1,<3.3',
+                   'example-robot-data-loaders>=5.0,<6'],
+    },
     zip_safe=True,
     maintainer='sioc developers',
     maintainer_email='sioc@example.com',
