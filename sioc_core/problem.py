@@ -71,15 +71,33 @@ def _k(name: str, kind: str, default: Any, doc: str, **kw: Any) -> Key:
 #: Every key a problem file may hold; sections not listed here belong to nobody and are
 #: refused (a misspelt key must not be silently ignored).
 KEYS: dict[str, Key] = {k.name: k for k in [
-    _k('system.n', 'int', None, 'state dimension n (with A, B)', low=1),
-    _k('system.m', 'int', None, 'control dimension m (with A, B)', low=1),
+    _k('system.n', 'int', None, 'state dimension n (with A, B; with urdf: derived, checked)',
+       low=1),
+    _k('system.m', 'int', None, 'control dimension m (with A, B; with urdf: derived, checked)',
+       low=1),
     _k('system.A', 'floats', None, 'row-major n*n dynamics matrix of x+ = A x + B u'),
     _k('system.B', 'floats', None, 'row-major n*m input matrix'),
     _k('system.model', 'str', None,
        "user model 'package.module:factory' instead of n, m, A, B (see README)"),
-    _k('features.kind', 'choice', 'diagonal',
-       'quadratic features of the linear system: diagonal | full',
-       choices=('diagonal', 'full')),
+    # --- robots from their URDF (sioc_core.robots; needs the robots extra) ---
+    _k('system.urdf', 'str', None,
+       'URDF file of a fixed-base robot instead of A, B or model: x = [q; v], u = tau, '
+       'every joint actuated (Pinocchio)'),
+    _k('system.dt', 'float', None, 'time step (s) of the URDF model', low=0.0, low_open=True),
+    _k('system.integrator', 'choice', None,
+       'URDF model step: euler (default; semi-implicit, as Crocoddyl '
+       'IntegratedActionModelEuler)', choices=('euler',)),
+    _k('features.kind', 'choice', None,
+       'diagonal | full: quadratic features of the linear system (default diagonal); '
+       'joint_quadratic: of a URDF model (its default)',
+       choices=('diagonal', 'full', 'joint_quadratic')),
+    _k('features.q_ref', 'floats', None,
+       'joint_quadratic: reference positions of (q - q_ref)^2, one per joint (default 0)'),
+    _k('features.frame', 'str', None,
+       'joint_quadratic: frame of the end-effector term 1/2 |p_frame(q) - target|^2 '
+       '(the last feature)'),
+    _k('features.target', 'floats', None,
+       'joint_quadratic: world position x, y, z of the end-effector term'),
     _k('normalization.index', 'int', None, '0-based index of the known element of q', low=0),
     _k('normalization.value', 'float', 1.0, 'value of the known element'),
     _k('normalization.norm', 'float', None, 'known norm of q (instead of index/value)',
@@ -437,7 +455,59 @@ def make_estimator(problem: Problem, method: str | None = None) -> Any:
     return factory(problem)
 
 
+#: Keys that only a URDF model reads.
+URDF_KEYS = ('system.dt', 'system.integrator', 'features.q_ref', 'features.frame',
+             'features.target')
+
+
+def _urdf_model(p: Mapping[str, Any]) -> Model:
+    """The :class:`~sioc_core.robots.URDFModel` of ``system.urdf``; errors name their key."""
+    from sioc_core import robots  # noqa: PLC0415 - imports Pinocchio on use
+
+    others = [k for k in ('system.model', 'system.A', 'system.B') if p.get(k) is not None]
+    if others:
+        raise ConfigError(others[0], 'give either system.urdf or system.model or A, B')
+    if p.get('system.dt') is None:
+        raise ConfigError('system.dt', 'missing (required with system.urdf)')
+    kind = p.get('features.kind') or 'joint_quadratic'
+    if kind != 'joint_quadratic':
+        raise ConfigError('features.kind', f'{kind!r} is for a linear system; a URDF model '
+                                           'has joint_quadratic features')
+    urdf, dt = str(p['system.urdf']), float(p['system.dt'])
+    integrator = str(p.get('system.integrator') or 'euler')
+    try:
+        base = robots.URDFModel(urdf, dt, integrator)
+    except ModelError as exc:
+        raise ConfigError('system.urdf', str(exc)) from None
+    for key, derived, what in (('system.n', base.n, '2 nv, x = [q; v]'),
+                               ('system.m', base.m, 'nv, u = tau')):
+        given = p.get(key)
+        if given is not None and int(given) != derived:
+            raise ConfigError(key, f'{given} does not match {urdf}: {derived} ({what}, '
+                                   f'nv={base.nv})')
+    q_ref = _length(p, 'features.q_ref', base.nv, f'one per joint, nv={base.nv}')
+    frame, target = p.get('features.frame'), p.get('features.target')
+    if frame is None and target is None:
+        return base if q_ref is None else robots.URDFModel(urdf, dt, integrator, q_ref)
+    if frame is None:
+        raise ConfigError('features.frame', 'missing (features.target is given)')
+    if target is None:
+        raise ConfigError('features.target', 'missing (features.frame is given)')
+    _length(p, 'features.target', 3, 'a point x, y, z')
+    try:
+        return robots.URDFModel(urdf, dt, integrator, q_ref, str(frame), target)
+    except ModelError as exc:  # what is left to fail: the frame's name
+        raise ConfigError('features.frame', str(exc)) from None
+
+
 def _model(p: Mapping[str, Any]) -> Model:
+    if p.get('system.urdf') is not None:
+        return _urdf_model(p)
+    for key in URDF_KEYS:
+        if p.get(key) is not None:
+            raise ConfigError(key, 'only with system.urdf')
+    if p.get('features.kind') == 'joint_quadratic':
+        raise ConfigError('features.kind', 'joint_quadratic needs system.urdf')
     spec = p.get('system.model')
     linear_keys = [k for k in ('system.n', 'system.m', 'system.A', 'system.B')
                    if p.get(k) is not None]
@@ -452,12 +522,13 @@ def _model(p: Mapping[str, Any]) -> Model:
             raise ConfigError('system.model', str(exc)) from None
     for key in ('system.n', 'system.m', 'system.A', 'system.B'):
         if p.get(key) is None:
-            raise ConfigError(key, 'missing (required unless system.model is given)')
+            raise ConfigError(key, 'missing (required unless system.model or system.urdf '
+                                   'is given)')
     n, m = int(p['system.n']), int(p['system.m'])
     _length(p, 'system.A', n * n, f'row-major n*n, n={n}')
     _length(p, 'system.B', n * m, f'row-major n*m, n={n}, m={m}')
     return LinearModel(p['system.A'].reshape(n, n), p['system.B'].reshape(n, m),
-                       p['features.kind'])
+                       p['features.kind'] or 'diagonal')
 
 
 def problem_from_params(flat: Mapping[str, Any]) -> Problem:
