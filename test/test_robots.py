@@ -6,6 +6,7 @@ tests fail, never skip, without them.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import textwrap
@@ -269,3 +270,98 @@ def test_without_pinocchio_sioc_core_works_and_urdf_says_what_to_install() -> No
                          check=True, timeout=60).stdout
     assert "pip install 'sioc_ros[robots]'" in out and 'scripts/setup.sh' in out
     assert "'pinocchio'" in out
+
+
+# ---------------------------------------------------------------------------- problem files
+def problem_text(urdf: str, extra: str = '') -> str:
+    return ('/**:\n  ros__parameters:\n'
+            f'    system: {{urdf: "{urdf}", dt: 0.01{extra}}}\n'
+            '    features: {kind: joint_quadratic, frame: tool0, target: [0.4, 0.2, 0.5]}\n'
+            '    normalization: {index: 12, value: 0.05}\n')
+
+
+def test_a_urdf_problem_file_identifies_from_crocoddyl_data(tmp_path: Path) -> None:
+    from sioc_core.problem import load_problem
+
+    path = tmp_path / 'ur5.yaml'
+    path.write_text(problem_text(str(example_urdf('ur5')), ', n: 12, m: 6, integrator: euler'))
+    problem = load_problem(path)
+    model = problem.model
+    assert isinstance(model, URDFModel)
+    assert (model.n, model.m, model.n_f, model.frame) == (12, 6, 19, 'tool0')
+    np.testing.assert_array_equal(model.target, [0.4, 0.2, 0.5])
+    rng = np.random.default_rng(41)
+    q = true_weights(model, rng)
+    q[12] = 0.05  # the known element of the file
+    ep = plan_episode(model, q, random_start(model, rng), 60)
+    recs = batch(problem.estimator(), ep.xs, ep.us)
+    errors = [np.linalg.norm(r.weights - q) / np.linalg.norm(q) for r in recs if r.identified]
+    assert len(errors) >= 5 and max(errors) < 1e-6, errors
+
+
+@pytest.mark.parametrize(('extra', 'features', 'key', 'needle'), [
+    (', n: 10', None, 'system.n', r'10 does not match .*ur5_robot\.urdf: 12'),
+    (', m: 7', None, 'system.m', r'7 does not match .*: 6 \(nv, u = tau'),
+    (', A: [1.0]', None, 'system.A', 'give either system.urdf'),
+    (', integrator: rk4', None, 'system.integrator', "unknown value 'rk4'"),
+    (', dt: -1.0', None, 'system.dt', 'must be > 0'),
+    ('', '{kind: diagonal}', 'features.kind', "'diagonal' is for a linear system"),
+    ('', '{q_ref: [0.0, 1.0]}', 'features.q_ref', r'expected 6 values \(one per joint'),
+    ('', '{frame: hand, target: [0, 0, 0]}', 'features.frame', "no frame 'hand'; frames:"),
+    ('', '{frame: tool0}', 'features.target', r'missing \(features.frame is given\)'),
+    ('', '{frame: tool0, target: [1.0]}', 'features.target', 'expected 3 values'),
+])
+def test_bad_urdf_problem_keys_are_named(tmp_path: Path, extra: str, features: str | None,
+                                         key: str, needle: str) -> None:
+    from sioc_core.errors import ConfigError
+    from sioc_core.problem import load_problem
+
+    text = problem_text(str(example_urdf('ur5')), extra).replace(', dt: 0.01, dt: -1.0',
+                                                                 ', dt: -1.0')
+    if features is not None:
+        lines = text.splitlines()
+        lines[3] = f'    features: {features}'
+        text = '\n'.join(lines) + '\n'
+    path = tmp_path / 'p.yaml'
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=needle) as info:
+        load_problem(path)
+    assert info.value.key == key
+
+
+def test_urdf_keys_without_a_urdf_are_refused() -> None:
+    from sioc_core.errors import ConfigError
+    from sioc_core.problem import problem_from_params
+
+    base = {'system.n': 1, 'system.m': 1, 'system.A': [0.5], 'system.B': [1.0],
+            'normalization.index': 0}
+    for key, value in [('system.dt', 0.01), ('features.frame', 'tool0'),
+                       ('features.kind', 'joint_quadratic')]:
+        with pytest.raises(ConfigError) as info:
+            problem_from_params({**base, key: value})
+        assert info.value.key == key
+    assert problem_from_params(base).model.n_f == 2  # features.kind defaults to diagonal
+
+
+def test_cli_exits_2_naming_the_key_or_the_file(tmp_path: Path) -> None:
+    data = tmp_path / 'data.csv'
+    data.write_text('k,x1,x2,u1\n0,0,0,0\n')
+    cases = [
+        (str(tmp_path / 'missing.urdf'), "system.urdf: URDF file '.*missing.urdf' not found"),
+        (str(tmp_path / 'bad.urdf'), "system.urdf: URDF file '.*bad.urdf' cannot be read"),
+    ]
+    (tmp_path / 'bad.urdf').write_text('<robot name="x"><link name="a"></robot>')
+    for urdf, needle in cases:
+        path = tmp_path / 'p.yaml'
+        path.write_text(problem_text(urdf))
+        proc = subprocess.run([sys.executable, '-m', 'sioc_ros.cli', 'estimate', str(path),
+                               '--data', str(data)], capture_output=True, text=True,
+                              timeout=60, check=False)
+        assert proc.returncode == 2, proc.stderr
+        assert 'Traceback' not in proc.stderr
+        assert re.search(needle, proc.stderr), proc.stderr
+    path.write_text(problem_text(str(tmp_path / 'missing.urdf')).replace('urdf: ', 'urdff: '))
+    proc = subprocess.run([sys.executable, '-m', 'sioc_ros.cli', 'estimate', str(path),
+                           '--data', str(data)], capture_output=True, text=True, timeout=60,
+                          check=False)
+    assert proc.returncode == 2 and 'system.urdff: unknown key' in proc.stderr
