@@ -172,6 +172,7 @@ class URDFModel(Model):
         self._data: Any = model.createData()  # dynamics
         self._kin: Any = model.createData()  # kinematics of the end-effector term
         self._pin = pin
+        self._lwa: Any = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self.nv = nv
         self.dt = float(dt)
         self.integrator = integrator
@@ -256,14 +257,14 @@ class URDFModel(Model):
 
         ``J`` is the translation part of the frame Jacobian in ``LOCAL_WORLD_ALIGNED``
         (origin velocity in world axes), which is exactly ``∂p/∂q`` for these joints.
+        ``computeFrameJacobian`` also places the frame (``oMf``), so one call gives both.
         """
         if self.frame_id is None:
             msg = 'this model has no end-effector frame'
             raise ModelError(msg)
-        pin = self._pin
-        jac = pin.computeFrameJacobian(self.pin_model, self._kin, q, self.frame_id,
-                                       pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        p = pin.updateFramePlacement(self.pin_model, self._kin, self.frame_id).translation
+        jac = self._pin.computeFrameJacobian(self.pin_model, self._kin, q, self.frame_id,
+                                             self._lwa)
+        p = self._kin.oMf[self.frame_id].translation
         return np.array(p, dtype=float), np.array(jac[:3], dtype=float)
 
     def F(self, x: Array, u: Array) -> Array:
@@ -320,39 +321,44 @@ class URDFModel(Model):
     def _build_templates(self) -> None:
         nv, n, size = self.nv, self.n, self.n + self.n_f
         idx = np.arange(nv)
-        # flat indices of the diagonal feature entries in Mt (n, N) and S (m, N)
+        # flat indices in Mt (n, N) and S (m, N): the diagonal feature entries ...
         self._iq = idx * size + n + idx  # Mt[i, n + i] = q_i − q_ref,i
         self._iv = (nv + idx) * size + n + nv + idx  # Mt[nv + i, n + nv + i] = v_i
         self._iu = idx * size + n + 2 * nv + idx  # S[i, n + 2nv + i] = τ_i
-        self._eye = np.eye(nv)
+        # ... and the identities of fxᵀ's diagonal blocks (top left, bottom right)
+        self._itl = idx * size + idx
+        self._ibr = (nv + idx) * size + nv + idx
+        self._size = size
 
     def stage_rows(self, x: Array, u: Array) -> tuple[Array, Array]:
         """``([fxᵀ Fxᵀ], [fuᵀ Fuᵀ])`` (eqs. 7 and 9), written straight into two arrays.
 
         With ``fx = [[I + dt²a_q, dt(I + dt a_v)], [dt a_q, I + dt a_v]]`` and
-        ``fu = [dt² M⁻¹; dt M⁻¹]`` (``M⁻¹`` symmetric).
+        ``fu = [dt² M⁻¹; dt M⁻¹]`` (``M⁻¹`` symmetric). Pinocchio's output is read in
+        place (its views stay valid until the next call on the same data).
         """
-        _a, a_q, a_v, minv = self.aba_derivatives(x, u)
         nv, n, dt = self.nv, self.n, self.dt
-        size = n + self.n_f
-        q, v = self._split(x)
-        Mt = np.zeros((n, size))
-        bq = a_q.T * dt  # (∂v⁺/∂q)ᵀ
-        bv = a_v.T * dt
-        bv += self._eye  # (∂v⁺/∂v)ᵀ
-        Mt[:nv, nv:n] = bq
-        Mt[:nv, :nv] = bq * dt
-        Mt[:nv, :nv] += self._eye
-        Mt[nv:, nv:n] = bv
-        Mt[nv:, :nv] = bv * dt
+        q, v = x[:nv], x[nv:]
+        a_q, a_v, minv = self._pin.computeABADerivatives(self.pin_model, self._data, q, v, u)
+        Mt = np.zeros((n, self._size))
+        flat = Mt.reshape(-1)  # a view
+        top, bottom = Mt[:nv], Mt[nv:]
+        np.multiply(a_q.T, dt, out=top[:, nv:n])  # (∂v⁺/∂q)ᵀ = dt a_qᵀ
+        np.multiply(a_v.T, dt, out=bottom[:, nv:n])
+        flat[self._ibr] += 1.0  # (∂v⁺/∂v)ᵀ = I + dt a_vᵀ
+        np.multiply(top[:, nv:n], dt, out=top[:, :nv])
+        flat[self._itl] += 1.0  # (∂q⁺/∂q)ᵀ = I + dt (∂v⁺/∂q)ᵀ
+        np.multiply(bottom[:, nv:n], dt, out=bottom[:, :nv])  # (∂q⁺/∂v)ᵀ = dt (∂v⁺/∂v)ᵀ
         Mt.put(self._iq, q - self.q_ref)
         Mt.put(self._iv, v)
         if self.target is not None:
-            p, jac = self.frame_jacobian(q)
-            Mt[:nv, n + 3 * nv] = jac.T @ (p - self.target)
-        S = np.zeros((self.m, size))
-        S[:, nv:n] = minv * dt
-        S[:, :nv] = minv * (dt * dt)
+            jac = self._pin.computeFrameJacobian(self.pin_model, self._kin, q,
+                                                 self.frame_id, self._lwa)
+            e = self._kin.oMf[self.frame_id].translation - self.target
+            np.matmul(jac[:3].T, e, out=top[:, n + 3 * nv])
+        S = np.zeros((self.m, self._size))
+        np.multiply(minv, dt, out=S[:, nv:n])
+        np.multiply(minv, dt * dt, out=S[:, :nv])
         S.put(self._iu, u)
         return Mt, S
 
