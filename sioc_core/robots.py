@@ -536,8 +536,27 @@ def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int,
     xs_init = [x_start.copy() for _ in range(steps + 1)]
     init = (problem.quasiStatic(xs_init[:-1]) if us_init is None
             else [np.asarray(u, dtype=float) for u in us_init])
+    _check_binaries(croc, running, model, x_start, np.asarray(init[0], dtype=float))
     converged = bool(solver.solve(xs_init, init, int(maxiter), False))
     xs = np.array(solver.xs, dtype=float)
     us = np.array(solver.us, dtype=float)
     return Episode(xs[:-1], us, xs[-1], np.array(solver.Vx, dtype=float), int(solver.iter),
                    float(solver.stop), converged)
+
+
+def _check_binaries(croc: Any, running: Any, model: URDFModel, x: Array, u: Array) -> None:
+    """Refuse a Crocoddyl whose compiled Pinocchio differs from the one imported.
+
+    Crocoddyl's wheels link the libpinocchio they were built with; beside another one
+    they read its models wrongly (measured: crocoddyl 3.2.1 with pin 4.1.0 gives other
+    accelerations than Pinocchio's own ABA, or crashes), so one step is compared first.
+    """
+    data = running.createData()
+    running.calc(data, x, u)
+    mine = model.f(x, u)
+    if not np.allclose(np.asarray(data.xnext, dtype=float), mine, rtol=1e-9, atol=1e-12):
+        pin = model._pin
+        msg = (f'crocoddyl {getattr(croc, "__version__", "?")} and pinocchio '
+               f'{getattr(pin, "__version__", "?")} disagree on the dynamics (binary '
+               f'mismatch); {INSTALL_HINT} (it pins compatible versions)')
+        raise ModelError(msg)
