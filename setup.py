@@ -28,9 +28,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sioc = sioc_ros.cli:main',
-            'estimator = sioc_ros.estimator_node:main',
-            'demo_lqr = sioc_ros.demo_lqr_node:main',
+            'sioc = sioc_ros.cli.main:main',
+            'estimator = sioc_ros.nodes.estimator:main',
+            'demo_lqr = sioc_ros.nodes.demo_lqr:main',
         ],
     },
 )

@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sioc_ros.rosenv import ros_env  # noqa: E402
+from sioc_ros.cli.rosenv import ros_env  # noqa: E402
 
 CONFIG = ROOT / 'config' / 'sim1.yaml'
 
@@ -50,7 +50,7 @@ def publisher(rate: float, count: int, out: str, wait: float) -> int:
 
     from sioc_core.problem import load_problem
     from sioc_core.simulate import dlqr_gain, simulate_lqr
-    from sioc_ros.node_util import data_qos
+    from sioc_ros.nodes.common import data_qos
 
     problem = load_problem(CONFIG)
     demo = problem.demo()
@@ -162,7 +162,7 @@ class Listener:
         from rclpy.node import Node
         from std_msgs.msg import UInt32
 
-        from sioc_ros.node_util import data_qos
+        from sioc_ros.nodes.common import data_qos
 
         rclpy.init()
         self.rclpy = rclpy
@@ -223,7 +223,7 @@ def main() -> int:
     tmp = tempfile.mkdtemp(prefix='sioc-bench-node-')
     env = ros_env(args.domain_id, os.path.join(tmp, 'log'))
     os.environ.update(env)
-    est = subprocess.Popen([sys.executable, '-m', 'sioc_ros.estimator_node', '--ros-args',
+    est = subprocess.Popen([sys.executable, '-m', 'sioc_ros.nodes.estimator', '--ros-args',
                             '--params-file', str(CONFIG), '-p', 'input.qos_depth:=1000',
                             '-p', 'diagnostics.period:=0.5', '--log-level', 'warn'], env=env)
     listener = Listener()

@@ -34,9 +34,9 @@ from collections import Counter
 import numpy as np
 
 from sioc_core import SIOC, Box, LinearModel, Normalization
-from sioc_core.certificate import CertificateRule, reference_lqr
+from sioc_core.certificate import CertificateRule
 from sioc_core.errors import ConfigError
-from sioc_core.simulate import dlqr_gain, simulate_lqr
+from sioc_core.simulate import dlqr_gain, reference_lqr, simulate_lqr
 
 WRONG = 1e-6
 INF = float('inf')

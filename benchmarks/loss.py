@@ -4,7 +4,7 @@ Usage::
 
     .venv/bin/python benchmarks/loss.py [--streams 200] [--json OUT]
 
-The node's message handling (:class:`sioc_ros.live.LiveEstimator`, ROS-free) on sim 1
+The node's message handling (:class:`sioc_ros.pipeline.live.LiveEstimator`, ROS-free) on sim 1
 streams of 4 episodes × 50 steps (random x0, a 3-step hole between episodes), each
 state and each control lost independently with probability ``p``. A lost pair is a
 missing step; the estimator must break its cycle there. With ``input.period`` given
@@ -23,7 +23,7 @@ import numpy as np
 from sioc_core.paper import config_path
 from sioc_core.problem import load_problem
 from sioc_core.simulate import dlqr_gain, simulate_lqr
-from sioc_ros.live import InputSettings, LiveEstimator
+from sioc_ros.pipeline.live import InputSettings, LiveEstimator
 
 PERIOD_NS = 20_000_000
 

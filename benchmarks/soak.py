@@ -112,18 +112,18 @@ def soak_node(pairs: int, rate: float, timeout: float) -> dict[str, object]:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
 
-    from sioc_ros.rosenv import ros_env
+    from sioc_ros.cli.rosenv import ros_env
 
     log_dir = tempfile.mkdtemp(prefix='sioc-soak-')
     env = ros_env(DOMAIN, log_dir)
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
     sim1 = str(config_path('sim1'))
     common = ['--ros-args', '--params-file', sim1]
-    est = subprocess.Popen([sys.executable, '-m', 'sioc_ros.estimator_node', *common,
+    est = subprocess.Popen([sys.executable, '-m', 'sioc_ros.nodes.estimator', *common,
                             '-p', 'diagnostics.period:=1.0', '-p', 'input.qos_depth:=1000'],
                            env=env, cwd=ROOT, stdout=subprocess.DEVNULL,
                            stderr=subprocess.PIPE)
-    demo = subprocess.Popen([sys.executable, '-m', 'sioc_ros.demo_lqr_node', *common,
+    demo = subprocess.Popen([sys.executable, '-m', 'sioc_ros.nodes.demo_lqr', *common,
                              '-p', f'demo.rate:={rate}', '-p', 'demo.episode_steps:=40',
                              '-p', 'demo.wait_for_subscribers:=1',
                              '-p', 'input.qos_depth:=1000'],

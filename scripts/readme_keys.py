@@ -1,11 +1,12 @@
-"""Rewrite the README's problem-file key table from sioc_core.problem.KEYS (after adding keys)."""
+"""Rewrite the README's problem-file key table from sioc_ros.pipeline.params.KEYS."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from sioc_core.problem import keys_table
+from sioc_core.schema import keys_table
+from sioc_ros.pipeline.params import KEYS
 
 BEGIN, END = '<!-- keys:begin -->\n', '<!-- keys:end -->\n'
 
@@ -19,7 +20,7 @@ def main() -> int:
         return 1
     head, rest = text.split(BEGIN, 1)
     _old, tail = rest.split(END, 1)
-    readme.write_text(head + BEGIN + keys_table() + END + tail, encoding='utf-8')
+    readme.write_text(head + BEGIN + keys_table(KEYS) + END + tail, encoding='utf-8')
     return 0
 
 

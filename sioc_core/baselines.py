@@ -1,8 +1,8 @@
 """Peer IOC methods behind the SIOC interface: ``molloy2020``, ``jin2021``, ``batch``.
 
-Each is an online object with ``update(x, u, step=None) -> Estimate`` (the record type of
-:class:`sioc_core.estimator.SIOC`), ``reset()``, ``break_sequence()`` and ``batch()``, so
-the CLI, the nodes and the comparison suite run them unchanged. All use the paper's
+Each is a :class:`sioc_core.base.CycleEstimator` (``update``, ``reset``,
+``break_sequence``, ``batch``, ``from_params``), so the CLI, the nodes and the comparison
+suite run them as they run SIOC. All use the paper's
 per-pair blocks (Cao, Luo, Quan 2023, eqs. 7-9), in the unknowns ``s_k = [λ_{k+1}; q]``::
 
     S_k = [fu(k)ᵀ  Fu(k)ᵀ]                  (m, N)  stationarity at k (needs u_k interior)
@@ -36,8 +36,9 @@ the restart keeps the information SIOC keeps (its ``H_k``: the stationarity rows
 last two pairs), so steps per cycle are compared on equal terms.
 
 Record fields: ``dim`` is the method's own null-space dimension (documented per class);
-``gap`` is the method's own decision statistic; ``certified`` equals ``identified``
-(the peers have no separate certificate).
+``gap`` is the method's own decision statistic. ``certified`` follows the one documented
+rule (:mod:`sioc_core.certificate`): the peers supply no error bound, so it is false,
+with that reason in ``certificate``.
 """
 
 from __future__ import annotations
@@ -48,36 +49,26 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 
+from sioc_core.base import CycleEstimator, propagate
 from sioc_core.errors import NotApplicableError
-from sioc_core.estimator import Box, Estimate, Normalization, batch, init_common
 from sioc_core.linalg import EPS, null_dimension, singular_values, svd
 from sioc_core.models import LinearModel
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Mapping
 
     from numpy.typing import ArrayLike, NDArray
 
-    from sioc_core.estimator import Action
+    from sioc_core.constraints import Box, Normalization
     from sioc_core.models import Model
-    from sioc_core.problem import Problem
+    from sioc_core.records import Action, Estimate
 
     Array = NDArray[np.float64]
 
-__all__ = ['BatchPMP', 'Jin2021', 'Molloy2020', 'from_problem', 'solve_rows']
-
-PEERS = ('molloy2020', 'jin2021', 'batch')
-
+__all__ = ['BatchPMP', 'Jin2021', 'Molloy2020', 'inverse_column_norms', 'solve_rows']
 
 # --------------------------------------------------------------------------- helpers
-def _propagate(rows: Array, Mt: Array, n: int) -> Array:
-    """``rows · M_k``: constraints on ``s_{k-1}`` rewritten on ``s_k`` (eq. 9)."""
-    out = rows[:, :n] @ Mt  # λ-columns mix through [fxᵀ Fxᵀ]
-    out[:, n:] += rows[:, n:]  # q-columns carry over (the I block of M_k)
-    return out
-
-
-def _inverse_column_norms(a: Array) -> Array:
+def inverse_column_norms(a: Array) -> Array:
     """``1/‖a_j‖`` per column (1 for a zero column): the equilibration ``D``."""
     d = np.sqrt(np.einsum('ij,ij->j', a, a))
     return 1.0 / np.where(d > 0.0, d, 1.0)
@@ -128,7 +119,7 @@ def solve_rows(R: Array, n: int, normalization: Normalization, features: Array,
         A = R[:, others]
         if A.shape[0] < N - 1:
             return None, None, 0.0
-        d = _inverse_column_norms(A)
+        d = inverse_column_norms(A)
         b = -normalization.value * R[:, c]
         # min ‖A z + R_c·value‖, z = D y: equilibrated least squares
         y, _res, _rank, sv = np.linalg.lstsq(A * d, b, rcond=None)
@@ -139,7 +130,7 @@ def solve_rows(R: Array, n: int, normalization: Normalization, features: Array,
         s[others] = y * d
         s[c] = normalization.value
     else:
-        d = _inverse_column_norms(R)
+        d = inverse_column_norms(R)
         _u, sv, vt = svd(R * d)
         sv = np.concatenate((sv, np.zeros(N - sv.shape[0])))
         ratio = float(sv[-2] / sv[0]) if sv[0] > 0.0 else 0.0
@@ -155,90 +146,8 @@ def solve_rows(R: Array, n: int, normalization: Normalization, features: Array,
     return q, s * alpha, ratio
 
 
-class _Online:
-    """Common parts of the peers: checks, records, sequence handling, ``batch``.
-
-    Attributes
-    ----------
-    n, m, n_f, N : int
-        State, control and feature dimensions, ``N = n + n_f`` (read only).
-    q : ndarray (n_f,) or None
-        Latest identified weights (read only).
-    h : int or None
-        Label of the pair that started the current cycle.
-    steps_in_cycle : int
-        Steps since ``h``.
-    k : int
-        Number of pairs processed.
-    """
-
-    method = ''
-
-    def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
-                 max_cycle_steps: int = 200, gap_min: float = 1e3,
-                 floor: float | None = None) -> None:
-        init_common(self, model, normalization, box, max_cycle_steps, gap_min)
-        self.floor = float(floor) if floor is not None else 100.0 * self.N * EPS
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget everything: cycle, previous pair and the latest estimate."""
-        self.q: Array | None = None
-        self.k = 0
-        self._S_prev = np.zeros((self.m, self.N))  # S_{k-1} (m, N)
-        self._prev_interior: bool | None = None  # None: no previous pair in the sequence
-        self.h: int | None = None
-        self.steps_in_cycle = 0
-
-    def break_sequence(self) -> None:
-        """The next pair does not follow the last one (a missing step): start afresh."""
-        self._prev_interior = None
-        self.h = None
-        self.steps_in_cycle = 0
-
-    def batch(self, xs: ArrayLike, us: ArrayLike,
-              steps: Sequence[int] | None = None) -> list[Estimate]:
-        """Run :meth:`update` over whole arrays ``xs`` (K, n) and ``us`` (K, m)."""
-        return batch(self, xs, us, steps)
-
-    def _pair(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array, Array]:
-        """Checked ``(x, u)`` and the per-pair blocks ``(Mt, S)`` (eqs. 7, 9)."""
-        xa = np.asarray(x, dtype=float).reshape(-1)
-        ua = np.asarray(u, dtype=float).reshape(-1)
-        if xa.shape[0] != self.n or ua.shape[0] != self.m:
-            msg = (f'pair has len(x)={xa.shape[0]}, len(u)={ua.shape[0]}; '
-                   f'expected {self.n} and {self.m}')
-            raise ValueError(msg)
-        if not math.isfinite(float(xa @ xa) + float(ua @ ua)):
-            msg = 'pair contains NaN, Inf or a magnitude above 1e154'
-            raise ValueError(msg)
-        Mt, S = self.model.stage_rows(xa, ua)
-        if not (np.all(np.isfinite(Mt)) and np.all(np.isfinite(S))):
-            msg = 'model Jacobians are not finite at this pair'
-            raise ValueError(msg)
-        return xa, ua, Mt, S
-
-    def _label(self, step: int | None) -> int:
-        label = self.k if step is None else int(step)
-        self.k += 1
-        return label
-
-    def _record(self, label: int, action: Action, dim: int | None, gap: float | None,
-                reason: str, identified: bool = False, residual: float | None = None,
-                steps: int | None = None) -> Estimate:
-        return Estimate(label, action, dim, identified, self.q, gap,
-                        self.steps_in_cycle if steps is None else steps,
-                        residual=residual, certified=identified, reason=reason)
-
-    def _publish(self, q: Array) -> Array:
-        q = np.array(q, dtype=float)
-        q.flags.writeable = False  # records share it; a new array per identification
-        self.q = q
-        return q
-
-
 # --------------------------------------------------------------------------- Molloy 2020
-class Molloy2020(_Online):
+class Molloy2020(CycleEstimator):
     r"""Online IOC of Molloy, Ford, Perez (Automatica 120, 2020).
 
     The costate is propagated *forward* from the cycle start ``h``: with
@@ -258,7 +167,7 @@ class Molloy2020(_Online):
     Parameters
     ----------
     model, normalization, box, max_cycle_steps, gap_min, floor
-        As for :class:`sioc_core.estimator.SIOC`.
+        As for :class:`sioc_core.sioc.SIOC`.
     pd_tol : float, optional
         Relative eigenvalue threshold of the positive-definiteness test; default
         ``sqrt(eps) ≈ 1.5e-8``. The Gram matrix squares the conditioning of the rows: the
@@ -309,6 +218,14 @@ class Molloy2020(_Online):
             msg = f'pd_tol must be in (0, 1), got {pd_tol}'
             raise ValueError(msg)
 
+    @classmethod
+    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
+                    params: Mapping[str, Any]) -> Molloy2020:
+        """The cycle keys, ``estimator.pd_tol`` and ``estimator.inv_tol``."""
+        return cls(model, normalization, box, **cls.cycle_params(params),
+                   pd_tol=params['estimator.pd_tol'],
+                   inv_tol=float(params['estimator.inv_tol']))
+
     def reset(self) -> None:
         """Forget everything: cycle, previous pair and the latest estimate."""
         super().reset()
@@ -332,7 +249,7 @@ class Molloy2020(_Online):
         self._lu = lu_factor(self._fxT)
         return self._lu
 
-    def _restart(self, Mt: Array, S: Array, S_prev: Array, prev: bool | None,
+    def _restart(self, M_top: Array, S: Array, S_prev: Array, prev: bool | None,
                  interior: bool, label: int) -> None:
         """New cycle at this pair: ``z = s_k``, keeping this and the previous stationarity."""
         self.L = np.zeros((self.n, self.N))
@@ -342,7 +259,7 @@ class Molloy2020(_Online):
         if interior:
             self.G += S.T @ S
         if prev:  # stationarity at k-1 on s_k: S_{k-1} M_k, eq. (8) first block row
-            rows = _propagate(S_prev, Mt, self.n)
+            rows = propagate(S_prev, M_top, self.n)
             self.G += rows.T @ rows
             self.h, self.steps_in_cycle = label - 1, 1
 
@@ -356,21 +273,21 @@ class Molloy2020(_Online):
         ValueError
             Wrong length or non-finite values (state unchanged).
         """
-        xa, ua, Mt, S = self._pair(x, u)
+        xa, ua, M_top, S = self.pair(x, u)
         n = self.n
-        prev = self._prev_interior
+        prev = self.prev_interior
         start = prev is None or self.h is None
         if not start:
-            lu = self._factor(Mt[:, :n], f'step {self.k if step is None else step}')
-        label = self._label(step)
+            lu = self._factor(M_top[:, :n], f'step {self.k if step is None else step}')
+        label = self.label(step)
         interior = self.box.interior(ua)
-        S_prev = self._S_prev
-        self._S_prev, self._prev_interior = S, interior
+        S_prev = self.S_prev
+        self.S_prev, self.prev_interior = S, interior
         if start:
-            self._restart(Mt, S, S_prev, None, interior, label)
+            self._restart(M_top, S, S_prev, None, interior, label)
         else:
             X = self.L.copy()
-            X[:, n:] -= Mt[:, n:]
+            X[:, n:] -= M_top[:, n:]
             # the forward map grows like ‖fx⁻ᵀ‖^k: overflow is caught below (restart)
             with np.errstate(over='ignore', invalid='ignore'):
                 self.L = lu_solve(lu, X, check_finite=False)  # L_k = fx⁻ᵀ(L_{k-1} - [0 Fxᵀ])
@@ -381,27 +298,27 @@ class Molloy2020(_Online):
                     self.G += rows.T @ rows
         action: Action = 'intersect' if interior else 'skip'
         if not np.any(self.G):
-            return self._record(label, action, None, None,
-                                'u_k on a constraint' if not interior else 'no constraint')
+            return self.record(label, action, reason='u_k on a constraint' if not interior
+                               else 'no constraint')
         if not np.all(np.isfinite(self.G)):
-            self._restart(Mt, S, S_prev, prev, interior, label)
-            return self._record(label, action, None, None, 'Gram matrix overflowed: restarted')
+            self._restart(M_top, S, S_prev, prev, interior, label)
+            return self.record(label, action, reason='Gram matrix overflowed: restarted')
         q, z, dim, margin = self._solve(xa, ua)
         if q is not None and z is not None and interior:
-            self._publish(q)
+            self.publish(q)
             residual = float(math.sqrt(max(float(z @ self.G @ z), 0.0))
                              / max(math.sqrt(float(np.trace(self.G))) * np.linalg.norm(z),
                                    EPS))
             steps = self.steps_in_cycle
-            self._restart(Mt, S, S_prev, prev, interior, label)
-            return self._record(label, action, 1, margin, 'identified', True, residual,
-                                steps)
+            self._restart(M_top, S, S_prev, prev, interior, label)
+            return self.identified(label, action, gap=margin, residual=residual, steps=steps)
         if self.steps_in_cycle >= self.max_cycle_steps:
-            est = self._record(label, action, dim, margin, 'max_cycle_steps: restarted')
-            self._restart(Mt, S, S_prev, prev, interior, label)
+            est = self.record(label, action, dim=dim, gap=margin,
+                              reason='max_cycle_steps: restarted')
+            self._restart(M_top, S, S_prev, prev, interior, label)
             return est
-        return self._record(label, action, dim, margin,
-                            'reduced Gram matrix not positive definite')
+        return self.record(label, action, dim=dim, gap=margin,
+                           reason='reduced Gram matrix not positive definite')
 
     def _solve(self, x: Array, u: Array) -> tuple[Array | None, Array | None, int, float]:
         """PD test of the reduced Gram matrix and its minimiser ``z``."""
@@ -438,7 +355,7 @@ class Molloy2020(_Online):
 
 
 # --------------------------------------------------------------------------- Jin 2021
-class Jin2021(_Online):
+class Jin2021(CycleEstimator):
     r"""Recovery-matrix IOC of Jin, Kulić, Mou, Hirche (IJRR 2021).
 
     The recovery matrix of the segment starting at ``t`` grows by one block per pair,
@@ -461,7 +378,7 @@ class Jin2021(_Online):
     Parameters
     ----------
     model, normalization, box, max_cycle_steps, gap_min, floor
-        As for :class:`sioc_core.estimator.SIOC`; ``gap_min`` and ``floor`` only set the
+        As for :class:`sioc_core.sioc.SIOC`; ``gap_min`` and ``floor`` only set the
         reported ``dim``.
     gamma : float
         Threshold ``γ`` of ``κ``.
@@ -483,15 +400,22 @@ class Jin2021(_Online):
         self.gamma = float(gamma)
         super().__init__(model, normalization, box, max_cycle_steps, gap_min, floor)
 
+    @classmethod
+    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
+                    params: Mapping[str, Any]) -> Jin2021:
+        """The cycle keys and ``estimator.gamma``."""
+        return cls(model, normalization, box, **cls.cycle_params(params),
+                   gamma=float(params['estimator.gamma']))
+
     def reset(self) -> None:
         """Forget everything: cycle, previous pair and the latest estimate."""
         super().reset()
         self.H = np.zeros((0, self.N))  # recovery matrix on s_k (m·l, N)
 
-    def _restart(self, Mt: Array, S_prev: Array, prev: bool | None, label: int) -> None:
+    def _restart(self, M_top: Array, S_prev: Array, prev: bool | None, label: int) -> None:
         """New segment at pair k-1: ``H = S_{k-1} M_k`` (or empty)."""
         if prev:
-            self.H = _propagate(S_prev, Mt, self.n)
+            self.H = propagate(S_prev, M_top, self.n)
             self.h, self.steps_in_cycle = label - 1, 1
         else:
             self.H = np.zeros((0, self.N))
@@ -499,27 +423,27 @@ class Jin2021(_Online):
 
     def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
         """Process the pair ``(x_k, u_k)``; see the class docstring."""
-        xa, ua, Mt, S = self._pair(x, u)
-        label = self._label(step)
+        xa, ua, M_top, S = self.pair(x, u)
+        label = self.label(step)
         interior = self.box.interior(ua)
-        prev = self._prev_interior
-        S_prev = self._S_prev
-        self._S_prev, self._prev_interior = S, interior
+        prev = self.prev_interior
+        S_prev = self.S_prev
+        self.S_prev, self.prev_interior = S, interior
         if not interior:  # the segment ends: no costate equation across a clipped step
             self.H = np.zeros((0, self.N))
             self.h, self.steps_in_cycle = None, 0
-            return self._record(label, 'skip', None, None, 'u_k on a constraint')
+            return self.record(label, 'skip', reason='u_k on a constraint')
         if not prev or self.h is None:
             self.H = np.zeros((0, self.N))
             self.h, self.steps_in_cycle = label, 0
-            return self._record(label, 'reinit', None, None, 'first pair of a segment')
+            return self.record(label, 'reinit', reason='first pair of a segment')
         # H(t, l+1) = [H(t, l); S_{k-1}] M_k
-        self.H = _propagate(np.vstack((self.H, S_prev)), Mt, self.n)
+        self.H = propagate(np.vstack((self.H, S_prev)), M_top, self.n)
         self.steps_in_cycle += 1
-        s = singular_values(self.H * _inverse_column_norms(self.H), self.N)
+        s = singular_values(self.H * inverse_column_norms(self.H), self.N)
         if not np.all(np.isfinite(s)):
-            self._restart(Mt, S_prev, prev, label)
-            return self._record(label, 'intersect', None, None, 'recovery matrix overflowed')
+            self._restart(M_top, S_prev, prev, label)
+            return self.record(label, 'intersect', reason='recovery matrix overflowed')
         dim, _gap = null_dimension(s, self.gap_min, self.floor)
         kappa = 0.0
         if self.H.shape[0] >= self.N:  # rank N-1 needs at least N rows (their r < c → 0)
@@ -530,24 +454,25 @@ class Jin2021(_Online):
                                       self.model.F(xa, ua), 0.0)
             steps = self.steps_in_cycle
             H = self.H
-            self._restart(Mt, S_prev, prev, label)
+            self._restart(M_top, S_prev, prev, label)
             if q is not None and v is not None:
-                self._publish(q)
-                return self._record(label, 'intersect', 1, kappa, 'identified', True,
-                                    _residual(H, v), steps)
-            return self._record(label, 'intersect', dim, kappa, 'κ ≥ γ but q cannot be '
-                                'normalised: restarted', steps=steps)
+                self.publish(q)
+                return self.identified(label, 'intersect', gap=kappa, residual=_residual(H, v),
+                                       steps=steps)
+            return self.record(label, 'intersect', dim=dim, gap=kappa, steps=steps,
+                               reason='κ ≥ γ but q cannot be normalised: restarted')
         if self.steps_in_cycle >= self.max_cycle_steps:
-            est = self._record(label, 'intersect', dim, kappa, 'max_cycle_steps: restarted')
-            self._restart(Mt, S_prev, prev, label)
+            est = self.record(label, 'intersect', dim=dim, gap=kappa,
+                              reason='max_cycle_steps: restarted')
+            self._restart(M_top, S_prev, prev, label)
             return est
-        return self._record(label, 'intersect', dim, kappa,
-                            f'κ = {kappa:.3g} < γ' if kappa < self.gamma else
-                            'σ_(N-1) at rounding level: rank H < N-1')
+        return self.record(label, 'intersect', dim=dim, gap=kappa,
+                           reason=f'κ = {kappa:.3g} < γ' if kappa < self.gamma else
+                           'σ_(N-1) at rounding level: rank H < N-1')
 
 
 # --------------------------------------------------------------------------- batch PMP
-class BatchPMP(_Online):
+class BatchPMP(CycleEstimator):
     r"""Batch PMP IOC (Molloy, Ford, Perez, Automatica 87, 2018) over a sliding window.
 
     The stationarity rows of the last ``window`` pairs, each rewritten on the newest
@@ -563,7 +488,7 @@ class BatchPMP(_Online):
     Parameters
     ----------
     model, normalization, box, max_cycle_steps, gap_min, floor
-        As for :class:`sioc_core.estimator.SIOC` (``max_cycle_steps`` unused: the window
+        As for :class:`sioc_core.sioc.SIOC` (``max_cycle_steps`` unused: the window
         bounds the data).
     window : int
         Number of most recent pairs ``W``.
@@ -586,6 +511,13 @@ class BatchPMP(_Online):
         self.window = int(window)
         super().__init__(model, normalization, box, max_cycle_steps, gap_min, floor)
 
+    @classmethod
+    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
+                    params: Mapping[str, Any]) -> BatchPMP:
+        """The cycle keys and ``estimator.window``."""
+        return cls(model, normalization, box, **cls.cycle_params(params),
+                   window=int(params['estimator.window']))
+
     def reset(self) -> None:
         """Forget everything: window, previous pair and the latest estimate."""
         super().reset()
@@ -600,21 +532,21 @@ class BatchPMP(_Online):
 
     def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
         """Process the pair ``(x_k, u_k)``; see the class docstring."""
-        xa, ua, Mt, S = self._pair(x, u)
-        label = self._label(step)
+        xa, ua, M_top, S = self.pair(x, u)
+        label = self.label(step)
         interior = self.box.interior(ua)
-        self._prev_interior = interior
+        self.prev_interior = interior
         if not interior:  # the window ends: no costate equation across a clipped step
             self.break_sequence()
             self.R = np.zeros((0, self.N))
             self._origin = np.zeros(0, dtype=int)
-            return self._record(label, 'skip', None, None, 'u_k on a constraint')
+            return self.record(label, 'skip', reason='u_k on a constraint')
         if self._seq < 0:
             self.R = np.zeros((0, self.N))
             self._origin = np.zeros(0, dtype=int)
             self.h = label
         else:
-            self.R = _propagate(self.R, Mt, self.n)  # rows on s_{k-1} → rows on s_k
+            self.R = propagate(self.R, M_top, self.n)  # rows on s_{k-1} → rows on s_k
         self._seq += 1
         self.R = np.vstack((self.R, S))  # stationarity at k, eq. (7)
         self._origin = np.concatenate((self._origin, np.full(S.shape[0], self._seq)))
@@ -624,37 +556,14 @@ class BatchPMP(_Online):
         self.steps_in_cycle = min(self._seq + 1, self.window)
         if not np.all(np.isfinite(self.R)):
             self.break_sequence()
-            return self._record(label, 'intersect', None, None,
-                                'rows overflowed: window emptied')
-        sv = singular_values(self.R * _inverse_column_norms(self.R), self.N)
+            return self.record(label, 'intersect', reason='rows overflowed: window emptied')
+        sv = singular_values(self.R * inverse_column_norms(self.R), self.N)
         dim, gap = null_dimension(sv, self.gap_min, self.floor)
         q, v, _ratio = solve_rows(self.R, self.n, self.normalization, self.model.F(xa, ua),
                                   self.floor)
         if q is None or v is None:
-            return self._record(label, 'intersect', dim, gap, 'minimiser not unique')
-        self._publish(q)
-        return self._record(label, 'intersect', dim, gap, 'identified', True,
-                            _residual(self.R, v))
-
-
-# --------------------------------------------------------------------------- factories
-def from_problem(name: str, problem: Problem) -> Any:
-    """The peer ``name`` (``molloy2020``, ``jin2021``, ``batch``) for a problem file.
-
-    Reads ``estimator.max_cycle_steps``, ``gap_min``, ``floor`` and the method's own
-    keys (``pd_tol``, ``inv_tol``; ``gamma``; ``window``).
-    """
-    p = problem.params
-    common: dict[str, Any] = {
-        'max_cycle_steps': int(p['estimator.max_cycle_steps']),
-        'gap_min': float(p['estimator.gap_min']), 'floor': p['estimator.floor']}
-    args = (problem.model, problem.normalization, problem.box)
-    if name == 'molloy2020':
-        return Molloy2020(*args, **common, pd_tol=p.get('estimator.pd_tol'),
-                          inv_tol=float(p.get('estimator.inv_tol') or 1e-10))
-    if name == 'jin2021':
-        return Jin2021(*args, **common, gamma=float(p.get('estimator.gamma') or 45.0))
-    if name == 'batch':
-        return BatchPMP(*args, **common, window=int(p.get('estimator.window') or 20))
-    msg = f'unknown peer {name!r}; expected one of {", ".join(PEERS)}'
-    raise ValueError(msg)
+            return self.record(label, 'intersect', dim=dim, gap=gap,
+                               reason='minimiser not unique')
+        self.publish(q)
+        return self.identified(label, 'intersect', dim=dim, gap=gap,
+                               residual=_residual(self.R, v))

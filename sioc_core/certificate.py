@@ -31,8 +31,8 @@ conditions under which every step of a cycle shrinks ``Ω``. An identification i
    (``rank S_i = m`` when ``Fu(i)ᵀ`` has full rank), so (b) is claimed conservatively.
 4. **conditioning** — ``safety · error_bound ≤ tolerance``: the first-order bound on
    ``‖q̂ − q‖/‖q‖`` from rounding-level perturbations of the constraints (see
-   :class:`sioc_core.estimator.Estimate`), with a safety factor (measured on random
-   systems with noiseless data (:func:`reference_lqr`) the error never exceeded
+   :class:`sioc_core.records.Estimate`), with a safety factor (measured on random
+   systems with noiseless data (:func:`sioc_core.simulate.reference_lqr`) the error never exceeded
    1.02 × the bound, inside the range of check 0; README, "Numerical trust").
    For noisy data of known relative precision ``δ`` the bound is scaled by ``δ / eps``.
 
@@ -47,7 +47,7 @@ rank is read off ``u_i``. Other models pay one small SVD per Jacobian and step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -58,13 +58,13 @@ from sioc_core.models import LinearModel
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from sioc_core.estimator import Box
+    from sioc_core.constraints import Normalization
     from sioc_core.models import Model
 
     Array = NDArray[np.float64]
 
-__all__ = ['RANGE', 'CertificateRule', 'Theorem1Monitor', 'Verdict', 'numerical_rank',
-           'reference_lqr']
+__all__ = ['RANGE', 'CertificateRule', 'Theorem1Monitor', 'Verdict', 'error_bound',
+           'numerical_rank']
 
 #: Largest entry of a pair that keeps its squares and products well inside the normal
 #: floating-point range (check 0, "range").
@@ -117,10 +117,15 @@ class CertificateRule:
     def verdict(self, gap: float | None, residual: float | None, bound: float | None,
                 gap_min: float, floor: float, theorem1_violations: int,
                 method: str = 'rows', in_range: bool = True) -> Verdict:
-        """Apply the checks 0-4 of the module docstring, in that order."""
-        if method != 'rows':
-            return Verdict(False, f'numerics: {method!r} has no valid error bound (its rank '
-                                  'decisions inside eq. 16 are invisible to it)')
+        """Apply the checks 0-4 of the module docstring, in that order.
+
+        Every method is judged by this one rule: a method that cannot supply what a check
+        needs (the row form's error bound and Theorem 1 monitor) is not certified, and
+        the verdict says so.
+        """
+        if method != 'rows' or bound is None:
+            return Verdict(False, f'numerics: {method!r} has no valid error bound (only the '
+                                  'row form supplies the bound and the Theorem 1 monitor)')
         if not in_range:
             return Verdict(False, f'range: pair magnitudes outside [{RANGE[0]:g}, '
                                   f'{RANGE[1]:g}]')
@@ -133,10 +138,14 @@ class CertificateRule:
             return Verdict(False, f'Theorem 1: {theorem1_violations} step(s) of the cycle '
                                   'did not shrink the intersection')
         scale = self.safety * max(1.0, self.data_precision / EPS)
-        if bound is None or not bound * scale <= self.tolerance:
+        if not bound * scale <= self.tolerance:
             return Verdict(False, f'conditioning: error bound {bound} > '
                                   f'{self.tolerance / scale:.1e}')
         return Verdict(True, 'certified')
+
+    def with_precision(self, data_precision: float) -> CertificateRule:
+        """The same rule for data of relative precision ``data_precision``."""
+        return replace(self, data_precision=float(data_precision))
 
 
 class Theorem1Monitor:
@@ -225,77 +234,20 @@ class Theorem1Monitor:
         self._deficit += self.m - rank_fu
         self._fu_full = self._fu_full and rank_fu == self.m
 
-# ----------------------------------------------------------------- reference data
-def _solve_ld(a: NDArray[np.longdouble], b: NDArray[np.longdouble]) -> NDArray[np.longdouble]:
-    """``a⁻¹ b`` to extended precision: float64 solves, residuals in long double."""
-    a64 = a.astype(float)
-    x = np.linalg.solve(a64, b.astype(float)).astype(np.longdouble)
-    for _ in range(4):  # iterative refinement
-        x = x + np.linalg.solve(a64, (b - a @ x).astype(float)).astype(np.longdouble)
-    return x
 
+def error_bound(sv: Array, vt: Array, d: Array, v: Array, q: Array,
+                normalization: Normalization, n: int) -> float:
+    """First-order bound on ``‖δq̂‖ / ‖q̂‖`` for perturbations ``eps · ‖R‖`` of the constraints.
 
-def reference_lqr(model: LinearModel, q: Array, x0: Array, steps: int,
-                  box: Box | None = None) -> tuple[Array, Array]:
-    """Noiseless closed-loop LQR pairs, optimal for ``q`` to the last bit of float64.
-
-    The certificate's promise is about noiseless data: pairs that satisfy the PMP
-    (eqs. 6-7) up to their rounding to float64. ``control.dlqr`` solves the Riccati
-    equation only to ``eps · cond`` — measured up to ~500 eps in ``K`` on systems with
-    nearly parallel columns of ``B``, which makes the data optimal for slightly
-    different weights. Here the discrete Riccati
-    equation is refined by Newton steps (Hewer's iteration, Lyapunov equations solved
-    through their Kronecker form) in long double, and so is the closed loop
-    ``x⁺ = A x + B clip(−K x)``: each returned entry is rounded once (eps-relative,
-    which is what "noiseless" means here). A float64 closed loop is not that precise:
-    ``u = −K x`` and ``A x + B u`` cancel, so their rounding is eps relative to
-    ``‖K‖‖x‖``, not to ``|u|`` (measured: errors up to 220 × the bound on such data).
-
-    Where ``np.longdouble`` is float64 (some platforms) this is float64 arithmetic.
-
-    Returns
-    -------
-    xs : ndarray (steps, n)
-    us : ndarray (steps, m)
-
-    Raises
-    ------
-    ValueError, numpy.linalg.LinAlgError
-        When the Riccati equation has no stabilising solution for these weights.
+    ``sv``, ``vt``: SVD of the equilibrated constraints ``R D`` (``s = D y``); ``v``: the
+    unit null vector ``s``; ``q``: its normalised q-part. The null vector ``y`` moves by
+    ``Σ_j v_j (u_jᵀ δR y) / σ_j`` (j < N); each term is mapped to the weights through
+    ``s = D y`` and the normalisation Jacobian (eq. 17).
     """
-    from scipy.linalg import solve_discrete_are  # noqa: PLC0415
-
-    from sioc_core.models import quadratic_weights  # noqa: PLC0415
-
-    Q64, R64 = quadratic_weights(q, model.n, model.m, model.kind)
-    P = np.asarray(solve_discrete_are(model.A, model.B, Q64, R64), dtype=np.longdouble)
-    ld = np.longdouble
-    A, B = model.A.astype(ld), model.B.astype(ld)
-    Q, R = Q64.astype(ld), R64.astype(ld)
-    n = model.n
-    eye = np.eye(n * n)
-    for _ in range(4):  # Newton on the DARE residual
-        K = _solve_ld(R + B.T @ P @ B, B.T @ P @ A)
-        Ac = A - B @ K
-        res = Q + A.T @ P @ Ac - P  # DARE residual with the current gain
-        if float(np.max(np.abs(res))) <= 1e-19 * float(np.max(np.abs(P))):
-            break
-        # Ac'ΔP Ac − ΔP = −res, vec form (column-major): (Acᵀ⊗Acᵀ − I) vec ΔP = −vec res
-        kron = np.kron(Ac.T, Ac.T) - eye.astype(ld)
-        dP = _solve_ld(kron, -res.reshape(-1, order='F')).reshape(n, n, order='F')
-        P = P + 0.5 * (dP + dP.T)
-    K = _solve_ld(R + B.T @ P @ B, B.T @ P @ A)
-    lo = None if box is None or box.u_min is None else box.u_min.astype(ld)
-    hi = None if box is None or box.u_max is None else box.u_max.astype(ld)
-    x = np.asarray(x0, dtype=ld)
-    xs = np.empty((steps, n))
-    us = np.empty((steps, model.m))
-    for k in range(steps):
-        u = -K @ x
-        if lo is not None:
-            u = np.maximum(u, lo)
-        if hi is not None:
-            u = np.minimum(u, hi)
-        xs[k], us[k] = x, u  # the only rounding of the data
-        x = A @ x + B @ u
-    return xs, us
+    if not (sv[:-1] > 0.0).all():
+        return float('inf')
+    scale = float(np.linalg.norm(vt[-1] * d))
+    jac = normalization.jacobian(v[n:] * scale, q)
+    moves = (vt[:-1] * d)[:, n:] @ jac.T  # (N-1, n_f): how q̂ follows each v_j
+    terms = np.linalg.norm(moves, axis=1) * (sv[0] / sv[:-1])
+    return float(EPS * np.linalg.norm(terms) / np.linalg.norm(q))

@@ -9,14 +9,15 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     Array = NDArray[np.float64]
 
-__all__ = ['EPS', 'null_dimension', 'qr_r', 'singular_values', 'svd']
+__all__ = ['EPS', 'complement', 'matlab_rank', 'null_basis', 'null_dimension', 'qr_r',
+           'singular_values', 'svd', 'unit']
 
 EPS = float(np.finfo(float).eps)
 _TINY = float(np.finfo(float).tiny)
@@ -103,3 +104,30 @@ def null_dimension(s: Array, gap_min: float, floor: float) -> tuple[int, float]:
         return dim, 1.0
     r = size - dim
     return dim, t[r - 1] / t[r] if t[r] > 0.0 else float('inf')
+
+
+def unit(a: Array) -> Array:
+    """``a / ‖a‖_F`` (``a`` itself if zero); BLAS ``nrm2`` is cheap at these sizes."""
+    norm = blas.dnrm2(a.ravel())
+    return a / norm if norm > 0.0 else a
+
+
+def matlab_rank(s: Array, shape: tuple[int, int]) -> int:
+    """MATLAB's ``rank`` tolerance, ``max(size) · eps(σ_1)`` (the paper used MATLAB)."""
+    if s.size == 0:
+        return 0
+    return int(np.count_nonzero(s > max(shape) * EPS * s[0]))
+
+
+def null_basis(a: Array) -> Array:
+    """Orthonormal basis of ``null(a)``, as columns (MATLAB's rank tolerance)."""
+    _u, s, vt = svd(a)
+    return vt[matlab_rank(s, a.shape):].T
+
+
+def complement(a: Array) -> Array:
+    """Orthonormal basis of the orthogonal complement of ``span(a)`` (the paper's ``null``)."""
+    if a.shape[1] == 0:
+        return np.eye(a.shape[0])
+    u, s, _vt = svd(a)
+    return u[:, matlab_rank(s, a.shape):]

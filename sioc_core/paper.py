@@ -15,7 +15,7 @@ from sioc_core.simulate import dlqr_gain, simulate_lqr
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from sioc_core.estimator import Estimate
+    from sioc_core.records import Estimate
 
     Array = NDArray[np.float64]
 

@@ -1,326 +1,35 @@
-"""The problem file: one ROS 2 parameters file for the CLI and the nodes.
+"""The problem: a validated problem file as a model, a normalisation, a box and params.
 
-A problem file is a ROS 2 parameters YAML (``/**:`` → ``ros__parameters:``). Nested
-maps become dotted names (``system.A``), exactly as ``--params-file`` gives them to
-a node, so the CLI and the nodes validate the same flat mapping with the same
-messages. Every key is listed in :data:`KEYS` (the README's table is made from it).
+The schema (every key, its default, the checks) is :mod:`sioc_core.schema`; this module
+turns a validated mapping into the objects the estimators need, and builds the
+estimator named by ``estimator.method`` (:data:`sioc_core.registry.METHODS`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
-from sioc_core.certificate import CertificateRule
+from sioc_core.constraints import Box, Normalization
 from sioc_core.errors import ConfigError, ModelError
-from sioc_core.estimator import SIOC, Box, Normalization
 from sioc_core.models import LinearModel, Model, load_model
+from sioc_core.registry import METHODS
+from sioc_core.schema import load_params, validate
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Mapping
+    from collections.abc import Mapping
+    from pathlib import Path
 
     from numpy.typing import NDArray
 
+    from sioc_core.base import EstimatorBase
+    from sioc_core.schema import Key
+
     Array = NDArray[np.float64]
 
-__all__ = [
-    'KEYS',
-    'Demo',
-    'Key',
-    'Problem',
-    'flatten',
-    'load_params',
-    'load_problem',
-    'problem_from_params',
-    'validate',
-]
-
-REQUIRED = object()
-
-
-@dataclass(frozen=True)
-class Key:
-    """One problem-file key: its type, default and documentation.
-
-    ``kind`` is one of ``int``, ``float``, ``str``, ``bool``, ``floats`` (a list of
-    numbers) or ``choice`` (a string from ``choices``). ``default`` is
-    :data:`REQUIRED` for a key that must be given, ``None`` for an optional one.
-    ``low``/``high`` bound numbers (``low_open`` makes the lower bound strict).
-    """
-
-    name: str
-    kind: str
-    default: Any
-    doc: str
-    choices: tuple[str, ...] = ()
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    allow_inf: bool = False
-
-
-def _k(name: str, kind: str, default: Any, doc: str, **kw: Any) -> Key:
-    return Key(name, kind, default, doc, **kw)
-
-
-#: Every key a problem file may hold; sections not listed here belong to nobody and are
-#: refused (a misspelt key must not be silently ignored).
-KEYS: dict[str, Key] = {k.name: k for k in [
-    _k('system.n', 'int', None, 'state dimension n (with A, B)', low=1),
-    _k('system.m', 'int', None, 'control dimension m (with A, B)', low=1),
-    _k('system.A', 'floats', None, 'row-major n*n dynamics matrix of x+ = A x + B u'),
-    _k('system.B', 'floats', None, 'row-major n*m input matrix'),
-    _k('system.model', 'str', None,
-       "user model 'package.module:factory' instead of n, m, A, B (see README)"),
-    _k('features.kind', 'choice', 'diagonal',
-       'quadratic features of the linear system: diagonal | full',
-       choices=('diagonal', 'full')),
-    _k('normalization.index', 'int', None, '0-based index of the known element of q', low=0),
-    _k('normalization.value', 'float', 1.0, 'value of the known element'),
-    _k('normalization.norm', 'float', None, 'known norm of q (instead of index/value)',
-       low=0.0, low_open=True),
-    _k('constraints.u_min', 'floats', None,
-       'lower control bounds, length m (-.inf: unbounded component)', allow_inf=True),
-    _k('constraints.u_max', 'floats', None,
-       'upper control bounds, length m (.inf: unbounded component)', allow_inf=True),
-    _k('constraints.tolerance', 'float', 1e-9,
-       'a control within this distance of a bound is active', low=0.0),
-    _k('estimator.method', 'choice', 'rows',
-       'rows, paper: SIOC; robust: SIOC for noisy data; molloy2020, jin2021, batch: peers',
-       choices=('rows', 'paper', 'robust', 'molloy2020', 'jin2021', 'batch')),
-    _k('estimator.max_cycle_steps', 'int', 200,
-       'a cycle longer than this restarts (bounds memory and work)', low=1),
-    _k('estimator.gap_min', 'float', 1e3,
-       'singular-value ratio that marks the edge of the null space', low=1.0, low_open=True),
-    _k('estimator.floor', 'float', None,
-       'relative singular value treated as rounding noise (default 100*N*eps)',
-       low=0.0, low_open=True, high=1.0),
-    # --- peers and noise-robust SIOC (issue 5): methods robust, molloy2020, jin2021, batch ---
-    _k('estimator.window', 'int', 20,
-       'batch: pairs stacked; robust: effective window 1/(1-forgetting) when forgetting '
-       'is not given', low=1),
-    _k('estimator.forgetting', 'float', None,
-       'robust: forgetting factor beta in (0, 1] of the row form (default 1 - 1/window)',
-       low=0.0, low_open=True, high=1.0),
-    _k('estimator.robust_gap_min', 'float', 10.0,
-       'robust: gap sigma_(N-1)/sigma_N that accepts an estimate', low=1.0, low_open=True),
-    _k('estimator.gamma', 'float', 45.0,
-       'jin2021: identified when kappa = sigma_(N-1)/sigma_N >= gamma', low=1.0,
-       low_open=True),
-    _k('estimator.pd_tol', 'float', None,
-       'molloy2020: reduced Gram matrix is positive definite when lambda_min > '
-       'pd_tol*lambda_max (default sqrt(eps) = 1.5e-8)', low=0.0, low_open=True, high=1.0),
-    _k('estimator.inv_tol', 'float', 1e-10,
-       'molloy2020: df/dx is refused as singular when sigma_min/sigma_max < inv_tol',
-       low=0.0, low_open=True, high=1.0),
-    _k('estimator.max_error', 'float', 1e-6,
-       'publish a dimension-1 estimate only if its error bound is at most this (.inf: '
-       'publish every one, as the paper)', low=0.0, low_open=True,
-       allow_inf=True),
-    # --- numerical trust (issue 6): the certificate (sioc_core/certificate.py) ---
-    _k('estimator.data_precision', 'float', None,
-       'rows: relative precision of the observed pairs, for the certificate (default: '
-       'machine eps, i.e. noiseless data)', low=0.0, low_open=True, high=1.0),
-    _k('demo.q_true', 'floats', None, 'true weights used by simulate and the demo publisher'),
-    _k('demo.x0', 'floats', None, 'initial state, length n'),
-    _k('demo.steps', 'int', 50, 'number of time steps to simulate', low=1),
-    _k('demo.noise_std', 'float', 0.0, 'std of Gaussian noise added to observed x and u',
-       low=0.0),
-    _k('demo.seed', 'int', 0, 'random seed of the noise and of re-excitation'),
-    # --- ROS 2 nodes (issue 3): estimator node input/diagnostics, demo LQR publisher ---
-    _k('input.mode', 'choice', 'stamped',
-       'stamped: JointState paired by header.stamp | array: Float64MultiArray in arrival '
-       'order', choices=('stamped', 'array')),
-    _k('input.velocity', 'bool', False,
-       'state = JointState position then velocity (n/2 each) instead of position only'),
-    _k('input.slop', 'float', 0.0,
-       'largest state/control stamp difference (s) still paired; 0: exact match', low=0.0),
-    _k('input.buffer', 'int', 10,
-       'unpaired messages kept per stream; older ones are dropped and counted', low=1),
-    _k('input.max_age', 'float', 1.0,
-       'an unpaired message this much (s) older than the newest stamp is dropped, counted',
-       low=0.0, low_open=True),
-    _k('input.period', 'float', None,
-       'sampling period (s) for missing-step detection; default: learned from the stream',
-       low=0.0, low_open=True),
-    _k('input.gap_factor', 'float', 1.5,
-       'a stamp gap above gap_factor periods is a missing step (new cycle)',
-       low=1.0, low_open=True),
-    _k('input.qos_depth', 'int', 100,
-       'depth of the reliable state/control subscriptions (KEEP_LAST)', low=1),
-    _k('node.executor', 'choice', 'events',
-       'estimator node executor: events (rclpy.experimental.EventsExecutor, less overhead '
-       'per message; stamped mode) | single (SingleThreadedExecutor; array mode always)',
-       choices=('events', 'single')),
-    _k('diagnostics.period', 'float', 1.0, 'seconds between /diagnostics messages',
-       low=0.0, low_open=True),
-    _k('diagnostics.warn_after', 'float', 10.0,
-       'WARN when no identification for this long (s, steady clock)', low=0.0,
-       low_open=True),
-    _k('demo.rate', 'float', 50.0, 'demo publisher: pairs per second', low=0.0,
-       low_open=True),
-    _k('demo.episode_steps', 'int', 100,
-       'demo publisher: re-excite with a new random x0 after this many steps (0: never)',
-       low=0),
-    _k('demo.min_norm', 'float', 1e-3,
-       'demo publisher: re-excite when ||x|| falls below this', low=0.0),
-    _k('demo.max_steps', 'int', 0,
-       'demo publisher: exit (code 0) after publishing this many pairs (0: run forever)',
-       low=0),
-    _k('demo.wait_for_subscribers', 'int', 0,
-       'demo publisher: wait until state and control each have this many subscribers',
-       low=0),
-]}
-
-#: Sections owned by other consumers (ROS nodes, rclpy itself); not checked here.
-FOREIGN_PREFIXES: tuple[str, ...] = ('use_sim_time', 'qos_overrides.', 'system.params.')
-
-
-def register(*keys: Key) -> None:
-    """Add keys (e.g. a node's ``input.*``) to :data:`KEYS`, the one list of keys."""
-    for key in keys:
-        KEYS[key.name] = key
-
-
-# --------------------------------------------------------------------------- reading
-def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    """Nested mappings to dotted names, as ROS 2 does for ``ros__parameters``."""
-    flat: dict[str, Any] = {}
-    for name, value in tree.items():
-        dotted = f'{prefix}{name}'
-        if isinstance(value, dict):
-            flat.update(flatten(value, f'{dotted}.'))
-        else:
-            flat[dotted] = value
-    return flat
-
-
-def load_params(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
-    """Read a ROS 2 parameters file into one flat mapping.
-
-    The ``/**`` section is read first, then the section of ``node_name`` (with or
-    without a leading ``/``) on top, as ``--params-file`` does for that node.
-
-    Raises
-    ------
-    ConfigError
-        Unreadable file, malformed YAML, or no ``ros__parameters`` section; the key
-        named is the file path.
-    """
-    where = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except OSError as exc:
-        raise ConfigError(where, f'cannot read the file ({exc.strerror or exc})') from None
-    except UnicodeDecodeError as exc:  # issue 6: a binary or non-UTF-8 file
-        raise ConfigError(where, f'not a UTF-8 text file (byte {exc.start})') from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        at = f' at line {mark.line + 1}' if mark is not None else ''
-        raise ConfigError(where, f'malformed YAML{at}: {getattr(exc, "problem", exc)}') from None
-    if not isinstance(doc, dict):
-        raise ConfigError(where, "expected a mapping like '/**: {ros__parameters: {...}}'")
-    names = ['/**', '**']
-    if node_name:
-        names += [node_name, f'/{node_name}']
-    flat: dict[str, Any] = {}
-    found = False
-    for name in names:
-        section = doc.get(name)
-        if section is None:
-            continue
-        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
-            raise ConfigError(where, f"section '{name}' has no 'ros__parameters' mapping")
-        flat.update(flatten(section['ros__parameters']))
-        found = True
-    if not found:
-        raise ConfigError(where, "no '/**' section with 'ros__parameters' (ROS 2 params file)")
-    return flat
-
-
-# --------------------------------------------------------------------------- checking
-def _number(key: str, value: Any, allow_inf: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(key, f'expected a number, got {value!r}')
-    out = float(value)
-    if math.isnan(out) or (math.isinf(out) and not allow_inf):
-        raise ConfigError(key, f'must be finite, got {value!r}')
-    return out
-
-
-def _convert(spec: Key, value: Any) -> Any:
-    key = spec.name
-    if spec.kind == 'int':
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                value = int(value)
-            else:
-                raise ConfigError(key, f'expected an integer, got {value!r}')
-        out: Any = int(value)
-    elif spec.kind == 'float':
-        out = _number(key, value, spec.allow_inf)
-    elif spec.kind == 'bool':
-        if not isinstance(value, bool):
-            raise ConfigError(key, f'expected true or false, got {value!r}')
-        out = value
-    elif spec.kind in ('str', 'choice'):
-        if not isinstance(value, str) or not value:
-            raise ConfigError(key, f'expected a non-empty string, got {value!r}')
-        if spec.choices and value not in spec.choices:
-            raise ConfigError(key, f"unknown value {value!r}; expected one of "
-                                   f"{', '.join(spec.choices)}")
-        out = value
-    elif spec.kind == 'floats':
-        if isinstance(value, (str, bytes, dict)) or not hasattr(value, '__len__'):
-            raise ConfigError(key, f'expected a list of numbers, got {value!r}')
-        out = np.array([_number(f'{key}[{i}]', v, spec.allow_inf) for i, v in enumerate(value)],
-                       dtype=float)
-        if out.size == 0:
-            raise ConfigError(key, 'must not be empty')
-        return out
-    else:  # pragma: no cover - a programming error in KEYS
-        raise ConfigError(key, f'unknown key kind {spec.kind!r}')
-    if spec.kind in ('int', 'float'):
-        if spec.low is not None and (out < spec.low or (spec.low_open and out == spec.low)):
-            rel = '>' if spec.low_open else '>='
-            raise ConfigError(key, f'must be {rel} {spec.low:g}, got {value!r}')
-        if spec.high is not None and out > spec.high:
-            raise ConfigError(key, f'must be <= {spec.high:g}, got {value!r}')
-    return out
-
-
-def validate(flat: Mapping[str, Any], keys: Mapping[str, Key] | None = None) -> dict[str, Any]:
-    """Check types and ranges of every known key, fill defaults, refuse unknown keys.
-
-    Returns a new mapping holding every key of ``keys`` (``None`` where optional and
-    absent), converted (``floats`` become ``ndarray``), plus the foreign keys as given.
-    """
-    keys = KEYS if keys is None else keys
-    out: dict[str, Any] = {}
-    for name, value in flat.items():
-        if name.startswith(FOREIGN_PREFIXES):
-            out[name] = value
-            continue
-        spec = keys.get(name)
-        if spec is None:
-            section = name.split('.', 1)[0]
-            known = sorted(k for k in keys if k.startswith(f'{section}.'))
-            hint = f"; known keys: {', '.join(known)}" if known else ''
-            raise ConfigError(name, f'unknown key{hint}')
-        out[name] = None if value is None else _convert(spec, value)
-    for name, spec in keys.items():
-        if out.get(name) is None:
-            if spec.default is REQUIRED:
-                raise ConfigError(name, 'missing (required)')
-            out[name] = spec.default
-    return out
+__all__ = ['Demo', 'Problem', 'load_problem', 'problem_from_params']
 
 
 def _length(params: Mapping[str, Any], key: str, size: int, what: str) -> Array | None:
@@ -332,7 +41,6 @@ def _length(params: Mapping[str, Any], key: str, size: int, what: str) -> Array 
     return value
 
 
-# --------------------------------------------------------------------------- the problem
 @dataclass(frozen=True)
 class Demo:
     """The ``demo`` section: what ``simulate`` and the demo publisher generate."""
@@ -374,9 +82,15 @@ class Problem:
         """The linear model, or ``None`` for a user model."""
         return self.model if isinstance(self.model, LinearModel) else None
 
-    def estimator(self, method: str | None = None) -> SIOC:
-        """A fresh estimator for this problem (``method`` overrides the file)."""
-        return make_estimator(self, method)
+    def estimator(self, method: str | None = None) -> EstimatorBase:
+        """A fresh estimator for this problem (``method`` overrides ``estimator.method``)."""
+        name = method or self.method
+        cls = METHODS.get(name)
+        if cls is None:
+            raise ConfigError('estimator.method',
+                              f"unknown method {name!r}; expected one of {', '.join(METHODS)}")
+        params = self.params if method is None else {**self.params, 'estimator.method': name}
+        return cls.from_params(self.model, self.normalization, self.box, params)
 
     def demo(self) -> Demo:
         """The ``demo`` section, checked against the model; :class:`ConfigError` if absent."""
@@ -391,50 +105,6 @@ class Problem:
         _length(p, 'demo.x0', self.model.n, f'the state dimension n={self.model.n}')
         return Demo(q_true, x0, int(p['demo.steps']), float(p['demo.noise_std']),
                     int(p['demo.seed']))
-
-
-#: Estimator factories by ``estimator.method``; baselines register theirs here.
-ESTIMATORS: dict[str, Callable[[Problem], Any]] = {}
-
-
-# --- peers and noise-robust SIOC (issue 5); imported on use (no import cycle) ---
-def _robust(problem: Problem) -> Any:
-    from sioc_core import robust  # noqa: PLC0415
-
-    return robust.from_problem(problem)
-
-
-def _peer(name: str) -> Callable[[Problem], Any]:
-    def factory(problem: Problem) -> Any:
-        from sioc_core import baselines  # noqa: PLC0415
-
-        return baselines.from_problem(name, problem)
-
-    return factory
-
-
-ESTIMATORS.update({'robust': _robust, 'molloy2020': _peer('molloy2020'),
-                   'jin2021': _peer('jin2021'), 'batch': _peer('batch')})
-
-
-def make_estimator(problem: Problem, method: str | None = None) -> Any:
-    """Build the estimator named by ``method`` (default ``estimator.method``)."""
-    name = method or problem.method
-    p = problem.params
-    if name in ('rows', 'paper'):
-        est = SIOC(problem.model, problem.normalization, problem.box, method=name,  # type: ignore[arg-type]
-                   max_cycle_steps=int(p['estimator.max_cycle_steps']),
-                   gap_min=float(p['estimator.gap_min']), floor=p['estimator.floor'],
-                   max_error=float(p['estimator.max_error']))
-        if p.get('estimator.data_precision') is not None:  # issue 6: noisy data
-            est.certificate_rule = CertificateRule(
-                data_precision=float(p['estimator.data_precision']))
-        return est
-    factory = ESTIMATORS.get(name)
-    if factory is None:
-        known = ', '.join(['rows', 'paper', *ESTIMATORS])
-        raise ConfigError('estimator.method', f'unknown method {name!r}; expected one of {known}')
-    return factory(problem)
 
 
 def _model(p: Mapping[str, Any]) -> Model:
@@ -460,8 +130,11 @@ def _model(p: Mapping[str, Any]) -> Model:
                        p['features.kind'])
 
 
-def problem_from_params(flat: Mapping[str, Any]) -> Problem:
+def problem_from_params(flat: Mapping[str, Any],
+                        keys: Mapping[str, Key] | None = None) -> Problem:
     """Validate a flat parameter mapping (file or ROS node) into a :class:`Problem`.
+
+    ``keys`` defaults to :data:`sioc_core.schema.KEYS`; a consumer passes its own on top.
 
     Raises
     ------
@@ -469,7 +142,7 @@ def problem_from_params(flat: Mapping[str, Any]) -> Problem:
         Naming the first bad key: wrong type or length, non-finite, out of range,
         unknown, or missing.
     """
-    p = validate(flat)
+    p = validate(flat, keys)
     model = _model(p)
     index, norm = p.get('normalization.index'), p.get('normalization.norm')
     if index is None and norm is None:
@@ -495,22 +168,7 @@ def problem_from_params(flat: Mapping[str, Any]) -> Problem:
     return Problem(model, normalization, box, p)
 
 
-def load_problem(path: str | Path, node_name: str | None = None) -> Problem:
+def load_problem(path: str | Path, node_name: str | None = None,
+                 keys: Mapping[str, Key] | None = None) -> Problem:
     """Read and validate a problem file; see :func:`problem_from_params`."""
-    return problem_from_params(load_params(path, node_name))
-
-
-def keys_table() -> str:
-    """The README's table of every problem-file key (markdown), made from :data:`KEYS`."""
-    lines = ['| key | type | default | meaning |', '|---|---|---|---|']
-    for key in KEYS.values():
-        if key.default is REQUIRED:
-            default = 'required'
-        elif key.default is None:
-            default = '—'
-        else:
-            default = f'`{key.default}`'
-        kind = ' / '.join(key.choices) if key.choices else key.kind
-        doc = key.doc.replace('|', '\\|')  # a bare '|' would split the cell
-        lines.append(f'| `{key.name}` | {kind} | {default} | {doc} |')
-    return '\n'.join(lines) + '\n'
+    return problem_from_params(load_params(path, node_name), keys)

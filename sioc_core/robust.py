@@ -37,26 +37,28 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sioc_core.baselines import _Online, solve_rows
-from sioc_core.estimator import Estimate
+from sioc_core.base import CycleEstimator, propagate
+from sioc_core.baselines import solve_rows
 from sioc_core.linalg import null_dimension, qr_r, singular_values, svd
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from numpy.typing import ArrayLike, NDArray
 
-    from sioc_core.estimator import Action, Box, Normalization
+    from sioc_core.constraints import Box, Normalization
     from sioc_core.models import Model
-    from sioc_core.problem import Problem
+    from sioc_core.records import Action, Estimate
 
     Array = NDArray[np.float64]
 
-__all__ = ['RobustSIOC', 'from_problem']
+__all__ = ['RobustSIOC']
 
 _BIG = 1e100
 _TINY = float(np.finfo(float).tiny)
 
 
-class RobustSIOC(_Online):
+class RobustSIOC(CycleEstimator):
     r"""SIOC for noisy pairs: row form with forgetting, gap test, least-squares estimate.
 
     .. math::
@@ -67,12 +69,12 @@ class RobustSIOC(_Online):
 
     (eqs. 8, 9, 16 and 17), published when the column-equilibrated ``R_k`` has
     ``σ_{N-1}/σ_N ≥ gap_min``. Same interface and record as
-    :class:`sioc_core.estimator.SIOC`; see the module docstring for the choices.
+    :class:`sioc_core.sioc.SIOC`; see the module docstring for the choices.
 
     Parameters
     ----------
     model, normalization, box
-        As for :class:`sioc_core.estimator.SIOC`.
+        As for :class:`sioc_core.sioc.SIOC`.
     forgetting : float
         ``β ∈ (0, 1]``; 1 keeps every row (no forgetting).
     gap_min : float
@@ -95,9 +97,9 @@ class RobustSIOC(_Online):
     -----
     ``identified`` is true at every inactive pair that passes the gap test (each
     publishes a new ``q̂``); ``steps_in_cycle`` is the number of pairs the estimate rests
-    on, ``min(steps since the segment start, ⌈window⌉)``. ``certified`` is SIOC's
-    exact-data certificate (gap ≥ 1e3 and residual ≤ 1e3 · floor), so noisy estimates are
-    identified but not certified.
+    on, ``min(steps since the segment start, ⌈window⌉)``. ``certified`` follows the one
+    certificate rule (:mod:`sioc_core.certificate`); this method supplies no error bound,
+    so it is false.
     """
 
     method = 'robust'
@@ -117,6 +119,18 @@ class RobustSIOC(_Online):
         super().__init__(model, normalization, box, gap_min=gap_min, floor=floor)
         self._mask = np.triu(np.ones((self.N, self.N)))
 
+    @classmethod
+    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
+                    params: Mapping[str, Any]) -> RobustSIOC:
+        """``estimator.forgetting`` (else ``1 - 1/estimator.window``), ``robust_gap_min``."""
+        beta = params['estimator.forgetting']
+        if beta is None:
+            window = int(params['estimator.window'])
+            beta = 1.0 - 1.0 / window if window > 1 else 1.0
+        return cls(model, normalization, box, forgetting=float(beta),
+                   gap_min=float(params['estimator.robust_gap_min']),
+                   floor=params['estimator.floor'])
+
     def reset(self) -> None:
         """Forget everything: rows, previous pair and the latest estimate."""
         super().reset()
@@ -128,28 +142,22 @@ class RobustSIOC(_Online):
         super().break_sequence()
         self._steps = 0
 
-    def _estimate(self, label: int, action: Action, dim: int | None, gap: float | None,
-                  reason: str) -> Estimate:
-        return Estimate(label, action, dim, False, self.q, gap, self.steps_in_cycle,
-                        reason=reason)
-
     def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
         """Process the pair ``(x_k, u_k)`` and return what it produced.
 
         Never raises on noisy data and never publishes a non-finite ``q̂``; raises
         ``ValueError`` only for a pair of the wrong length or with NaN/Inf (state
-        unchanged), like :meth:`sioc_core.estimator.SIOC.update`.
+        unchanged), like :meth:`sioc_core.sioc.SIOC.update`.
         """
-        xa, ua, Mt, S = self._pair(x, u)
-        label = self._label(step)
+        xa, ua, M_top, S = self.pair(x, u)
+        label = self.label(step)
         interior = self.box.interior(ua)
         n, R = self.n, self.R
-        prev = self._prev_interior
-        self._prev_interior = interior
+        prev, _S_prev = self.shift(S, interior)
         if not interior:  # eq. (18) skip; no constraint is carried across a clipped step
             self.R = np.zeros((0, self.N))
             self.h, self._steps, self.steps_in_cycle = None, 0, 0
-            return self._estimate(label, 'skip', None, None, 'u_k on a constraint')
+            return self.record(label, 'skip', reason='u_k on a constraint')
         action: Action = 'intersect'
         if not prev:  # eq. (18) reinitialise: first pair, or u_{k-1} on a constraint
             R = np.zeros((0, self.N))
@@ -158,9 +166,7 @@ class RobustSIOC(_Online):
         else:
             self._steps += 1
             if R.shape[0]:
-                top = R[:, :n] @ Mt  # R_{k-1} M_k: λ-columns mix, q-columns add, eq. (9)
-                top[:, n:] += R[:, n:]
-                R = self.forgetting * top
+                R = self.forgetting * propagate(R, M_top, n)  # R_{k-1} M_k, eq. (9)
         # H_k's new rows S_k, eq. (8), unscaled: under additive noise of fixed size a pair
         # of large (x, u) has the larger signal-to-noise ratio and weighs more
         stacked = np.vstack((R, S))
@@ -174,7 +180,7 @@ class RobustSIOC(_Online):
         self.steps_in_cycle = (self._steps + 1 if math.isinf(self.window)
                                else min(self._steps + 1, math.ceil(self.window)))
         if R.shape[0] == 0 or scale == 0.0:
-            return self._estimate(label, action, None, None, 'no constraint yet')
+            return self.record(label, action, reason='no constraint yet')
         d = 1.0 / np.sqrt(np.einsum('ij,ij->j', R, R) + _TINY)
         Rd = R * d  # column equilibration D: null(R D) = D⁻¹ null(R)
         try:
@@ -183,7 +189,7 @@ class RobustSIOC(_Online):
             if dim != 1 or not gap >= self.gap_min:
                 why = (f'gap {gap:.3g} < gap_min' if dim == 1 else
                        'no common solution' if dim == 0 else f'null space of dimension {dim}')
-                return self._estimate(label, action, dim, gap, why)
+                return self.record(label, action, dim=dim, gap=gap, reason=why)
             features = self.model.F(xa, ua)
             if self.solver == 'ls':
                 # min ‖R s‖ under the normalisation: constrained least squares for a known
@@ -194,30 +200,11 @@ class RobustSIOC(_Online):
                 v = vt[-1] * d  # s = D y, y the right singular vector of σ_N, eq. (16)
                 q = self.normalization.apply(v[n:], features)  # eq. (17)
         except np.linalg.LinAlgError:
-            return self._estimate(label, action, None, None, 'SVD did not converge')
+            return self.record(label, action, reason='SVD did not converge')
         if q is None or v is None or not np.all(np.isfinite(q)):
-            return self._estimate(label, action, dim, gap,
-                                  'q cannot be normalised (known element is zero)')
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason='q cannot be normalised (known element is zero)')
         v = v / np.linalg.norm(v)
         residual = float(np.linalg.norm(R @ v) / scale)
-        self._publish(q)
-        certified = gap >= 1e3 and residual <= 1e3 * self.floor
-        return Estimate(label, action, 1, True, self.q, gap, self.steps_in_cycle,
-                        residual=residual, certified=certified, reason='identified')
-
-
-def from_problem(problem: Problem) -> Any:
-    """The ``robust`` estimator of a problem file.
-
-    ``estimator.forgetting`` gives ``β``; when absent, ``β = 1 - 1/estimator.window``
-    (the same window as ``batch``). ``estimator.robust_gap_min`` gives the gap.
-    """
-    p = problem.params
-    beta = p.get('estimator.forgetting')
-    if beta is None:
-        window = int(p.get('estimator.window') or 20)
-        beta = 1.0 - 1.0 / window if window > 1 else 1.0
-    return RobustSIOC(problem.model, problem.normalization, problem.box,
-                      forgetting=float(beta),
-                      gap_min=float(p.get('estimator.robust_gap_min') or 10.0),
-                      floor=p['estimator.floor'])
+        self.publish(q)
+        return self.identified(label, action, gap=gap, residual=residual)

@@ -16,12 +16,13 @@ from sioc_core.models import LinearModel, quadratic_weights
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike, NDArray
 
-    from sioc_core.estimator import Box
+    from sioc_core.constraints import Box
     from sioc_core.models import Model
 
     Array = NDArray[np.float64]
 
-__all__ = ['clip', 'dlqr_gain', 'finite_horizon_lqr', 'optimal_trajectory', 'simulate_lqr']
+__all__ = ['clip', 'dlqr_gain', 'finite_horizon_lqr', 'optimal_trajectory', 'reference_lqr',
+           'simulate_lqr']
 
 
 def dlqr_gain(model: LinearModel, q_true: ArrayLike) -> Array:
@@ -189,3 +190,76 @@ def optimal_trajectory(model: Model, q_true: ArrayLike, x0: ArrayLike, steps: in
         raise ValueError(msg)
     us = flat.reshape(shape)
     return _rollout(model, x0, us)[:-1], us
+
+
+def _solve_ld(a: NDArray[np.longdouble], b: NDArray[np.longdouble]) -> NDArray[np.longdouble]:
+    """``a⁻¹ b`` to extended precision: float64 solves, residuals in long double."""
+    a64 = a.astype(float)
+    x = np.linalg.solve(a64, b.astype(float)).astype(np.longdouble)
+    for _ in range(4):  # iterative refinement
+        x = x + np.linalg.solve(a64, (b - a @ x).astype(float)).astype(np.longdouble)
+    return x
+
+
+def reference_lqr(model: LinearModel, q: Array, x0: Array, steps: int,
+                  box: Box | None = None) -> tuple[Array, Array]:
+    """Noiseless closed-loop LQR pairs, optimal for ``q`` to the last bit of float64.
+
+    The certificate's promise is about noiseless data: pairs that satisfy the PMP
+    (eqs. 6-7) up to their rounding to float64. ``control.dlqr`` solves the Riccati
+    equation only to ``eps · cond`` — measured up to ~500 eps in ``K`` on systems with
+    nearly parallel columns of ``B``, which makes the data optimal for slightly
+    different weights. Here the discrete Riccati
+    equation is refined by Newton steps (Hewer's iteration, Lyapunov equations solved
+    through their Kronecker form) in long double, and so is the closed loop
+    ``x⁺ = A x + B clip(−K x)``: each returned entry is rounded once (eps-relative,
+    which is what "noiseless" means here). A float64 closed loop is not that precise:
+    ``u = −K x`` and ``A x + B u`` cancel, so their rounding is eps relative to
+    ``‖K‖‖x‖``, not to ``|u|`` (measured: errors up to 220 × the bound on such data).
+
+    Where ``np.longdouble`` is float64 (some platforms) this is float64 arithmetic.
+
+    Returns
+    -------
+    xs : ndarray (steps, n)
+    us : ndarray (steps, m)
+
+    Raises
+    ------
+    ValueError, numpy.linalg.LinAlgError
+        When the Riccati equation has no stabilising solution for these weights.
+    """
+    from scipy.linalg import solve_discrete_are  # noqa: PLC0415
+
+    Q64, R64 = quadratic_weights(q, model.n, model.m, model.kind)
+    P = np.asarray(solve_discrete_are(model.A, model.B, Q64, R64), dtype=np.longdouble)
+    ld = np.longdouble
+    A, B = model.A.astype(ld), model.B.astype(ld)
+    Q, R = Q64.astype(ld), R64.astype(ld)
+    n = model.n
+    eye = np.eye(n * n)
+    for _ in range(4):  # Newton on the DARE residual
+        K = _solve_ld(R + B.T @ P @ B, B.T @ P @ A)
+        Ac = A - B @ K
+        res = Q + A.T @ P @ Ac - P  # DARE residual with the current gain
+        if float(np.max(np.abs(res))) <= 1e-19 * float(np.max(np.abs(P))):
+            break
+        # Ac'ΔP Ac − ΔP = −res, vec form (column-major): (Acᵀ⊗Acᵀ − I) vec ΔP = −vec res
+        kron = np.kron(Ac.T, Ac.T) - eye.astype(ld)
+        dP = _solve_ld(kron, -res.reshape(-1, order='F')).reshape(n, n, order='F')
+        P = P + 0.5 * (dP + dP.T)
+    K = _solve_ld(R + B.T @ P @ B, B.T @ P @ A)
+    lo = None if box is None or box.u_min is None else box.u_min.astype(ld)
+    hi = None if box is None or box.u_max is None else box.u_max.astype(ld)
+    x = np.asarray(x0, dtype=ld)
+    xs = np.empty((steps, n))
+    us = np.empty((steps, model.m))
+    for k in range(steps):
+        u = -K @ x
+        if lo is not None:
+            u = np.maximum(u, lo)
+        if hi is not None:
+            u = np.minimum(u, hi)
+        xs[k], us[k] = x, u  # the only rounding of the data
+        x = A @ x + B @ u
+    return xs, us

@@ -2,7 +2,7 @@
 
 Tests that run rclpy in the pytest process itself get loopback-only discovery and a log
 directory even when pytest is started by hand (``scripts/test.sh`` also sets them, and runs
-everything in a private network namespace). Child processes get ``sioc_ros.rosenv.ros_env``.
+everything in a private network namespace). Child processes get ``sioc_ros.cli.rosenv.ros_env``.
 """
 
 from __future__ import annotations

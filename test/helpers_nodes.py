@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from sioc_ros.rosenv import ros_env
+from sioc_ros.cli.rosenv import ros_env
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
 
 
 def spawn(args, domain_id, tmp_path, env_extra=None):
-    """``python ARGS`` (e.g. ``['-m', 'sioc_ros.estimator_node', ...]``) with the rule."""
+    """``python ARGS`` (e.g. ``['-m', 'sioc_ros.nodes.estimator', ...]``) with the rule."""
     env = ros_env(domain_id, str(Path(tmp_path) / f'roslog{domain_id}'))
     env.update(env_extra or {})
     args = [str(a) for a in args]

@@ -24,8 +24,9 @@ from sioc_core.data import write_csv
 from sioc_core.paper import config_path
 from sioc_core.problem import load_problem
 from sioc_core.simulate import dlqr_gain, simulate_lqr
-from sioc_ros import bag, cli
-from sioc_ros.live import LiveEstimator
+from sioc_ros.cli import main as cli
+from sioc_ros.pipeline import bag
+from sioc_ros.pipeline.live import LiveEstimator
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 JS = 'sensor_msgs/msg/JointState'

@@ -22,7 +22,7 @@ from rosbags.typesys import Stores, get_typestore
 from sioc_core.paper import config_path
 from sioc_core.problem import load_problem
 from sioc_core.simulate import dlqr_gain, simulate_lqr
-from sioc_ros import bag
+from sioc_ros.pipeline import bag
 
 pytestmark = pytest.mark.ros
 
@@ -212,7 +212,7 @@ def test_record_play_live_estimator_matches_offline(recorded, problem, tmp_path)
     size = problem.model.n + problem.model.n_f
     with Reader(out) as reader:
         bag_start, bag_end = reader.start_time, reader.end_time
-    node = spawn(['-m', 'sioc_ros.estimator_node', '--ros-args', '--params-file', str(SIM1),
+    node = spawn(['-m', 'sioc_ros.nodes.estimator', '--ros-args', '--params-file', str(SIM1),
                   '-p', 'use_sim_time:=true'], 141, tmp_path)
     ros = RosNode('bag_live_check', 141, tmp_path)
     try:
@@ -325,12 +325,12 @@ def test_play_errors_exit_2(recorded, tmp_path):
 
 
 def test_demo_records_its_run(tmp_path):
-    """``python -m sioc_ros.demo --record BAG``: the live run in a bag; offline on that bag
+    """``python -m sioc_ros.cli.demo --record BAG``: the live run in a bag; offline on that bag
     gives the dims and weights the live estimator published (recorded in the same bag)."""
-    from sioc_ros.live import published_dim
+    from sioc_ros.pipeline.live import published_dim
 
     out = tmp_path / 'demo.mcap'
-    proc = spawn(['-m', 'sioc_ros.demo', '--steps', '30', '--rate', '100', '--record',
+    proc = spawn(['-m', 'sioc_ros.cli.demo', '--steps', '30', '--rate', '100', '--record',
                   str(out), '--figures', str(tmp_path / 'fig'), '--domain-id', '145'], 145,
                  tmp_path)
     rc, stdout, err = finish(proc, timeout=120)

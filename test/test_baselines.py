@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from helpers_core import rel_err, sim_data, sim_problem
 
+from sioc_core import Estimate, Normalization, batch
 from sioc_core.baselines import BatchPMP, Jin2021, Molloy2020, solve_rows
 from sioc_core.errors import ConfigError, NotApplicableError
-from sioc_core.estimator import Estimate, Normalization, batch
 from sioc_core.models import FunctionModel, LinearModel
 from sioc_core.paper import config_path
 from sioc_core.problem import problem_from_params
@@ -42,12 +42,15 @@ def random_system(n: int, m: int, seed: int) -> tuple[LinearModel, np.ndarray, n
 @pytest.mark.parametrize('x0', [None, [0.3, -1.2, 0.8], [-2.0, 0.5, 1.5]])
 def test_peers_recover_sim1_noiseless(method: str, x0: list[float] | None) -> None:
     problem, xs, us = sim_data('sim1', x0=x0)
-    records = problem.estimator(method).batch(xs, us)
+    est = problem.estimator(method)
+    records = est.batch(xs, us)
     ids = identified(records)
     assert ids, f'{method} never identified'
     errors = [rel_err(r.weights, Q1) for r in ids]
     assert max(errors) <= 1e-6, (method, max(errors))
-    assert all(r.certified for r in ids)  # peers: certified mirrors identified
+    # one certificate rule for every method: the peers supply no error bound
+    assert not any(r.certified for r in ids)
+    assert est.certificate.reason.startswith('numerics:'), est.certificate.reason
     assert all(isinstance(r, Estimate) for r in records)
     json.dumps([r.to_dict() for r in records])  # the jsonl record, as for SIOC
 

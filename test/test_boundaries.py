@@ -12,7 +12,7 @@ import sioc_core
 
 def test_core_never_imports_ros() -> None:
     modules = [f'sioc_core.{m.name}' for m in pkgutil.iter_modules(sioc_core.__path__)]
-    assert 'sioc_core.estimator' in modules and len(modules) >= 8
+    assert 'sioc_core.sioc' in modules and len(modules) >= 8
     code = ('import importlib, sys\n'
             f'for m in {modules!r}: importlib.import_module(m)\n'
             "bad = [m for m in ('rclpy', 'rosbags', 'matplotlib', 'sioc_ros')"

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from helpers_nodes import ROOT, RosNode, finish, latched_qos, rel_err
 
-from sioc_ros.rosenv import ros_env
+from sioc_ros.cli.rosenv import ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

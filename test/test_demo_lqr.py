@@ -24,8 +24,8 @@ from helpers_nodes import (
 
 from sioc_core.problem import load_problem
 from sioc_core.simulate import clip, dlqr_gain, simulate_lqr
-from sioc_ros.demo_lqr_node import hole_ticks
-from sioc_ros.rosenv import ros_env
+from sioc_ros.cli.rosenv import ros_env
+from sioc_ros.nodes.demo_lqr import hole_ticks
 
 pytestmark = pytest.mark.ros
 
@@ -59,7 +59,7 @@ def run_demo(domain, tmp_path, config, mode, *extra, steps=45):
     ros.node.create_subscription(msg_type, '/control', on_control, deep_qos())
     ros.node.create_subscription(Float64MultiArray, '/true_weights', truth.append,
                                  latched_qos())
-    demo = spawn(node_cmd('demo_lqr_node', config, '-p', f'input.mode:={mode}',
+    demo = spawn(node_cmd('nodes.demo_lqr', config, '-p', f'input.mode:={mode}',
                           '-p', f'demo.max_steps:={steps}', '-p', 'demo.rate:=200.0',
                           '-p', 'demo.wait_for_subscribers:=1', *extra), domain, tmp_path)
     try:
@@ -142,10 +142,10 @@ def test_velocity_states_end_to_end(tmp_path):
     ros.node.create_subscription(JointState, '/state', states.append, deep_qos())
     controls = []  # the publisher waits for two subscribers on each topic
     ros.node.create_subscription(JointState, '/control', controls.append, deep_qos())
-    est = spawn(node_cmd('estimator_node', config), domain, tmp_path)
+    est = spawn(node_cmd('nodes.estimator', config), domain, tmp_path)
     assert ros.spin_until(lambda: dim_sub.get_publisher_count() >= 1, 30)
     ros.spin_for(0.3)  # volatile: the estimator's side must match us before pairs flow
-    demo = spawn(node_cmd('demo_lqr_node', config, '-p', 'demo.max_steps:=40',
+    demo = spawn(node_cmd('nodes.demo_lqr', config, '-p', 'demo.max_steps:=40',
                           '-p', 'demo.rate:=100.0', '-p', 'demo.wait_for_subscribers:=2'),
                  domain, tmp_path)
     try:
@@ -162,9 +162,9 @@ def test_velocity_states_end_to_end(tmp_path):
 
 @pytest.mark.slow
 def test_main_job_runs_and_cleans_up(tmp_path):
-    """``python -m sioc_ros.demo`` (what scripts/demo.sh runs) ends by itself, exit 0."""
+    """``python -m sioc_ros.cli.demo`` (what scripts/demo.sh runs) ends by itself, exit 0."""
     env = ros_env(123, str(tmp_path / 'log'))
-    proc = subprocess.run([sys.executable, '-m', 'sioc_ros.demo', '--steps', '40',
+    proc = subprocess.run([sys.executable, '-m', 'sioc_ros.cli.demo', '--steps', '40',
                            '--rate', '100', '--figures', str(tmp_path / 'fig')],
                           env=env, cwd=str(ROOT), capture_output=True, text=True, timeout=120,
                           check=False)

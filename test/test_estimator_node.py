@@ -115,9 +115,9 @@ def test_node_recovers_sim1_from_demo_publisher(mode, domain, sim1, tmp_path):
         mode_args += ['-p', f'input.period:={1.0 / rate}']
     ros = RosNode('capture', domain, tmp_path)
     cap = Capture(ros, mode)
-    est = spawn(node_cmd('estimator_node', SIM1, *mode_args), domain, tmp_path)
+    est = spawn(node_cmd('nodes.estimator', SIM1, *mode_args), domain, tmp_path)
     assert cap.wait_estimator(ros), 'the estimator did not come up'
-    demo = spawn(node_cmd('demo_lqr_node', SIM1, *mode_args, '-p', f'demo.max_steps:={steps}',
+    demo = spawn(node_cmd('nodes.demo_lqr', SIM1, *mode_args, '-p', f'demo.max_steps:={steps}',
                           '-p', f'demo.rate:={rate}', '-p', 'demo.episode_steps:=30',
                           '-p', 'demo.wait_for_subscribers:=2'), domain, tmp_path)
     try:
@@ -186,7 +186,7 @@ def test_dims_follow_core_with_hole_bad_messages_and_diagnostics(sim1, tmp_path)
     gain = dlqr_gain(model, sim1.demo().q_true)
     xs, us = simulate_lqr(model, gain, np.array([0.8, -1.2, 1.5]), 50)
     keep = [k for k in range(50) if k != 20]  # step 20 never published: a missing step
-    est = spawn(node_cmd('estimator_node', SIM1, '-p', 'diagnostics.period:=0.2'), domain,
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2'), domain,
                 tmp_path)
     ros = RosNode('lockstep', domain, tmp_path)
     cap = Capture(ros)
@@ -257,7 +257,7 @@ def test_reset_service_namespace_remap_and_slop(sim1, tmp_path):
     domain = 113
     model = sim1.linear
     xs, us = simulate_lqr(model, dlqr_gain(model, sim1.demo().q_true), np.ones(3), 12)
-    est = spawn(node_cmd('estimator_node', SIM1, '-r', '__ns:=/robot1',
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-r', '__ns:=/robot1',
                          '-r', 'state:=measured_state', '-p', 'input.slop:=0.002',
                          '-p', 'diagnostics.period:=0.2'), domain, tmp_path)
     ros = RosNode('reset_check', domain, tmp_path)
@@ -319,7 +319,7 @@ def test_use_sim_time_stamps_diagnostics_with_the_clock(sim1, tmp_path):
     domain = 114
     model = sim1.linear
     xs, us = simulate_lqr(model, dlqr_gain(model, sim1.demo().q_true), np.ones(3), 6)
-    est = spawn(node_cmd('estimator_node', SIM1, '-p', 'use_sim_time:=true',
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'use_sim_time:=true',
                          '-p', 'diagnostics.period:=0.2'), domain, tmp_path)
     ros = RosNode('sim_time_check', domain, tmp_path)
     cap = Capture(ros)
@@ -347,15 +347,15 @@ def test_use_sim_time_stamps_diagnostics_with_the_clock(sim1, tmp_path):
 
 # ------------------------------------------------------------- start-up and shutdown
 BAD_NODE_ARGS = [
-    ('estimator_node', ['-p', 'input.slop:=-1.0'], 'input.slop'),
-    ('estimator_node', ['-p', 'input.mode:=bogus'], 'input.mode'),
-    ('estimator_node', ['-p', 'input.mdoe:=array'], 'input.mdoe'),
-    ('estimator_node', ['-p', 'system.A:=[1.0, 2.0]'], 'system.A'),
-    ('estimator_node', ['-p', 'input.velocity:=true'], 'input.velocity'),
-    ('estimator_node', ['-p', 'normalization.index:=7'], 'normalization.index'),
-    ('demo_lqr_node', ['-p', 'demo.rate:=abc'], 'demo.rate'),
-    ('demo_lqr_node', ['-p', 'demo.q_true:=[1.0, 4.0]'], 'demo.q_true'),
-    ('demo_lqr_node', ['-p', 'demo.q_true:=[1.0, 4.0, 2.0, -3.0, 1.0]'], 'demo.q_true'),
+    ('nodes.estimator', ['-p', 'input.slop:=-1.0'], 'input.slop'),
+    ('nodes.estimator', ['-p', 'input.mode:=bogus'], 'input.mode'),
+    ('nodes.estimator', ['-p', 'input.mdoe:=array'], 'input.mdoe'),
+    ('nodes.estimator', ['-p', 'system.A:=[1.0, 2.0]'], 'system.A'),
+    ('nodes.estimator', ['-p', 'input.velocity:=true'], 'input.velocity'),
+    ('nodes.estimator', ['-p', 'normalization.index:=7'], 'normalization.index'),
+    ('nodes.demo_lqr', ['-p', 'demo.rate:=abc'], 'demo.rate'),
+    ('nodes.demo_lqr', ['-p', 'demo.q_true:=[1.0, 4.0]'], 'demo.q_true'),
+    ('nodes.demo_lqr', ['-p', 'demo.q_true:=[1.0, 4.0, 2.0, -3.0, 1.0]'], 'demo.q_true'),
 ]
 
 
@@ -385,9 +385,9 @@ def test_bad_parameter_file_exits_2(tmp_path):
     user_model = tmp_path / 'model.yaml'
     user_model.write_text('/**:\n  ros__parameters:\n    system: {model: "sioc_core.models:nope"}'
                           '\n    normalization: {index: 0}\n')
-    cases = [('estimator_node', bad, 'system.A'),
-             ('estimator_node', tmp_path / 'missing.yaml', 'missing.yaml'),
-             ('demo_lqr_node', user_model, 'system.model')]
+    cases = [('nodes.estimator', bad, 'system.A'),
+             ('nodes.estimator', tmp_path / 'missing.yaml', 'missing.yaml'),
+             ('nodes.demo_lqr', user_model, 'system.model')]
     procs = [spawn(node_cmd(module, path), 115, tmp_path) for module, path, _ in cases]
     for proc, (_, _, word) in zip(procs, cases, strict=True):
         rc, out, err = finish(proc, timeout=30)
@@ -402,12 +402,12 @@ def test_sigint_and_sigterm_end_both_nodes_cleanly(tmp_path):
     caps = {ns: Capture(ros, ns=ns) for ns in ('/a', '/b')}
     procs = {}
     for ns in caps:
-        procs[ns] = [spawn(node_cmd('estimator_node', SIM1, '-r', f'__ns:={ns}'), domain,
+        procs[ns] = [spawn(node_cmd('nodes.estimator', SIM1, '-r', f'__ns:={ns}'), domain,
                            tmp_path)]
     try:
         for ns, cap in caps.items():
             assert cap.wait_estimator(ros), f'the estimator in {ns} did not come up'
-            procs[ns].append(spawn(node_cmd('demo_lqr_node', SIM1, '-r', f'__ns:={ns}',
+            procs[ns].append(spawn(node_cmd('nodes.demo_lqr', SIM1, '-r', f'__ns:={ns}',
                                             '-p', 'demo.wait_for_subscribers:=2'),
                                    domain, tmp_path))
         assert ros.spin_until(lambda: all(len(c.weights) >= 2 for c in caps.values()), 30), \

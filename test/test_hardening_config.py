@@ -1,6 +1,6 @@
 """Bad configuration (issue 6): every problem-file key, wrong in every way, CLI and node.
 
-For every key of :data:`sioc_core.problem.KEYS` the sweep writes a problem file with the
+For every key of :data:`sioc_ros.pipeline.params.KEYS` the sweep writes a problem file with the
 key set to a value of the wrong type, the wrong length (lists), out of range, and
 non-finite; ``sioc`` must exit 2 with a one-line message naming the key and no
 traceback. Unreadable and malformed files likewise. The node part checks that the
@@ -21,8 +21,9 @@ import pytest
 import yaml
 
 from sioc_core.paper import config_path
-from sioc_core.problem import KEYS, Key, load_params, load_problem
-from sioc_ros.cli import main as sioc_main
+from sioc_core.schema import Key, load_params
+from sioc_ros.cli.main import main as sioc_main
+from sioc_ros.pipeline.params import KEYS, load_problem
 
 SIM1 = config_path('sim1')
 NAN, INF = float('nan'), float('inf')

@@ -140,7 +140,7 @@ def test_every_bad_message_is_counted_and_changes_nothing(sim1, tmp_path):
     domain = 170
     n, m = sim1.model.n, sim1.model.m
     xs, us = trajectory(sim1, [1.0, 1.0, 1.0], 50)
-    est = spawn(node_cmd('estimator_node', SIM1, '-p', 'diagnostics.period:=0.2'), domain,
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2'), domain,
                 tmp_path)
     ros = RosNode('bad_messages', domain, tmp_path)
     lis = Listener(ros)
@@ -219,11 +219,11 @@ def test_demo_publisher_killed_and_restarted(sim1, tmp_path):
     domain = 171
     ros = RosNode('kill_restart', domain, tmp_path)
     lis = Listener(ros, inputs=True)
-    est = spawn(node_cmd('estimator_node', SIM1, '-p', 'diagnostics.period:=0.25'), domain,
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.25'), domain,
                 tmp_path)
     demo_args = ('-p', 'demo.rate:=100.0', '-p', 'demo.episode_steps:=40',
                  '-p', 'demo.wait_for_subscribers:=2')
-    demo = spawn(node_cmd('demo_lqr_node', SIM1, *demo_args), domain, tmp_path)
+    demo = spawn(node_cmd('nodes.demo_lqr', SIM1, *demo_args), domain, tmp_path)
     second = None
     try:
         assert ros.spin_until(lambda: len(lis.weights) >= 4, 30), 'no estimates'
@@ -232,7 +232,7 @@ def test_demo_publisher_killed_and_restarted(sim1, tmp_path):
         ros.spin_for(0.5)
         n_first = len(lis.states)
         dims_first = len(lis.dims)
-        second = spawn(node_cmd('demo_lqr_node', SIM1, *demo_args), domain, tmp_path)
+        second = spawn(node_cmd('nodes.demo_lqr', SIM1, *demo_args), domain, tmp_path)
         assert ros.spin_until(lambda: len(lis.dims) >= dims_first + 60, 30), 'not resumed'
         second.send_signal(signal.SIGINT)
         finish(second)
@@ -278,7 +278,7 @@ def test_ten_percent_message_loss_still_identifies(sim1, tmp_path):
     domain = 172
     rng = np.random.default_rng(6)
     episodes = [trajectory(sim1, rng.normal(size=3), 40) for _ in range(5)]
-    est = spawn(node_cmd('estimator_node', SIM1, '-p', 'input.period:=0.02',
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'input.period:=0.02',
                          '-p', 'diagnostics.period:=0.2'), domain, tmp_path)
     ros = RosNode('loss', domain, tmp_path)
     lis = Listener(ros)
@@ -329,9 +329,9 @@ def test_reset_under_load(sim1, tmp_path):
     domain = 173
     ros = RosNode('reset_load', domain, tmp_path)
     lis = Listener(ros)
-    est = spawn(node_cmd('estimator_node', SIM1, '-p', 'diagnostics.period:=0.25'), domain,
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.25'), domain,
                 tmp_path)
-    demo = spawn(node_cmd('demo_lqr_node', SIM1, '-p', 'demo.rate:=400.0',
+    demo = spawn(node_cmd('nodes.demo_lqr', SIM1, '-p', 'demo.rate:=400.0',
                           '-p', 'demo.episode_steps:=40', '-p', 'demo.wait_for_subscribers:=1'),
                  domain, tmp_path)
     client = ros.node.create_client(Trigger, '/sioc_estimator/reset')

@@ -60,8 +60,8 @@ INPROC = [c for c in CASES if _representable(c[2])]
 @pytest.mark.parametrize('node', ['estimator', 'demo'])
 def test_nodes_refuse_every_bad_value_naming_the_parameter(context: Any, node: str) -> None:
     """One node construction per case; each must raise ConfigError naming the key."""
-    from sioc_ros.demo_lqr_node import DemoLqrNode
-    from sioc_ros.estimator_node import EstimatorNode
+    from sioc_ros.nodes.demo_lqr import DemoLqrNode
+    from sioc_ros.nodes.estimator import EstimatorNode
 
     cls = EstimatorNode if node == 'estimator' else DemoLqrNode
     refused, failures = 0, []
@@ -87,8 +87,8 @@ def test_nodes_refuse_every_bad_value_naming_the_parameter(context: Any, node: s
 
 
 def test_good_base_parameters_start_both_nodes(context: Any) -> None:
-    from sioc_ros.demo_lqr_node import DemoLqrNode
-    from sioc_ros.estimator_node import EstimatorNode
+    from sioc_ros.nodes.demo_lqr import DemoLqrNode
+    from sioc_ros.nodes.estimator import EstimatorNode
 
     for cls in (EstimatorNode, DemoLqrNode):
         made = cls(context=context, parameter_overrides=_overrides(base_params('system.A')))
@@ -111,8 +111,8 @@ PROCESS_CASES = [  # (id, file flat edits or raw bytes, extra args, key expected
 ]
 
 
-@pytest.mark.parametrize(('module', 'domain'), [('estimator_node', DOMAIN_EST),
-                                                ('demo_lqr_node', DOMAIN_DEMO)])
+@pytest.mark.parametrize(('module', 'domain'), [('nodes.estimator', DOMAIN_EST),
+                                                ('nodes.demo_lqr', DOMAIN_DEMO)])
 def test_node_processes_exit_2_naming_the_parameter(tmp_path: Path, module: str,
                                                      domain: int) -> None:
     procs = []

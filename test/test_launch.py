@@ -20,7 +20,8 @@ import pytest
 import yaml
 from helpers_nodes import ROOT
 
-from sioc_core.problem import KEYS, load_params, problem_from_params
+from sioc_core.schema import load_params
+from sioc_ros.pipeline.params import KEYS, problem_from_params
 
 LAUNCH = ROOT / 'launch' / 'demo.launch.xml'
 SUBST = re.compile(r'\$\(([a-z-]+)\s*([^)]*)\)')

@@ -1,4 +1,4 @@
-"""sioc_ros.live (no DDS): the node's pairing, missing steps, counters and statuses."""
+"""sioc_ros.pipeline.live (no DDS): the node's pairing, missing steps, counters and statuses."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pytest
 from helpers_nodes import CONFIG
 
 from sioc_core.pairing import StepClock
-from sioc_core.problem import load_params, problem_from_params
+from sioc_core.schema import load_params
 from sioc_core.simulate import dlqr_gain, simulate_lqr
-from sioc_ros.live import (
+from sioc_ros.pipeline.live import (
     ERROR,
     OK,
     WARN,
@@ -18,6 +18,7 @@ from sioc_ros.live import (
     LiveEstimator,
     published_dim,
 )
+from sioc_ros.pipeline.params import problem_from_params
 
 T0 = 10**18
 P = 20_000_000

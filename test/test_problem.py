@@ -10,7 +10,8 @@ import yaml
 
 from sioc_core import ConfigError
 from sioc_core.paper import config_path
-from sioc_core.problem import KEYS, load_params, load_problem, problem_from_params
+from sioc_core.schema import load_params
+from sioc_ros.pipeline.params import KEYS, load_problem, problem_from_params
 
 BASE = {
     'system.n': 3, 'system.m': 2,
@@ -163,8 +164,8 @@ def test_model_and_linear_keys_are_exclusive() -> None:
 
 
 def test_readme_key_table_is_current() -> None:
-    from sioc_core.problem import keys_table
+    from sioc_core.schema import keys_table
 
     readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text(encoding='utf-8')
     block = readme.split('<!-- keys:begin -->\n', 1)[1].split('<!-- keys:end -->', 1)[0]
-    assert block == keys_table(), 'run: .venv/bin/python scripts/readme_keys.py'
+    assert block == keys_table(KEYS), 'run: .venv/bin/python scripts/readme_keys.py'

@@ -19,7 +19,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from sioc_core import SIOC, Box, LinearModel, Normalization
-from sioc_core.certificate import CertificateRule, Theorem1Monitor, reference_lqr
+from sioc_core.certificate import CertificateRule, Theorem1Monitor
+from sioc_core.simulate import reference_lqr
 
 _COMMON = {'deadline': None, 'suppress_health_check': [HealthCheck.too_slow]}
 settings.register_profile('default', max_examples=150, **_COMMON)
@@ -236,7 +237,8 @@ def test_paper_simulations_are_certified_and_right() -> None:
 
 def test_data_precision_key_reaches_the_certificate() -> None:
     from sioc_core.paper import config_path
-    from sioc_core.problem import load_params, problem_from_params
+    from sioc_core.problem import problem_from_params
+    from sioc_core.schema import load_params
 
     flat = load_params(config_path('sim1'))
     assert problem_from_params(flat).estimator().certificate_rule == CertificateRule()

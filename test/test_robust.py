@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from helpers_core import rel_err, sim_data, sim_problem
 
+from sioc_core import Estimate, Normalization
 from sioc_core.errors import ConfigError
-from sioc_core.estimator import Estimate, Normalization
 from sioc_core.models import LinearModel
 from sioc_core.problem import problem_from_params
 from sioc_core.robust import RobustSIOC
@@ -53,7 +53,8 @@ def test_noise_free_sim1_matches_sioc(x0: list[float] | None) -> None:
     assert [r.dim for r in recs[:6]] == [6, 5, 4, 3, 2, 1]
     assert recs[0].action == 'reinit' and all(r.action == 'intersect' for r in recs[1:])
     assert max(rel_err(r.weights, Q1) for r in ids) < 1e-8
-    assert all(r.certified for r in ids)
+    # one certificate rule for every method: robust supplies no error bound
+    assert not any(r.certified for r in ids)
     assert max(r.steps_in_cycle for r in recs) == 20  # β = 1 - 1/20
 
 

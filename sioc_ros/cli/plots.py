@@ -12,9 +12,10 @@ if TYPE_CHECKING:
 
     from numpy.typing import NDArray
 
-    from sioc_core.estimator import Estimate
+    from sioc_core.records import Estimate
+    from sioc_ros.nodes.monitor import DemoMonitor
 
-__all__ = ['plot_run']
+__all__ = ['plot_live', 'plot_run']
 
 
 def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArray[np.float64],
@@ -95,3 +96,44 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
         ax.grid(alpha=0.3, which='both')
         save(fig, 'error')
     return paths
+
+
+def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str]) -> Path:
+    """One PNG: states and controls, dimension per step, weights at identifications, error."""
+    import matplotlib as mpl  # noqa: PLC0415
+
+    mpl.use('Agg')
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    for data, sym, style in ((monitor.xs, 'x', '-'), (monitor.us, 'u', ':')):
+        arr = np.array(data, dtype=float)
+        for i in range(arr.shape[1] if arr.ndim == 2 else 0):
+            axes[0].plot(np.arange(arr.shape[0]), arr[:, i], style, label=f'{sym}{i + 1}')
+    axes[0].legend(loc='best', fontsize=8, ncol=5)
+    axes[0].set_ylabel('published x, u')
+    axes[1].step(np.arange(len(monitor.dims)), monitor.dims, where='mid', color='tab:red')
+    axes[1].set_ylabel('intersection dim')
+    steps = np.array([s for s, _ in monitor.identified])
+    qs = np.array([q for _, q in monitor.identified])
+    truth = monitor.truth
+    if qs.size:
+        for i, label in enumerate(labels):
+            line, = axes[2].plot(steps, qs[:, i], 'o-', ms=3, label=f'q̂ {label}')
+            if truth is not None:
+                axes[2].axhline(truth[i], color=line.get_color(), ls='--', lw=0.8)
+        axes[2].legend(loc='best', fontsize=7, ncol=3)
+        if truth is not None:
+            err = np.linalg.norm(qs - truth, axis=1) / np.linalg.norm(truth)
+            axes[3].semilogy(steps, np.maximum(err, 1e-17), 'o-', ms=3)
+    axes[2].set_ylabel('weights (dashed: truth)')
+    axes[3].set_ylabel('‖q̂ − q‖ / ‖q‖')
+    axes[3].set_xlabel('step k')
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle('sioc live demo: demo_lqr → sioc_estimator over DDS')
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

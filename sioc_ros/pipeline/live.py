@@ -6,7 +6,7 @@ over a bag (same pairs, same missing-step decisions, same counters) and be unit 
 
 Per state/control sample:
 
-1. conversion errors (:class:`sioc_ros.convert.MessageError`) are counted by reason
+1. conversion errors (:class:`sioc_ros.pipeline.convert.MessageError`) are counted by reason
    (:meth:`LiveEstimator.reject`) and the sample is dropped;
 2. samples are paired: ``stamped`` mode by stamp (:class:`sioc_core.pairing.StampPairer`),
    ``array`` mode in arrival order (:class:`ArrivalPairer`);
@@ -25,15 +25,18 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from sioc_core.pairing import Pair, StampPairer, StepClock
-from sioc_ros.convert import REASONS
+from sioc_core.schema import validate
+from sioc_ros.pipeline.convert import REASONS
+from sioc_ros.pipeline.params import NODE_KEYS
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
     from numpy.typing import NDArray
 
-    from sioc_core.estimator import Estimate
+    from sioc_core.base import OnlineEstimator
     from sioc_core.problem import Problem
+    from sioc_core.records import Estimate
 
     Array = NDArray[np.float64]
 
@@ -51,7 +54,7 @@ __all__ = [
 ]
 
 #: Reasons a sample is dropped after conversion (pairing, estimator), in addition to
-#: :data:`sioc_ros.convert.REASONS`.
+#: :data:`sioc_ros.pipeline.convert.REASONS`.
 DROP_REASONS = ('unpaired_state', 'unpaired_control', 'duplicate_stamp', 'stamp_backwards',
                 'estimator_error')
 
@@ -61,7 +64,7 @@ OK, WARN, ERROR = 0, 1, 2
 
 @dataclass(frozen=True)
 class InputSettings:
-    """The ``input.*`` and ``diagnostics.*`` keys of a problem file (see ``KEYS``)."""
+    """The ``input.*`` and ``diagnostics.*`` keys of a problem file (:data:`NODE_KEYS`)."""
 
     mode: str = 'stamped'
     velocity: bool = False
@@ -76,16 +79,17 @@ class InputSettings:
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> InputSettings:
-        """From a validated parameter mapping (:attr:`sioc_core.problem.Problem.params`)."""
-        period = params.get('input.period')
-        return cls(mode=str(params['input.mode']), velocity=bool(params['input.velocity']),
-                   slop=float(params['input.slop']), buffer=int(params['input.buffer']),
-                   max_age=float(params['input.max_age']),
+        """From a parameter mapping; the node keys it lacks get their defaults."""
+        p = validate({k: v for k, v in params.items() if k in NODE_KEYS}, NODE_KEYS)
+        period = p['input.period']
+        return cls(mode=str(p['input.mode']), velocity=bool(p['input.velocity']),
+                   slop=float(p['input.slop']), buffer=int(p['input.buffer']),
+                   max_age=float(p['input.max_age']),
                    period=None if period is None else float(period),
-                   gap_factor=float(params['input.gap_factor']),
-                   qos_depth=int(params['input.qos_depth']),
-                   diagnostics_period=float(params['diagnostics.period']),
-                   warn_after=float(params['diagnostics.warn_after']))
+                   gap_factor=float(p['input.gap_factor']),
+                   qos_depth=int(p['input.qos_depth']),
+                   diagnostics_period=float(p['diagnostics.period']),
+                   warn_after=float(p['diagnostics.warn_after']))
 
 
 class ArrivalPairer(StampPairer):
@@ -172,9 +176,8 @@ class LiveEstimator:
     problem : Problem
         Validated problem; its ``input.*`` keys give the settings unless ``settings``.
     settings : InputSettings, optional
-    estimator : object, optional
-        Anything with ``update(x, u, step)``, ``break_sequence()`` and ``reset()``;
-        default ``problem.estimator()``.
+    estimator : OnlineEstimator, optional
+        Default ``problem.estimator()``.
 
     Attributes
     ----------
@@ -191,7 +194,7 @@ class LiveEstimator:
     """
 
     def __init__(self, problem: Problem, settings: InputSettings | None = None,
-                 estimator: Any = None) -> None:
+                 estimator: OnlineEstimator | None = None) -> None:
         s = settings if settings is not None else InputSettings.from_params(problem.params)
         model = problem.model
         if s.velocity and model.n % 2:
@@ -363,8 +366,8 @@ def _fmt(value: float | None) -> str:
     return '' if value is None else f'{value:.6g}'
 
 
-def _certificate(est: Estimate | None, estimator: Any) -> list[tuple[str, str]]:
-    """Diagnostics of the latest identification's certificate (issue 6).
+def _certificate(est: Estimate | None, estimator: OnlineEstimator) -> list[tuple[str, str]]:
+    """Diagnostics of the latest identification's certificate.
 
     ``certified`` (true/false) by the rule of :mod:`sioc_core.certificate`, with the
     numbers it judged: ``gap`` (σ_{N-1}/σ_N), ``residual`` (σ_N/‖R‖_F),
@@ -373,8 +376,7 @@ def _certificate(est: Estimate | None, estimator: Any) -> list[tuple[str, str]]:
     if est is None:
         return [('last_certified', ''), ('last_identified_gap', ''), ('last_residual', ''),
                 ('last_error_bound', ''), ('last_certificate', '')]
-    verdict = getattr(estimator, 'certificate', None)
-    reason = getattr(verdict, 'reason', 'certified' if est.certified else 'not certified')
+    reason = estimator.certificate.reason
     return [('last_certified', 'true' if est.certified else 'false'),
             ('last_identified_gap', _fmt(est.gap)), ('last_residual', _fmt(est.residual)),
             ('last_error_bound', _fmt(est.error_bound)), ('last_certificate', str(reason))]

@@ -1,7 +1,7 @@
 """rosbag2 I/O through ``rosbags``: write trajectories, read pairs, estimate offline.
 
 All bag reading and writing of the project lives here (``sioc bag record/play`` in
-:mod:`sioc_ros.bag_cli` use these helpers too). No rosbag2 C++ and no rclpy: this module
+:mod:`sioc_ros.nodes.bag_tools` use these helpers too). No rosbag2 C++ and no rclpy: this module
 works on a machine without ROS.
 
 Bag layout written and read by default (the estimator node's inputs at the root
@@ -19,8 +19,8 @@ rosbag2 version 9 (what Jazzy writes): ``cdr`` serialisation, full type names, Q
 profiles with string enums, message definitions and type hashes.
 
 Offline estimation (:func:`estimate_bag`) feeds the messages, in the bag's
-(receive-time) order, to :class:`sioc_ros.live.LiveEstimator`, the very object the live
-node runs: the same message checks (:mod:`sioc_ros.convert`), the same pairing
+(receive-time) order, to :class:`sioc_ros.pipeline.live.LiveEstimator`, the very object the live
+node runs: the same message checks (:mod:`sioc_ros.pipeline.convert`), the same pairing
 (:class:`sioc_core.pairing.StampPairer` on ``header.stamp`` in ``input.mode: stamped``,
 arrival order with ``std_msgs/msg/Float64MultiArray`` in ``array`` mode), the same
 missing-step decisions (:class:`sioc_core.pairing.StepClock`) and counters.
@@ -40,14 +40,14 @@ from typing import TYPE_CHECKING, Any, NamedTuple, TextIO
 import numpy as np
 
 from sioc_core.errors import SiocError
-from sioc_ros.convert import (
+from sioc_ros.pipeline.convert import (
     MessageError,
     control_from_joint_state,
     stamp_ns,
     state_from_joint_state,
     vector_from_multiarray,
 )
-from sioc_ros.live import LiveEstimator
+from sioc_ros.pipeline.live import LiveEstimator
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
@@ -58,8 +58,9 @@ if TYPE_CHECKING:
     from rosbags.rosbag2 import Reader, Writer
     from rosbags.typesys.store import Typestore
 
-    from sioc_core.estimator import Estimate
+    from sioc_core.base import OnlineEstimator
     from sioc_core.problem import Problem
+    from sioc_core.records import Estimate
 
     Array = NDArray[np.float64]
 
@@ -595,7 +596,7 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
     Yields
     ------
     Sample
-        A message that fails :mod:`sioc_ros.convert`'s checks comes with ``error`` set
+        A message that fails :mod:`sioc_ros.pipeline.convert`'s checks comes with ``error`` set
         (the node counts and drops those).
 
     Raises
@@ -659,11 +660,11 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
         reader.close()
 
 
-def run_bag(problem: Problem, estimator: Any, path: str | Path,
+def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
             state_topic: str | None = None, control_topic: str | None = None,
             progress: bool | None = None, stream: TextIO | None = None,
             ) -> tuple[list[Estimate], LiveEstimator]:
-    """Feed a bag to :class:`sioc_ros.live.LiveEstimator`, the live node's message logic.
+    """Feed a bag to :class:`sioc_ros.pipeline.live.LiveEstimator`, the live node's message logic.
 
     Same settings (the problem's ``input.*`` keys), same pairing
     (:class:`~sioc_core.pairing.StampPairer` or arrival order), same missing-step
@@ -716,7 +717,7 @@ def _drop_summary(live: LiveEstimator) -> str:
     return ', '.join(parts)
 
 
-def estimate_bag(problem: Problem, estimator: Any, path: str | Path,
+def estimate_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                  state_topic: str | None = None, control_topic: str | None = None,
                  progress: bool | None = None, stream: TextIO | None = None,
                  ) -> list[Estimate]:

@@ -18,7 +18,7 @@ Service
 Parameters: the problem-file keys (``--ros-args --params-file FILE``, ``-p`` overrides),
 validated at start with :func:`sioc_core.problem.problem_from_params`; a bad value logs
 the parameter's name and the node exits with code 2. All math is in ``sioc_core``;
-message handling is :class:`sioc_ros.live.LiveEstimator`.
+message handling is :class:`sioc_ros.pipeline.live.LiveEstimator`.
 """
 
 from __future__ import annotations
@@ -36,15 +36,7 @@ from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
 
 from sioc_core.errors import ConfigError
-from sioc_ros.convert import (
-    MessageError,
-    control_from_joint_state,
-    stamp_ns,
-    state_from_joint_state,
-    vector_from_multiarray,
-)
-from sioc_ros.live import LiveEstimator, Processed, published_dim
-from sioc_ros.node_util import (
+from sioc_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     LATCHED_QOS,
     data_qos,
@@ -53,6 +45,14 @@ from sioc_ros.node_util import (
     run,
     weights_message,
 )
+from sioc_ros.pipeline.convert import (
+    MessageError,
+    control_from_joint_state,
+    stamp_ns,
+    state_from_joint_state,
+    vector_from_multiarray,
+)
+from sioc_ros.pipeline.live import LiveEstimator, Processed, published_dim
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -63,7 +63,7 @@ NODE_NAME = 'sioc_estimator'
 
 
 class EstimatorNode(Node):
-    """ROS 2 wrapper of :class:`sioc_ros.live.LiveEstimator` (see the module docstring).
+    """ROS 2 wrapper of :class:`sioc_ros.pipeline.live.LiveEstimator` (see the module docstring).
 
     Raises
     ------

@@ -20,14 +20,12 @@ SIGINT, 2 on bad input with a one-line ``sioc: error: ...``.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 import time
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sioc_ros.bag import (
+from sioc_ros.pipeline.bag import (
     BagError,
     BagWriter,
     bag_messages,
@@ -41,7 +39,7 @@ if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
     from rosbags.interfaces import Qos
 
-__all__ = ['add_bag_parser', 'message_class', 'play', 'qos_from_rosbags', 'qos_to_rosbags',
+__all__ = ['WAIT_TIMEOUT', 'message_class', 'play', 'qos_from_rosbags', 'qos_to_rosbags',
            'record']
 
 #: Publisher depth used when replaying (only affects how many samples DDS keeps for
@@ -423,67 +421,3 @@ def _play_loop(reader: Any, pubs: dict[str, Any], rate: float, clock: float | No
         if not loop:
             break
     return count
-
-
-# --------------------------------------------------------------------------- parser
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        msg = f'expected a number, got {text!r}'
-        raise argparse.ArgumentTypeError(msg) from None
-    if not value > 0.0:
-        msg = f'must be positive, got {text}'
-        raise argparse.ArgumentTypeError(msg)
-    return value
-
-
-def _run_record(args: argparse.Namespace) -> int:
-    return record(args.out, args.topics, args.duration, args.storage, args.ros_args)
-
-
-def _run_play(args: argparse.Namespace) -> int:
-    if not Path(args.bag).exists():
-        msg = f'{args.bag}: no such bag (file or rosbag2 directory)'
-        raise BagError(msg)
-    return play(args.bag, args.rate, args.clock, args.loop, args.topics, args.delay,
-                args.wait_for_subscribers, args.ros_args)
-
-
-def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``sioc bag record`` and ``sioc bag play`` to the ``sioc`` parser."""
-    bag = subparsers.add_parser('bag', help='record and play rosbag2 bags over ROS 2',
-                                description='Record and play rosbag2 bags over ROS 2 topics.')
-    sub = bag.add_subparsers(dest='bag_command', required=True)
-
-    p = sub.add_parser('record', help='record topics (serialized) into a bag',
-                       description='Record topics into OUT: a .mcap/.db3 file or a '
-                                   'rosbag2 directory. Stops on Ctrl-C or after --duration.')
-    p.add_argument('out', help='bag to write (.mcap / .db3 file, or a directory name)')
-    p.add_argument('--topics', nargs='+', required=True, metavar='T',
-                   help='topics to record (relative names are resolved from the root)')
-    p.add_argument('--duration', type=_positive, metavar='S', help='stop after S seconds')
-    p.add_argument('--storage', choices=('mcap', 'sqlite3'),
-                   help='storage of a directory bag (default mcap; a suffix decides for files)')
-    p.add_argument('--ros-args', nargs=argparse.REMAINDER, dest='ros_args', default=[],
-                   help='ROS arguments (remaps, -p use_sim_time:=true); must come last')
-    p.set_defaults(run=_run_record)
-
-    p = sub.add_parser('play', help='publish a bag with its original timing',
-                       description='Publish the messages of BAG with their original timing.')
-    p.add_argument('bag', help='bag to play (.mcap / .db3 file or rosbag2 directory)')
-    p.add_argument('--rate', type=_positive, default=1.0, metavar='R',
-                   help='speed factor (default 1)')
-    p.add_argument('--clock', type=_positive, nargs='?', const=40.0, metavar='HZ',
-                   help='publish /clock with the bag time (default 40 Hz when given)')
-    p.add_argument('--loop', action='store_true', help='play again from the start at the end')
-    p.add_argument('--topics', nargs='+', metavar='T', help='play only these topics')
-    p.add_argument('--delay', type=float, default=0.0, metavar='S',
-                   help='sleep S seconds before playing (and before each loop)')
-    p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
-                   help='first wait until each topic is matched with N subscriptions '
-                        f'(at most {WAIT_TIMEOUT:g} s; DDS matching can take seconds)')
-    p.add_argument('--ros-args', nargs=argparse.REMAINDER, dest='ros_args', default=[],
-                   help='ROS arguments (remaps, ...); must come last')
-    p.set_defaults(run=_run_play)
-    return bag

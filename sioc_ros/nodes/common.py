@@ -17,7 +17,7 @@ from rclpy.qos import (
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from sioc_core.errors import ConfigError
-from sioc_core.problem import KEYS, problem_from_params
+from sioc_ros.pipeline.params import KEYS, problem_from_params
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -136,15 +136,15 @@ def explain_params_files(argv: Sequence[str], name: str) -> str | None:
 
     rcl's own parser refuses some files (mixed-type lists, YAML syntax) and rclpy some
     values (an empty list has no parameter type) without naming the key; this reads the
-    files as the ``sioc`` CLI does (:func:`sioc_core.problem.load_params` for the node
-    ``name``, then :func:`sioc_core.problem.validate`) to say which key is wrong.
+    files as the ``sioc`` CLI does (:func:`sioc_core.schema.load_params` for the node
+    ``name``, then :func:`sioc_core.schema.validate`) to say which key is wrong.
     """
-    from sioc_core.problem import load_params, validate  # noqa: PLC0415
+    from sioc_core.schema import load_params, validate  # noqa: PLC0415
 
     files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
     for path in files:
         try:
-            validate(load_params(path, name))
+            validate(load_params(path, name), KEYS)
         except ConfigError as exc:
             return f'{exc} (in {path})'
     return None

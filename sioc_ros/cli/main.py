@@ -15,13 +15,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sioc_core.errors import SiocError
-from sioc_core.problem import load_problem
+from sioc_ros.pipeline.params import load_problem
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
 
-    from sioc_core.estimator import Estimate
     from sioc_core.problem import Problem
+    from sioc_core.records import Estimate
 
 __all__ = ['main']
 
@@ -81,7 +81,7 @@ def simulate(config: str, out: str, steps: int | None = None,
             xs = xs + rng.normal(0.0, demo.noise_std, xs.shape)
             us = us + rng.normal(0.0, demo.noise_std, us.shape)
     if is_bag(out):
-        from sioc_ros import bag  # noqa: PLC0415 - needs rosbags only when asked
+        from sioc_ros.pipeline import bag  # noqa: PLC0415 - needs rosbags only when asked
 
         bag.write_trajectory(out, xs, us)
     else:
@@ -115,7 +115,7 @@ def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = No
     problem = load_problem(config)
     estimator = problem.estimator(method)
     if is_bag(data):
-        from sioc_ros import bag  # noqa: PLC0415
+        from sioc_ros.pipeline import bag  # noqa: PLC0415
 
         records = bag.estimate_bag(problem, estimator, data, **(bag_options or {}))
     else:
@@ -143,7 +143,7 @@ def paper(name: str, plot: str | None = None, method: str | None = None) -> int:
     print(f'identifications: {len(errors)}, steps per cycle: max {max(cycles, default=0)}, '
           f'max relative error {max(errors.values(), default=float("nan")):.2e}')
     if plot is not None:
-        from sioc_ros.plots import plot_run  # noqa: PLC0415
+        from sioc_ros.cli.plots import plot_run  # noqa: PLC0415
 
         active = ([not problem.box.interior(u) for u in run.us] if problem.box is not None
                   else None)
@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--method', help='override estimator.method')
 
     try:
-        from sioc_ros.bag_cli import add_bag_parser  # noqa: PLC0415
+        from sioc_ros.cli.bag_commands import add_bag_parser  # noqa: PLC0415
     except ImportError:
         pass
     else:

@@ -34,7 +34,7 @@ from std_msgs.msg import Float64MultiArray
 
 from sioc_core.errors import ConfigError
 from sioc_core.simulate import clip, dlqr_gain
-from sioc_ros.node_util import (
+from sioc_ros.nodes.common import (
     LATCHED_QOS,
     data_qos,
     node_problem,

@@ -1,6 +1,6 @@
 """The main job: the live demo, demo LQR publisher → estimator over real DDS.
 
-``python -m sioc_ros.demo`` (what ``bash scripts/demo.sh`` runs) starts the
+``python -m sioc_ros.cli.demo`` (what ``bash scripts/demo.sh`` runs) starts the
 ``demo_lqr`` publisher and the ``sioc_estimator`` node as two separate processes in
 the namespace ``/sioc_demo`` with the network rule (loopback-only discovery, a
 private ``ROS_DOMAIN_ID``, logs in a temporary ``ROS_LOG_DIR``), listens to the
@@ -17,21 +17,20 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sioc_core.errors import SiocError
 from sioc_core.paper import config_path
-from sioc_core.problem import load_problem
-from sioc_ros.rosenv import ros_env
+from sioc_ros.cli.plots import plot_live
+from sioc_ros.cli.rosenv import ros_env
+from sioc_ros.pipeline.params import load_problem
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from numpy.typing import NDArray
 
 __all__ = ['main', 'run_demo']
 
@@ -63,127 +62,6 @@ class _DemoError(Exception):
     """The demo cannot go on (reported where raised)."""
 
 
-class _Monitor:
-    """The demo's listener node: dims, weights, truth, and the published states."""
-
-    def __init__(self, n_f: int, mode: str) -> None:
-        import rclpy  # noqa: PLC0415
-        from rclpy.node import Node  # noqa: PLC0415
-        from sensor_msgs.msg import JointState  # noqa: PLC0415
-        from std_msgs.msg import Float64MultiArray, UInt32  # noqa: PLC0415
-
-        from sioc_ros.node_util import LATCHED_QOS, data_qos  # noqa: PLC0415
-
-        self.rclpy = rclpy
-        self.node = Node('sioc_demo_monitor', namespace=NAMESPACE)
-        self.dims: list[int] = []
-        self.identified: list[tuple[int, NDArray[np.float64]]] = []  # (step, q̂)
-        self.truth: NDArray[np.float64] | None = None
-        self.xs: list[list[float]] = []
-        self.us: list[list[float]] = []
-        self.lines: list[str] = []
-        self.n_f = n_f
-        deep = data_qos(10000)
-        self._dim_sub = self.node.create_subscription(
-            UInt32, 'sioc_estimator/intersection_dim', self._dim, deep)
-        self._weights_sub = self.node.create_subscription(
-            Float64MultiArray, 'sioc_estimator/weights', self._weights, LATCHED_QOS)
-        self.node.create_subscription(Float64MultiArray, 'true_weights', self._truth,
-                                      LATCHED_QOS)
-        if mode == 'stamped':
-            self.node.create_subscription(JointState, 'state', self._state, deep)
-            self.node.create_subscription(JointState, 'control', self._control, deep)
-        else:
-            self.node.create_subscription(Float64MultiArray, 'state', self._state_array, deep)
-            self.node.create_subscription(Float64MultiArray, 'control', self._control_array,
-                                          deep)
-
-    def _dim(self, msg: Any) -> None:
-        self.dims.append(int(msg.data))
-        print(f'step {len(self.dims) - 1:4d}  dim {msg.data}', flush=True)
-
-    def _weights(self, msg: Any) -> None:
-        q = np.array(msg.data, dtype=float)
-        step = len(self.dims) - 1
-        self.identified.append((step, q))
-        err = ''
-        if self.truth is not None and self.truth.shape == q.shape:
-            err = f'  rel.err {np.linalg.norm(q - self.truth) / np.linalg.norm(self.truth):.1e}'
-        print(f'           q̂ = {_fmt(q)}{err}', flush=True)
-
-    def _truth(self, msg: Any) -> None:
-        self.truth = np.array(msg.data, dtype=float)
-
-    def _state(self, msg: Any) -> None:
-        self.xs.append(list(msg.position) + list(msg.velocity))
-
-    def _state_array(self, msg: Any) -> None:
-        self.xs.append(list(msg.data))
-
-    def _control(self, msg: Any) -> None:
-        self.us.append(list(msg.effort))
-
-    def _control_array(self, msg: Any) -> None:
-        self.us.append(list(msg.data))
-
-    def estimator_matched(self) -> bool:
-        """The estimator's outputs are discovered by this node's subscriptions."""
-        return (self._dim_sub.get_publisher_count() >= 1
-                and self._weights_sub.get_publisher_count() >= 1)
-
-    def spin_until(self, done: Any, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > end:
-                return False
-            self.rclpy.spin_once(self.node, timeout_sec=0.05)
-        return True
-
-    def close(self) -> None:
-        self.node.destroy_node()
-
-
-def plot_live(path: Path, monitor: _Monitor, labels: Sequence[str]) -> Path:
-    """One PNG: states and controls, dimension per step, weights at identifications, error."""
-    import matplotlib as mpl  # noqa: PLC0415
-
-    mpl.use('Agg')
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
-    for data, sym, style in ((monitor.xs, 'x', '-'), (monitor.us, 'u', ':')):
-        arr = np.array(data, dtype=float)
-        for i in range(arr.shape[1] if arr.ndim == 2 else 0):
-            axes[0].plot(np.arange(arr.shape[0]), arr[:, i], style, label=f'{sym}{i + 1}')
-    axes[0].legend(loc='best', fontsize=8, ncol=5)
-    axes[0].set_ylabel('published x, u')
-    axes[1].step(np.arange(len(monitor.dims)), monitor.dims, where='mid', color='tab:red')
-    axes[1].set_ylabel('intersection dim')
-    steps = np.array([s for s, _ in monitor.identified])
-    qs = np.array([q for _, q in monitor.identified])
-    truth = monitor.truth
-    if qs.size:
-        for i, label in enumerate(labels):
-            line, = axes[2].plot(steps, qs[:, i], 'o-', ms=3, label=f'q̂ {label}')
-            if truth is not None:
-                axes[2].axhline(truth[i], color=line.get_color(), ls='--', lw=0.8)
-        axes[2].legend(loc='best', fontsize=7, ncol=3)
-        if truth is not None:
-            err = np.linalg.norm(qs - truth, axis=1) / np.linalg.norm(truth)
-            axes[3].semilogy(steps, np.maximum(err, 1e-17), 'o-', ms=3)
-    axes[2].set_ylabel('weights (dashed: truth)')
-    axes[3].set_ylabel('‖q̂ − q‖ / ‖q‖')
-    axes[3].set_xlabel('step k')
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.suptitle('sioc live demo: demo_lqr → sioc_estimator over DDS')
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
 def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
              domain_id: int | None, timeout: float, tolerance: float,
              record: Path | None = None) -> int:
@@ -203,11 +81,9 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
           f'discovery {env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
     print(f'true q = {_fmt(truth_file)}  ({" ".join(labels)})', flush=True)
 
-    import rclpy  # noqa: PLC0415
-    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+    from sioc_ros.nodes.monitor import INTERRUPTS, DemoMonitor  # noqa: PLC0415
 
-    rclpy.init()
-    monitor = _Monitor(problem.model.n_f, mode)
+    monitor = DemoMonitor(problem.model.n_f, mode, NAMESPACE)
     mode_arg = ['-p', f'input.mode:={mode}']
     names = ('estimator', 'demo_lqr', *(('record',) if record is not None else ()))
     logs = {name: open(os.path.join(log_dir, f'{name}.log'), 'wb') for name in names}
@@ -215,7 +91,7 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
     codes: dict[str, int] = {}
     try:
         procs['estimator'] = subprocess.Popen(
-            _child('sioc_ros.estimator_node', config, mode_arg), env=env,
+            _child('sioc_ros.nodes.estimator', config, mode_arg), env=env,
             stdout=logs['estimator'], stderr=subprocess.STDOUT)
         if record is not None:  # bag recorder (issue 4): inputs and estimator outputs
             topics = [f'{NAMESPACE}/{t}' for t in (
@@ -235,7 +111,7 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
         # before all of them listen
         listeners = 2 if record is None else 3
         procs['demo_lqr'] = subprocess.Popen(
-            _child('sioc_ros.demo_lqr_node', config,
+            _child('sioc_ros.nodes.demo_lqr', config,
                    [*mode_arg, '-p', f'demo.max_steps:={steps}', '-p', f'demo.rate:={rate}',
                     '-p', f'demo.wait_for_subscribers:={listeners}']),
             env=env, stdout=logs['demo_lqr'], stderr=subprocess.STDOUT)
@@ -249,7 +125,7 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
         codes['estimator'] = _stop(procs['estimator'])
         if 'record' in procs:
             codes['record'] = _stop(procs['record'], timeout=30.0)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except INTERRUPTS:
         print('interrupted', file=sys.stderr)
         finished = False
     except _DemoError:
@@ -260,7 +136,6 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
         for handle in logs.values():
             handle.close()
         monitor.close()
-        rclpy.try_shutdown()
 
     truth = monitor.truth if monitor.truth is not None else truth_file
     figure = plot_live(figures / 'demo_live.png', monitor, labels)
@@ -299,8 +174,8 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m sioc_ros.demo``: the live demo (README's first command runs it)."""
-    parser = argparse.ArgumentParser(prog='python -m sioc_ros.demo',
+    """``python -m sioc_ros.cli.demo``: the live demo (README's first command runs it)."""
+    parser = argparse.ArgumentParser(prog='python -m sioc_ros.cli.demo',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('--config', type=Path, help='problem file (default config/demo.yaml)')
     parser.add_argument('--steps', type=int, default=120, help='pairs to publish')

@@ -1,0 +1,348 @@
+"""What every online estimator shares: the :class:`OnlineEstimator` protocol and its base.
+
+All estimators here (SIOC, the peers, the robust and the noisy-data estimators) work on
+the paper's per-pair blocks (Cao, Luo, Quan 2023, eqs. 7-9), in the unknowns
+``s_k = [λ_{k+1}; q] ∈ R^N``, ``N = n + n_f``::
+
+    S_k = [fu(k)ᵀ  Fu(k)ᵀ]                  (m, N)  stationarity at k, eq. (7)
+    M_k = [[fx(k)ᵀ, Fx(k)ᵀ], [0, I_{n_f}]]  (N, N)  M_k s_k = s_{k-1}, eq. (9)
+
+:class:`EstimatorBase` holds the input checks (:meth:`~EstimatorBase.pair`), the costate
+propagation ``rows · M_k`` (:func:`propagate`), the previous pair's state for eq. (18),
+reset / :meth:`~EstimatorBase.break_sequence`, publishing and :meth:`~EstimatorBase.batch`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
+
+import numpy as np
+from scipy.linalg import blas
+
+from sioc_core.certificate import CertificateRule, Verdict
+from sioc_core.constraints import Box
+from sioc_core.linalg import EPS
+from sioc_core.records import Estimate
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Mapping, Sequence
+
+    from numpy.typing import ArrayLike, NDArray
+
+    from sioc_core.certificate import Theorem1Monitor
+    from sioc_core.constraints import Normalization
+    from sioc_core.models import Model
+    from sioc_core.records import Action
+
+    Array = NDArray[np.float64]
+
+__all__ = ['CycleEstimator', 'EstimatorBase', 'OnlineEstimator', 'batch', 'propagate',
+           'stacked_H']
+
+E = TypeVar('E', bound='EstimatorBase')
+
+
+@runtime_checkable
+class OnlineEstimator(Protocol):
+    """What the pipeline (CLI, nodes, bags) needs of an estimator."""
+
+    method: str
+    model: Model
+    n: int
+    m: int
+    n_f: int
+    N: int
+    q: Array | None
+    certificate: Verdict
+
+    def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
+        """Process one pair ``(x_k, u_k)``."""
+        ...
+
+    def reset(self) -> None:
+        """Forget everything."""
+        ...
+
+    def break_sequence(self) -> None:
+        """The next pair does not follow the last one."""
+        ...
+
+    def batch(self, xs: ArrayLike, us: ArrayLike,
+              steps: Sequence[int] | None = None) -> list[Estimate]:
+        """Run :meth:`update` over whole arrays."""
+        ...
+
+
+def propagate(rows: Array, Mt: Array, n: int) -> Array:
+    """``rows · M_k``: constraints on ``s_{k-1}`` rewritten on ``s_k`` (eq. 9).
+
+    ``Mt = [fx(k)ᵀ Fx(k)ᵀ]`` is the top block row of ``M_k``; its lower rows ``[0 I]``
+    carry the q-columns over unchanged.
+    """
+    out = rows[:, :n] @ Mt
+    out[:, n:] += rows[:, n:]
+    return out
+
+
+def stacked_H(S_prev: Array, Mt: Array, S: Array) -> Array:
+    """``H_k = [S_{k-1} M_k; S_k]`` (2m, N), eq. (8)."""
+    return np.vstack((propagate(S_prev, Mt, Mt.shape[0]), S))
+
+
+class EstimatorBase:
+    """Base of the online estimators: checks, eq. (18) bookkeeping, publishing, batch.
+
+    Parameters
+    ----------
+    model : Model
+        Dynamics and features.
+    normalization : Normalization
+        How the scale of ``q`` is fixed (eq. 17).
+    box : Box, optional
+        Control constraints for eq. (18); default unconstrained.
+
+    Attributes
+    ----------
+    method : str
+        Registry name of the method (class attribute).
+    n, m, n_f, N : int
+        State, control and feature dimensions; ``N = n + n_f`` (read only).
+    q : ndarray (n_f,) or None
+        Latest published weights ``q̂`` (read only).
+    std, covariance : ndarray or None
+        Their standard errors (n_f,) and covariance (n_f, n_f), when the method gives
+        them (read only).
+    S_prev : ndarray (m, N)
+        ``S_{k-1}``, the previous pair's stationarity rows (eq. 7).
+    prev_interior : bool or None
+        ``u_{k-1} ∈ int(U)``; ``None`` when no previous pair follows (eq. 18).
+    h : int or None
+        Label of the pair that started the current cycle (``None``: no cycle).
+    steps_in_cycle : int
+        Steps since ``h``.
+    k : int
+        Number of pairs processed.
+    certificate : Verdict
+        Verdict of the latest identification (:mod:`sioc_core.certificate`).
+    """
+
+    method: str = ''
+    certificate_rule: CertificateRule = CertificateRule()
+
+    def __init__(self, model: Model, normalization: Normalization,
+                 box: Box | None = None) -> None:
+        n_f = model.n_f
+        if normalization.index is not None and not 0 <= normalization.index < n_f:
+            msg = f'normalization index {normalization.index} out of range 0..{n_f - 1}'
+            raise ValueError(msg)
+        self.model = model
+        self.n, self.m, self.n_f = model.n, model.m, n_f
+        self.N = model.n + n_f
+        self.normalization = normalization
+        self.box = box if box is not None else Box()
+        self.reset()
+
+    @classmethod
+    def from_params(cls: type[E], model: Model, normalization: Normalization,
+                    box: Box | None, params: Mapping[str, Any]) -> E:
+        """Build from a validated problem-file mapping (:func:`sioc_core.schema.validate`)."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget everything: cycle, previous pair and the latest estimate."""
+        self.q: Array | None = None
+        self.std: Array | None = None
+        self.covariance: Array | None = None
+        self.k = 0
+        self.S_prev = np.zeros((self.m, self.N))
+        self.prev_interior: bool | None = None
+        self.h: int | None = None
+        self.steps_in_cycle = 0
+        self.certificate = Verdict(False, 'no identification yet')
+
+    def break_sequence(self) -> None:
+        """Declare that the next pair does not follow the last one (a missing step).
+
+        The cycle is dropped and the next pair starts afresh, as the first pair of a
+        stream does: no constraint is ever carried across a hole in the data.
+        """
+        self.prev_interior = None
+        self.end_cycle()
+
+    def end_cycle(self) -> None:
+        """End the current cycle (the previous pair is kept)."""
+        self.h = None
+        self.steps_in_cycle = 0
+
+    # ------------------------------------------------------------------ per pair
+    def pair(self, x: ArrayLike, u: ArrayLike,
+             rows_finite: bool = False) -> tuple[Array, Array, Array, Array]:
+        """Checked ``(x, u)`` and the model's blocks ``(Mt, S)`` (eqs. 7, 9).
+
+        ``rows_finite``: the caller knows finite pairs give finite blocks (linear
+        models), which saves the check.
+
+        Raises
+        ------
+        ValueError
+            Wrong length, NaN/Inf (or magnitudes whose squares overflow), or
+            non-finite model Jacobians; the estimator state is unchanged.
+        """
+        xa = np.asarray(x, dtype=float)
+        ua = np.asarray(u, dtype=float)
+        if xa.shape != (self.n,) or ua.shape != (self.m,):
+            xa, ua = xa.reshape(-1), ua.reshape(-1)
+            if xa.shape[0] != self.n or ua.shape[0] != self.m:
+                msg = (f'pair has len(x)={xa.shape[0]}, len(u)={ua.shape[0]}; '
+                       f'expected {self.n} and {self.m}')
+                raise ValueError(msg)
+        # one scalar test: NaN/Inf anywhere, or magnitudes past 1e154 whose squares overflow
+        if not math.isfinite(blas.ddot(xa, xa) + blas.ddot(ua, ua)):
+            msg = 'pair contains NaN, Inf or a magnitude above 1e154'
+            raise ValueError(msg)
+        Mt, S = self.model.stage_rows(xa, ua)  # M_k's top rows, eq. (9); S_k, eq. (7)
+        if not (rows_finite or math.isfinite(blas.dnrm2(Mt.ravel()) + blas.dnrm2(S.ravel()))):
+            msg = 'model Jacobians are not finite at this pair'
+            raise ValueError(msg)
+        return xa, ua, Mt, S
+
+    def label(self, step: int | None) -> int:
+        """The record's step label (default: the pair counter); counts the pair."""
+        label = self.k if step is None else int(step)
+        self.k += 1
+        return label
+
+    def shift(self, S: Array, interior: bool) -> tuple[bool | None, Array]:
+        """Make pair k the previous pair; return ``(u_{k-1} interior, S_{k-1})``."""
+        prev = (self.prev_interior, self.S_prev)
+        self.prev_interior, self.S_prev = interior, S
+        return prev
+
+    # ------------------------------------------------------------------ output
+    def publish(self, q: Array, std: Array | None = None,
+                covariance: Array | None = None) -> Array:
+        """Make ``q`` (and its uncertainty) the latest estimate; read-only copies."""
+        self.q = _frozen(q)
+        self.std = None if std is None else _frozen(std)
+        self.covariance = None if covariance is None else _frozen(covariance)
+        return self.q
+
+    def record(self, label: int, action: Action, *, dim: int | None = None,
+               identified: bool = False, gap: float | None = None,
+               residual: float | None = None, error_bound: float | None = None,
+               certified: bool = False, reason: str = '',
+               steps: int | None = None) -> Estimate:
+        """An :class:`Estimate` carrying the latest published estimate."""
+        return Estimate(step=label, action=action, dim=dim, identified=identified,
+                        weights=self.q, gap=gap,
+                        steps_in_cycle=self.steps_in_cycle if steps is None else steps,
+                        residual=residual, error_bound=error_bound, certified=certified,
+                        reason=reason, std=self.std, covariance=self.covariance)
+
+    def uncertified(self, why: str) -> bool:
+        """Record that an identification is not certified, and why; returns ``False``."""
+        self.certificate = Verdict(False, why)
+        return False
+
+    def batch(self, xs: ArrayLike, us: ArrayLike,
+              steps: Sequence[int] | None = None) -> list[Estimate]:
+        """Run :meth:`update` over whole arrays ``xs`` (K, n) and ``us`` (K, m)."""
+        return batch(self, xs, us, steps)
+
+    def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
+        """Process the pair ``(x_k, u_k)`` and return what it produced."""
+        raise NotImplementedError
+
+
+class CycleEstimator(EstimatorBase):
+    """An estimator whose constraints accumulate in cycles that end and restart.
+
+    Parameters
+    ----------
+    model, normalization, box
+        As for :class:`EstimatorBase`.
+    max_cycle_steps : int
+        A cycle that has not identified after this many steps restarts.
+    gap_min : float
+        Singular-value ratio that marks the edge of a null space
+        (:func:`sioc_core.linalg.null_dimension`).
+    floor : float, optional
+        Relative singular value treated as rounding noise; default ``100 · N · eps``.
+    """
+
+    def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
+                 max_cycle_steps: int = 200, gap_min: float = 1e3,
+                 floor: float | None = None) -> None:
+        if max_cycle_steps < 1:
+            msg = f'max_cycle_steps must be 1 or greater, got {max_cycle_steps}'
+            raise ValueError(msg)
+        if not gap_min > 1.0:
+            msg = f'gap_min must be greater than 1, got {gap_min}'
+            raise ValueError(msg)
+        self.max_cycle_steps = int(max_cycle_steps)
+        self.gap_min = float(gap_min)
+        size = model.n + model.n_f
+        self.floor = float(floor) if floor is not None else 100.0 * size * EPS
+        super().__init__(model, normalization, box)
+
+    def identified(self, label: int, action: Action, *, dim: int = 1, gap: float | None = None,
+                   residual: float | None = None, error_bound: float | None = None,
+                   steps: int | None = None, monitor: Theorem1Monitor | None = None,
+                   ) -> Estimate:
+        """The record of a just published estimate, judged by the one certificate rule."""
+        self.certificate = self.certificate_rule.verdict(
+            gap, residual, error_bound, self.gap_min, self.floor,
+            0 if monitor is None else monitor.violations, self.method,
+            monitor is not None and monitor.in_range)
+        return self.record(label, action, dim=dim, identified=True, gap=gap,
+                           residual=residual, error_bound=error_bound,
+                           certified=self.certificate.certified, reason='identified',
+                           steps=steps)
+
+    @staticmethod
+    def cycle_params(params: Mapping[str, Any]) -> dict[str, Any]:
+        """``max_cycle_steps``, ``gap_min`` and ``floor`` from a validated mapping."""
+        return {'max_cycle_steps': int(params['estimator.max_cycle_steps']),
+                'gap_min': float(params['estimator.gap_min']),
+                'floor': params['estimator.floor']}
+
+
+def _frozen(a: Array) -> Array:
+    out = np.array(a, dtype=float)
+    out.flags.writeable = False  # records share it; a new array per identification
+    return out
+
+
+def batch(estimator: OnlineEstimator, xs: ArrayLike, us: ArrayLike,
+          steps: Iterable[int] | None = None) -> list[Estimate]:
+    """Feed every row of ``xs`` (K, n) and ``us`` (K, m) to ``estimator.update``.
+
+    Parameters
+    ----------
+    estimator : OnlineEstimator
+    xs, us : array_like
+        States and controls, one row per step.
+    steps : iterable of int, optional
+        Step labels; a jump of more than one between consecutive labels is a missing
+        step and calls ``estimator.break_sequence()`` first.
+
+    Returns
+    -------
+    list of Estimate
+        One record per row, as the online updates produced them.
+    """
+    xa = np.asarray(xs, dtype=float)
+    ua = np.asarray(us, dtype=float)
+    if xa.ndim != 2 or ua.ndim != 2 or xa.shape[0] != ua.shape[0]:
+        msg = f'xs and us must be 2-D with the same number of rows; got {xa.shape}, {ua.shape}'
+        raise ValueError(msg)
+    labels = list(range(xa.shape[0])) if steps is None else [int(s) for s in steps]
+    out = []
+    last: int | None = None
+    for x, u, k in zip(xa, ua, labels, strict=True):
+        if last is not None and k != last + 1:
+            estimator.break_sequence()
+        out.append(estimator.update(x, u, step=k))
+        last = k
+    return out

@@ -1,0 +1,290 @@
+"""The problem-file schema: every key, its type, default and meaning, and the checks.
+
+A problem file is a ROS 2 parameters YAML (``/**:`` → ``ros__parameters:``). Nested
+maps become dotted names (``system.A``), exactly as ``--params-file`` gives them to a
+node, so the CLI and the nodes validate the same flat mapping with the same messages.
+:data:`KEYS` holds each key of the core once, with its default; consumers (the ROS
+nodes) pass their own keys on top (:func:`validate`'s ``keys``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import yaml
+
+from sioc_core.errors import ConfigError
+from sioc_core.registry import METHODS
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+__all__ = ['KEYS', 'REQUIRED', 'Key', 'flatten', 'keys_table', 'load_params', 'validate']
+
+REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Key:
+    """One problem-file key: its type, default and documentation.
+
+    ``kind`` is one of ``int``, ``float``, ``str``, ``bool``, ``floats`` (a list of
+    numbers) or ``choice`` (a string from ``choices``). ``default`` is
+    :data:`REQUIRED` for a key that must be given, ``None`` for an optional one.
+    ``low``/``high`` bound numbers (``low_open`` makes the lower bound strict).
+    """
+
+    name: str
+    kind: str
+    default: Any
+    doc: str
+    choices: tuple[str, ...] = ()
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    allow_inf: bool = False
+
+
+
+#: Every key of the core's problem file; sections not listed here (or in the keys a
+#: consumer such as ``sioc_ros`` adds) are refused: a misspelt key must not be ignored.
+KEYS: dict[str, Key] = {k.name: k for k in [
+    Key('system.n', 'int', None, 'state dimension n (with A, B)', low=1),
+    Key('system.m', 'int', None, 'control dimension m (with A, B)', low=1),
+    Key('system.A', 'floats', None, 'row-major n*n dynamics matrix of x+ = A x + B u'),
+    Key('system.B', 'floats', None, 'row-major n*m input matrix'),
+    Key('system.model', 'str', None,
+       "user model 'package.module:factory' instead of n, m, A, B (see README)"),
+    Key('features.kind', 'choice', 'diagonal',
+       'quadratic features of the linear system: diagonal | full',
+       choices=('diagonal', 'full')),
+    Key('normalization.index', 'int', None, '0-based index of the known element of q', low=0),
+    Key('normalization.value', 'float', 1.0, 'value of the known element'),
+    Key('normalization.norm', 'float', None, 'known norm of q (instead of index/value)',
+       low=0.0, low_open=True),
+    Key('constraints.u_min', 'floats', None,
+       'lower control bounds, length m (-.inf: unbounded component)', allow_inf=True),
+    Key('constraints.u_max', 'floats', None,
+       'upper control bounds, length m (.inf: unbounded component)', allow_inf=True),
+    Key('constraints.tolerance', 'float', 1e-9,
+       'a control within this distance of a bound is active', low=0.0),
+    Key('estimator.method', 'choice', 'rows',
+       'rows, paper: SIOC; robust: SIOC for noisy data; molloy2020, jin2021, batch: peers',
+       choices=tuple(METHODS)),
+    Key('estimator.max_cycle_steps', 'int', 200,
+       'a cycle longer than this restarts (bounds memory and work)', low=1),
+    Key('estimator.gap_min', 'float', 1e3,
+       'singular-value ratio that marks the edge of the null space', low=1.0, low_open=True),
+    Key('estimator.floor', 'float', None,
+       'relative singular value treated as rounding noise (default 100*N*eps)',
+       low=0.0, low_open=True, high=1.0),
+    # --- peers and the robust SIOC ---
+    Key('estimator.window', 'int', 20,
+       'batch: pairs stacked; robust: effective window 1/(1-forgetting) when forgetting '
+       'is not given', low=1),
+    Key('estimator.forgetting', 'float', None,
+       'robust: forgetting factor beta in (0, 1] of the row form (default 1 - 1/window)',
+       low=0.0, low_open=True, high=1.0),
+    Key('estimator.robust_gap_min', 'float', 10.0,
+       'robust: gap sigma_(N-1)/sigma_N that accepts an estimate', low=1.0, low_open=True),
+    Key('estimator.gamma', 'float', 45.0,
+       'jin2021: identified when kappa = sigma_(N-1)/sigma_N >= gamma', low=1.0,
+       low_open=True),
+    Key('estimator.pd_tol', 'float', None,
+       'molloy2020: reduced Gram matrix is positive definite when lambda_min > '
+       'pd_tol*lambda_max (default sqrt(eps) = 1.5e-8)', low=0.0, low_open=True, high=1.0),
+    Key('estimator.inv_tol', 'float', 1e-10,
+       'molloy2020: df/dx is refused as singular when sigma_min/sigma_max < inv_tol',
+       low=0.0, low_open=True, high=1.0),
+    Key('estimator.max_error', 'float', 1e-6,
+       'publish a dimension-1 estimate only if its error bound is at most this (.inf: '
+       'publish every one, as the paper)', low=0.0, low_open=True,
+       allow_inf=True),
+    # --- the certificate (sioc_core/certificate.py) ---
+    Key('estimator.data_precision', 'float', None,
+       'rows: relative precision of the observed pairs, for the certificate (default: '
+       'machine eps, i.e. noiseless data)', low=0.0, low_open=True, high=1.0),
+    Key('demo.q_true', 'floats', None, 'true weights used by simulate and the demo publisher'),
+    Key('demo.x0', 'floats', None, 'initial state, length n'),
+    Key('demo.steps', 'int', 50, 'number of time steps to simulate', low=1),
+    Key('demo.noise_std', 'float', 0.0, 'std of Gaussian noise added to observed x and u',
+       low=0.0),
+    Key('demo.seed', 'int', 0, 'random seed of the noise and of re-excitation'),
+    Key('demo.rate', 'float', 50.0, 'demo publisher: pairs per second', low=0.0,
+       low_open=True),
+    Key('demo.episode_steps', 'int', 100,
+       'demo publisher: re-excite with a new random x0 after this many steps (0: never)',
+       low=0),
+    Key('demo.min_norm', 'float', 1e-3,
+       'demo publisher: re-excite when ||x|| falls below this', low=0.0),
+    Key('demo.max_steps', 'int', 0,
+       'demo publisher: exit (code 0) after publishing this many pairs (0: run forever)',
+       low=0),
+    Key('demo.wait_for_subscribers', 'int', 0,
+       'demo publisher: wait until state and control each have this many subscribers',
+       low=0),
+]}
+
+#: Keys owned by others, not checked here unless ``keys`` claims them: rclpy's own
+#: parameters, a user model's factory arguments, and the ROS layer's sections (the node
+#: input, diagnostics and executor keys: ``sioc_ros.pipeline.params``).
+FOREIGN_PREFIXES: tuple[str, ...] = ('use_sim_time', 'qos_overrides.', 'system.params.',
+                                     'input.', 'diagnostics.', 'node.')
+
+
+# --------------------------------------------------------------------------- reading
+def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Nested mappings to dotted names, as ROS 2 does for ``ros__parameters``."""
+    flat: dict[str, Any] = {}
+    for name, value in tree.items():
+        dotted = f'{prefix}{name}'
+        if isinstance(value, dict):
+            flat.update(flatten(value, f'{dotted}.'))
+        else:
+            flat[dotted] = value
+    return flat
+
+
+def load_params(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
+    """Read a ROS 2 parameters file into one flat mapping.
+
+    The ``/**`` section is read first, then the section of ``node_name`` (with or
+    without a leading ``/``) on top, as ``--params-file`` does for that node.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, malformed YAML, or no ``ros__parameters`` section; the key
+        named is the file path.
+    """
+    where = str(path)
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as exc:
+        raise ConfigError(where, f'cannot read the file ({exc.strerror or exc})') from None
+    except UnicodeDecodeError as exc:  # a binary or non-UTF-8 file
+        raise ConfigError(where, f'not a UTF-8 text file (byte {exc.start})') from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        at = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ConfigError(where, f'malformed YAML{at}: {getattr(exc, "problem", exc)}') from None
+    if not isinstance(doc, dict):
+        raise ConfigError(where, "expected a mapping like '/**: {ros__parameters: {...}}'")
+    names = ['/**', '**']
+    if node_name:
+        names += [node_name, f'/{node_name}']
+    flat: dict[str, Any] = {}
+    found = False
+    for name in names:
+        section = doc.get(name)
+        if section is None:
+            continue
+        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
+            raise ConfigError(where, f"section '{name}' has no 'ros__parameters' mapping")
+        flat.update(flatten(section['ros__parameters']))
+        found = True
+    if not found:
+        raise ConfigError(where, "no '/**' section with 'ros__parameters' (ROS 2 params file)")
+    return flat
+
+
+# --------------------------------------------------------------------------- checking
+def _number(key: str, value: Any, allow_inf: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(key, f'expected a number, got {value!r}')
+    out = float(value)
+    if math.isnan(out) or (math.isinf(out) and not allow_inf):
+        raise ConfigError(key, f'must be finite, got {value!r}')
+    return out
+
+
+def _convert(spec: Key, value: Any) -> Any:
+    key = spec.name
+    if spec.kind == 'int':
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(key, f'expected an integer, got {value!r}')
+        out: Any = int(value)
+    elif spec.kind == 'float':
+        out = _number(key, value, spec.allow_inf)
+    elif spec.kind == 'bool':
+        if not isinstance(value, bool):
+            raise ConfigError(key, f'expected true or false, got {value!r}')
+        out = value
+    elif spec.kind in ('str', 'choice'):
+        if not isinstance(value, str) or not value:
+            raise ConfigError(key, f'expected a non-empty string, got {value!r}')
+        if spec.choices and value not in spec.choices:
+            raise ConfigError(key, f"unknown value {value!r}; expected one of "
+                                   f"{', '.join(spec.choices)}")
+        out = value
+    elif spec.kind == 'floats':
+        if isinstance(value, (str, bytes, dict)) or not hasattr(value, '__len__'):
+            raise ConfigError(key, f'expected a list of numbers, got {value!r}')
+        out = np.array([_number(f'{key}[{i}]', v, spec.allow_inf) for i, v in enumerate(value)],
+                       dtype=float)
+        if out.size == 0:
+            raise ConfigError(key, 'must not be empty')
+        return out
+    else:  # pragma: no cover - a programming error in KEYS
+        raise ConfigError(key, f'unknown key kind {spec.kind!r}')
+    if spec.kind in ('int', 'float'):
+        if spec.low is not None and (out < spec.low or (spec.low_open and out == spec.low)):
+            rel = '>' if spec.low_open else '>='
+            raise ConfigError(key, f'must be {rel} {spec.low:g}, got {value!r}')
+        if spec.high is not None and out > spec.high:
+            raise ConfigError(key, f'must be <= {spec.high:g}, got {value!r}')
+    return out
+
+
+def validate(flat: Mapping[str, Any], keys: Mapping[str, Key] | None = None) -> dict[str, Any]:
+    """Check types and ranges of every known key, fill defaults, refuse unknown keys.
+
+    Returns a new mapping holding every key of ``keys`` (``None`` where optional and
+    absent), converted (``floats`` become ``ndarray``), plus the foreign keys as given.
+    """
+    keys = KEYS if keys is None else keys
+    owned = {name.split('.', 1)[0] + '.' for name in keys}
+    foreign = tuple(p for p in FOREIGN_PREFIXES if p not in owned)
+    out: dict[str, Any] = {}
+    for name, value in flat.items():
+        spec = keys.get(name)
+        if spec is None and name.startswith(foreign):
+            out[name] = value
+            continue
+        if spec is None:
+            section = name.split('.', 1)[0]
+            known = sorted(k for k in keys if k.startswith(f'{section}.'))
+            hint = f"; known keys: {', '.join(known)}" if known else ''
+            raise ConfigError(name, f'unknown key{hint}')
+        out[name] = None if value is None else _convert(spec, value)
+    for name, spec in keys.items():
+        if out.get(name) is None:
+            if spec.default is REQUIRED:
+                raise ConfigError(name, 'missing (required)')
+            out[name] = spec.default
+    return out
+
+
+def keys_table(keys: Mapping[str, Key] | None = None) -> str:
+    """The docs' table of every problem-file key (markdown), made from ``keys``."""
+    lines = ['| key | type | default | meaning |', '|---|---|---|---|']
+    for key in (KEYS if keys is None else keys).values():
+        if key.default is REQUIRED:
+            default = 'required'
+        elif key.default is None:
+            default = '—'
+        else:
+            default = f'`{key.default}`'
+        kind = ' / '.join(key.choices) if key.choices else key.kind
+        doc = key.doc.replace('|', '\\|')  # a bare '|' would split the cell
+        lines.append(f'| `{key.name}` | {kind} | {default} | {doc} |')
+    return '\n'.join(lines) + '\n'

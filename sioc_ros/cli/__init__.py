@@ -1,0 +1,1 @@
+"""Entry points for people: the ``sioc`` command, the demo launcher, plots."""

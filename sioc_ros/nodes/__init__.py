@@ -1,0 +1,1 @@
+"""The rclpy layer: nodes and ROS I/O (the only package of sioc that imports rclpy)."""

@@ -1,0 +1,104 @@
+"""The live demo's listener: what the estimator publishes, and what the demo publisher sent."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from numpy.typing import NDArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, UInt32
+
+from sioc_ros.nodes.common import LATCHED_QOS, data_qos
+
+__all__ = ['INTERRUPTS', 'DemoMonitor']
+
+#: What ends a spin on SIGINT / SIGTERM (Jazzy raises ExternalShutdownException).
+INTERRUPTS = (KeyboardInterrupt, ExternalShutdownException)
+
+
+def _fmt(values: Any) -> str:
+    return '[' + ' '.join(f'{v:8.5f}' for v in values) + ']'
+
+
+class DemoMonitor:
+    """The demo's listener node: dims, weights, truth, and the published states.
+
+    Starts rclpy (``rclpy.init``) and shuts it down again in :meth:`close`.
+    """
+
+    def __init__(self, n_f: int, mode: str, namespace: str) -> None:
+        rclpy.init()
+        self.node = Node('sioc_demo_monitor', namespace=namespace)
+        self.dims: list[int] = []
+        self.identified: list[tuple[int, NDArray[np.float64]]] = []  # (step, q̂)
+        self.truth: NDArray[np.float64] | None = None
+        self.xs: list[list[float]] = []
+        self.us: list[list[float]] = []
+        self.lines: list[str] = []
+        self.n_f = n_f
+        deep = data_qos(10000)
+        self._dim_sub = self.node.create_subscription(
+            UInt32, 'sioc_estimator/intersection_dim', self._dim, deep)
+        self._weights_sub = self.node.create_subscription(
+            Float64MultiArray, 'sioc_estimator/weights', self._weights, LATCHED_QOS)
+        self.node.create_subscription(Float64MultiArray, 'true_weights', self._truth,
+                                      LATCHED_QOS)
+        if mode == 'stamped':
+            self.node.create_subscription(JointState, 'state', self._state, deep)
+            self.node.create_subscription(JointState, 'control', self._control, deep)
+        else:
+            self.node.create_subscription(Float64MultiArray, 'state', self._state_array, deep)
+            self.node.create_subscription(Float64MultiArray, 'control', self._control_array,
+                                          deep)
+
+    def _dim(self, msg: Any) -> None:
+        self.dims.append(int(msg.data))
+        print(f'step {len(self.dims) - 1:4d}  dim {msg.data}', flush=True)
+
+    def _weights(self, msg: Any) -> None:
+        q = np.array(msg.data, dtype=float)
+        step = len(self.dims) - 1
+        self.identified.append((step, q))
+        err = ''
+        if self.truth is not None and self.truth.shape == q.shape:
+            err = f'  rel.err {np.linalg.norm(q - self.truth) / np.linalg.norm(self.truth):.1e}'
+        print(f'           q̂ = {_fmt(q)}{err}', flush=True)
+
+    def _truth(self, msg: Any) -> None:
+        self.truth = np.array(msg.data, dtype=float)
+
+    def _state(self, msg: Any) -> None:
+        self.xs.append(list(msg.position) + list(msg.velocity))
+
+    def _state_array(self, msg: Any) -> None:
+        self.xs.append(list(msg.data))
+
+    def _control(self, msg: Any) -> None:
+        self.us.append(list(msg.effort))
+
+    def _control_array(self, msg: Any) -> None:
+        self.us.append(list(msg.data))
+
+    def estimator_matched(self) -> bool:
+        """The estimator's outputs are discovered by this node's subscriptions."""
+        return (self._dim_sub.get_publisher_count() >= 1
+                and self._weights_sub.get_publisher_count() >= 1)
+
+    def spin_until(self, done: Any, timeout: float) -> bool:
+        """Spin until ``done()`` is true (``True``) or ``timeout`` s have passed (``False``)."""
+        end = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > end:
+                return False
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return True
+
+    def close(self) -> None:
+        """Destroy the node and shut rclpy down."""
+        self.node.destroy_node()
+        rclpy.try_shutdown()

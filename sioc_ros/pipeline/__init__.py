@@ -1,0 +1,1 @@
+"""ROS-free message handling shared by the nodes and offline (bag) estimation."""
