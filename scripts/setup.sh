@@ -13,7 +13,7 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ] || [ scripts/setup.sh -nt "$st
   .venv/bin/python -m pip install -q \
       ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-cpp \
       numpy scipy control PyYAML matplotlib rosbags \
-      pytest hypothesis ruff colcon-common-extensions 2>&1 | grep -v '^WARNING: Location' || true
+      pytest hypothesis ruff mypy colcon-common-extensions 2>&1 | grep -v '^WARNING: Location' || true
   .venv/bin/python -m pip install -q -e . 2>&1 | grep -v '^WARNING: Location' || true
   .venv/bin/python -c 'import rclpy, sioc_core, sioc_ros, control, rosbags, matplotlib'
   touch "$stamp"

@@ -51,7 +51,7 @@ from scipy.linalg import lu_factor, lu_solve
 
 from sioc_core.base import CycleEstimator, propagate
 from sioc_core.errors import NotApplicableError
-from sioc_core.linalg import EPS, null_dimension, singular_values, svd
+from sioc_core.linalg import EPS, inverse_column_norms, null_dimension, singular_values, svd
 from sioc_core.models import LinearModel
 
 if TYPE_CHECKING:
@@ -65,18 +65,12 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['BatchPMP', 'Jin2021', 'Molloy2020', 'inverse_column_norms', 'solve_rows']
+__all__ = ['BatchPMP', 'Jin2021', 'Molloy2020', 'solve_rows']
 
 # --------------------------------------------------------------------------- helpers
-def inverse_column_norms(a: Array) -> Array:
-    """``1/‖a_j‖`` per column (1 for a zero column): the equilibration ``D``."""
-    d = np.sqrt(np.einsum('ij,ij->j', a, a))
-    return 1.0 / np.where(d > 0.0, d, 1.0)
-
-
 def _residual(R: Array, v: Array) -> float:
     """``‖R v‖ / (‖R‖_F ‖v‖)``."""
-    return float(np.linalg.norm(R @ v) / max(np.linalg.norm(R) * np.linalg.norm(v), EPS))
+    return float(np.linalg.norm(R @ v)) / max(float(np.linalg.norm(R) * np.linalg.norm(v)), EPS)
 
 
 def solve_rows(R: Array, n: int, normalization: Normalization, features: Array,
@@ -307,7 +301,8 @@ class Molloy2020(CycleEstimator):
         if q is not None and z is not None and interior:
             self.publish(q)
             residual = float(math.sqrt(max(float(z @ self.G @ z), 0.0))
-                             / max(math.sqrt(float(np.trace(self.G))) * np.linalg.norm(z),
+                             / max(math.sqrt(float(np.trace(self.G)))
+                                   * float(np.linalg.norm(z)),
                                    EPS))
             steps = self.steps_in_cycle
             self._restart(M_top, S, S_prev, prev, interior, label)

@@ -170,7 +170,7 @@ class Theorem1Monitor:
         # fx = A and fu = B of a linear model never change: rank them once
         self._fx_ok: bool | None = None
         self._fu_rank: int | None = None
-        if linear:
+        if isinstance(model, LinearModel):
             self._fx_ok = numerical_rank(model.A, rank_tol) == self.n
             self._fu_rank = numerical_rank(model.B, rank_tol)
         self._fu_deficit = self.m - (self._fu_rank or 0)  # per step, linear models
@@ -201,7 +201,7 @@ class Theorem1Monitor:
 
     def _Fu_full_at(self, u: Array, S: Array) -> bool:
         if self._diag_u:
-            a = [abs(v) for v in u.tolist()]
+            a = [abs(float(v)) for v in u.tolist()]
             return min(a) > self.rank_tol * max(a)
         return numerical_rank(S[:, self.n:], self.rank_tol) == self.m  # Fu(k)ᵀ
 

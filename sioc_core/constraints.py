@@ -71,11 +71,13 @@ class Normalization:
         if scale == 0.0:
             return None
         if self.index is not None:
-            pivot = v[self.index]
+            pivot = float(v[self.index])
             if abs(pivot) <= 1e3 * EPS * scale:
                 return None  # the known element is zero in this direction
-            return v * (self.value / pivot)
-        q = v * (float(self.norm) / float(np.linalg.norm(v)))  # a_p of eq. (17)
+            scaled: Array = v * (self.value / pivot)
+            return scaled
+        norm = float(self.norm or 0.0)  # set: exactly one of index and norm is given
+        q: Array = v * (norm / float(np.linalg.norm(v)))  # a_p of eq. (17)
         cost = float(q @ features)
         if cost < 0.0 or (cost == 0.0 and q[np.argmax(np.abs(q))] < 0.0):
             q = -q  # eq. (17): C(x_k, u_k, q̂) ≥ 0
@@ -88,8 +90,12 @@ class Normalization:
             # q̂ = v · value / v_i  →  ∂q̂ = (value / v_i)(I − q̂ e_iᵀ / value)
             e_i = np.zeros(size)
             e_i[self.index] = 1.0
-            return (np.eye(size) - np.outer(q, e_i) / self.value) * (self.value / v[self.index])
+            jac: Array = ((np.eye(size) - np.outer(q, e_i) / self.value)
+                          * (self.value / float(v[self.index])))
+            return jac
         # q̂ = ± norm · v / ‖v‖  →  ∂q̂ = ± (norm / ‖v‖)(I − û ûᵀ), û = q̂ / norm
-        unit = q / float(self.norm)
-        scale = float(self.norm) / float(np.linalg.norm(v)) * float(np.sign(q @ v) or 1.0)
-        return (np.eye(size) - np.outer(unit, unit)) * scale
+        norm = float(self.norm or 0.0)
+        unit = q / norm
+        scale = norm / float(np.linalg.norm(v)) * float(np.sign(q @ v) or 1.0)
+        jac = (np.eye(size) - np.outer(unit, unit)) * scale
+        return jac

@@ -16,11 +16,12 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['EPS', 'complement', 'matlab_rank', 'null_basis', 'null_dimension', 'qr_r',
+__all__ = ['EPS', 'TINY', 'complement', 'inverse_column_norms', 'matlab_rank', 'null_basis',
+           'null_dimension', 'qr_r',
            'singular_values', 'svd', 'unit']
 
 EPS = float(np.finfo(float).eps)
-_TINY = float(np.finfo(float).tiny)
+TINY = float(np.finfo(float).tiny)
 
 
 def qr_r(a: Array, mask: Array | None = None) -> Array:
@@ -34,9 +35,8 @@ def qr_r(a: Array, mask: Array | None = None) -> Array:
         msg = f'dgeqrf failed (info={info})'
         raise np.linalg.LinAlgError(msg)
     rows = min(a.shape)
-    if mask is None:
-        return np.triu(qr[:rows])
-    return qr[:rows] * mask[:rows]
+    out: Array = np.triu(qr[:rows]) if mask is None else qr[:rows] * mask[:rows]
+    return out
 
 
 def singular_values(a: Array, size: int) -> Array:
@@ -52,9 +52,8 @@ def singular_values(a: Array, size: int) -> Array:
     if info != 0:
         msg = f'dgesvd did not converge (info={info})'
         raise np.linalg.LinAlgError(msg)
-    if s.shape[0] < size:
-        s = np.concatenate((s, np.zeros(size - s.shape[0])))
-    return s
+    out: Array = s if s.shape[0] >= size else np.concatenate((s, np.zeros(size - s.shape[0])))
+    return out
 
 
 def svd(a: Array) -> tuple[Array, Array, Array]:
@@ -104,6 +103,13 @@ def null_dimension(s: Array, gap_min: float, floor: float) -> tuple[int, float]:
         return dim, 1.0
     r = size - dim
     return dim, t[r - 1] / t[r] if t[r] > 0.0 else float('inf')
+
+
+def inverse_column_norms(a: Array) -> Array:
+    """``1/‖a_j‖`` per column (1 for a zero column): the column equilibration ``D``."""
+    d = np.sqrt(np.einsum('ij,ij->j', a, a))
+    out: Array = 1.0 / np.where(d > 0.0, d, 1.0)
+    return out
 
 
 def unit(a: Array) -> Array:

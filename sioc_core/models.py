@@ -13,7 +13,7 @@ they do not override is taken by central finite differences.
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 
@@ -219,7 +219,8 @@ class LinearModel(Model):
     def F(self, x: Array, u: Array) -> Array:
         """Quadratic features ``½ v_i v_j``, ``v = [x; u]``."""
         v = np.concatenate((x, u))
-        return 0.5 * v[self._i] * v[self._j]
+        out: Array = 0.5 * v[self._i] * v[self._j]
+        return out
 
     def _Fv(self, x: Array, u: Array) -> Array:
         """``∂F/∂[x; u]``, shape ``(n_f, n + m)``: ``∂(½ v_i v_j)/∂v = ½(v_j e_i + v_i e_j)``."""
@@ -369,7 +370,7 @@ def load_model(spec: str, params: Mapping[str, Any] | None = None) -> Model:
         msg = f'model {spec!r}: factory raised {type(exc).__name__}: {exc}'
         raise ModelError(msg) from None
     check_model(model, spec)
-    return model
+    return cast('Model', model)
 
 
 def check_model(model: object, name: str = 'model') -> None:

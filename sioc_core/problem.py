@@ -33,7 +33,7 @@ __all__ = ['Demo', 'Problem', 'load_problem', 'problem_from_params']
 
 
 def _length(params: Mapping[str, Any], key: str, size: int, what: str) -> Array | None:
-    value = params.get(key)
+    value: Array | None = params.get(key)
     if value is None:
         return None
     if value.shape[0] != size:

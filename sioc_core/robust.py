@@ -39,7 +39,7 @@ import numpy as np
 
 from sioc_core.base import CycleEstimator, propagate
 from sioc_core.baselines import solve_rows
-from sioc_core.linalg import null_dimension, qr_r, singular_values, svd
+from sioc_core.linalg import inverse_column_norms, null_dimension, qr_r, singular_values, svd
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -55,7 +55,6 @@ if TYPE_CHECKING:
 __all__ = ['RobustSIOC']
 
 _BIG = 1e100
-_TINY = float(np.finfo(float).tiny)
 
 
 class RobustSIOC(CycleEstimator):
@@ -181,7 +180,7 @@ class RobustSIOC(CycleEstimator):
                                else min(self._steps + 1, math.ceil(self.window)))
         if R.shape[0] == 0 or scale == 0.0:
             return self.record(label, action, reason='no constraint yet')
-        d = 1.0 / np.sqrt(np.einsum('ij,ij->j', R, R) + _TINY)
+        d = inverse_column_norms(R)
         Rd = R * d  # column equilibration D: null(R D) = D⁻¹ null(R)
         try:
             s = singular_values(Rd.copy(), self.N)

@@ -21,7 +21,11 @@ from sioc_core.errors import ConfigError
 from sioc_core.registry import METHODS
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Callable, Mapping
+
+    from numpy.typing import NDArray
+
+    Array = NDArray[np.float64]
 
 __all__ = ['KEYS', 'REQUIRED', 'Key', 'flatten', 'keys_table', 'load_params', 'validate']
 
@@ -32,10 +36,12 @@ REQUIRED = object()
 class Key:
     """One problem-file key: its type, default and documentation.
 
-    ``kind`` is one of ``int``, ``float``, ``str``, ``bool``, ``floats`` (a list of
-    numbers) or ``choice`` (a string from ``choices``). ``default`` is
+    ``kind`` is one of ``int``, ``float``, ``str``, ``bool``, ``choice`` (a string from
+    ``choices``), ``floats`` (a list of numbers), ``vector`` (a number or a list of
+    numbers; both become an array) or ``strs`` (a list of strings). ``default`` is
     :data:`REQUIRED` for a key that must be given, ``None`` for an optional one.
-    ``low``/``high`` bound numbers (``low_open`` makes the lower bound strict).
+    ``low``/``high`` bound numbers, also each element of a list (``low_open`` makes the
+    lower bound strict).
     """
 
     name: str
@@ -204,45 +210,76 @@ def _number(key: str, value: Any, allow_inf: bool = False) -> float:
     return out
 
 
-def _convert(spec: Key, value: Any) -> Any:
-    key = spec.name
-    if spec.kind == 'int':
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                value = int(value)
-            else:
-                raise ConfigError(key, f'expected an integer, got {value!r}')
-        out: Any = int(value)
-    elif spec.kind == 'float':
-        out = _number(key, value, spec.allow_inf)
-    elif spec.kind == 'bool':
-        if not isinstance(value, bool):
-            raise ConfigError(key, f'expected true or false, got {value!r}')
-        out = value
-    elif spec.kind in ('str', 'choice'):
-        if not isinstance(value, str) or not value:
-            raise ConfigError(key, f'expected a non-empty string, got {value!r}')
-        if spec.choices and value not in spec.choices:
-            raise ConfigError(key, f"unknown value {value!r}; expected one of "
-                                   f"{', '.join(spec.choices)}")
-        out = value
-    elif spec.kind == 'floats':
-        if isinstance(value, (str, bytes, dict)) or not hasattr(value, '__len__'):
-            raise ConfigError(key, f'expected a list of numbers, got {value!r}')
-        out = np.array([_number(f'{key}[{i}]', v, spec.allow_inf) for i, v in enumerate(value)],
-                       dtype=float)
-        if out.size == 0:
-            raise ConfigError(key, 'must not be empty')
-        return out
-    else:  # pragma: no cover - a programming error in KEYS
-        raise ConfigError(key, f'unknown key kind {spec.kind!r}')
-    if spec.kind in ('int', 'float'):
-        if spec.low is not None and (out < spec.low or (spec.low_open and out == spec.low)):
-            rel = '>' if spec.low_open else '>='
-            raise ConfigError(key, f'must be {rel} {spec.low:g}, got {value!r}')
-        if spec.high is not None and out > spec.high:
-            raise ConfigError(key, f'must be <= {spec.high:g}, got {value!r}')
+def _integer(spec: Key, value: Any) -> int:
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(spec.name, f'expected an integer, got {value!r}')
+    _in_range(spec, int(value), value)
+    return int(value)
+
+
+def _float(spec: Key, value: Any) -> float:
+    return _in_range(spec, _number(spec.name, value, spec.allow_inf), value)
+
+
+def _in_range(spec: Key, out: float, value: Any) -> float:
+    if spec.low is not None and (out < spec.low or (spec.low_open and out == spec.low)):
+        rel = '>' if spec.low_open else '>='
+        raise ConfigError(spec.name, f'must be {rel} {spec.low:g}, got {value!r}')
+    if spec.high is not None and out > spec.high:
+        raise ConfigError(spec.name, f'must be <= {spec.high:g}, got {value!r}')
     return out
+
+
+def _bool(spec: Key, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(spec.name, f'expected true or false, got {value!r}')
+    return value
+
+
+def _string(spec: Key, value: Any) -> str:
+    if not isinstance(value, str) or not value:
+        raise ConfigError(spec.name, f'expected a non-empty string, got {value!r}')
+    if spec.choices and value not in spec.choices:
+        raise ConfigError(spec.name, f"unknown value {value!r}; expected one of "
+                                     f"{', '.join(spec.choices)}")
+    return value
+
+
+def _list(spec: Key, value: Any, what: str) -> list[Any]:
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, '__len__'):
+        raise ConfigError(spec.name, f'expected a list of {what}, got {value!r}')
+    if len(value) == 0:
+        raise ConfigError(spec.name, 'must not be empty')
+    return list(value)
+
+
+def _floats(spec: Key, value: Any) -> Array:
+    items = _list(spec, value, 'numbers')
+    out = [_in_range(spec, _number(f'{spec.name}[{i}]', v, spec.allow_inf), v)
+           for i, v in enumerate(items)]
+    return np.array(out, dtype=float)
+
+
+def _vector(spec: Key, value: Any) -> Array:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return np.array([_float(spec, value)])
+    return _floats(spec, value)
+
+
+def _strings(spec: Key, value: Any) -> list[str]:
+    items = _list(spec, value, 'strings')
+    for i, v in enumerate(items):
+        if not isinstance(v, str) or not v:
+            raise ConfigError(f'{spec.name}[{i}]', f'expected a non-empty string, got {v!r}')
+    return [str(v) for v in items]
+
+
+#: How each :attr:`Key.kind` is checked and converted.
+_CONVERT: dict[str, Callable[[Key, Any], Any]] = {
+    'int': _integer, 'float': _float, 'bool': _bool, 'str': _string, 'choice': _string,
+    'floats': _floats, 'vector': _vector, 'strs': _strings}
 
 
 def validate(flat: Mapping[str, Any], keys: Mapping[str, Key] | None = None) -> dict[str, Any]:
@@ -265,7 +302,7 @@ def validate(flat: Mapping[str, Any], keys: Mapping[str, Key] | None = None) -> 
             known = sorted(k for k in keys if k.startswith(f'{section}.'))
             hint = f"; known keys: {', '.join(known)}" if known else ''
             raise ConfigError(name, f'unknown key{hint}')
-        out[name] = None if value is None else _convert(spec, value)
+        out[name] = None if value is None else _CONVERT[spec.kind](spec, value)
     for name, spec in keys.items():
         if out.get(name) is None:
             if spec.default is REQUIRED:

@@ -21,8 +21,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['clip', 'dlqr_gain', 'finite_horizon_lqr', 'optimal_trajectory', 'reference_lqr',
-           'simulate_lqr']
+__all__ = ['clip', 'dlqr_gain', 'finite_horizon_lqr', 'lqr_step', 'optimal_trajectory',
+           'reference_lqr', 'simulate_lqr']
 
 
 def dlqr_gain(model: LinearModel, q_true: ArrayLike) -> Array:
@@ -56,6 +56,14 @@ def clip(u: Array, box: Box | None) -> Array:
     return np.clip(u, lo, hi)
 
 
+def lqr_step(model: LinearModel, K: Array, x: Array, box: Box | None = None,
+             ) -> tuple[Array, Array]:
+    """One closed-loop step: ``u = clip(-K x)`` and ``x⁺ = A x + B u``; returns ``(u, x⁺)``."""
+    u = clip(-K @ x, box)
+    x_next: Array = model.A @ x + model.B @ u
+    return u, x_next
+
+
 def simulate_lqr(model: LinearModel, K: ArrayLike, x0: ArrayLike, steps: int,
                  box: Box | None = None, noise_std: float = 0.0,
                  rng: np.random.Generator | None = None) -> tuple[Array, Array]:
@@ -85,9 +93,8 @@ def simulate_lqr(model: LinearModel, K: ArrayLike, x0: ArrayLike, steps: int,
     xs = np.empty((steps, model.n))
     us = np.empty((steps, model.m))
     for k in range(steps):
-        u = clip(-K @ x, box)
-        xs[k], us[k] = x, u
-        x = model.A @ x + model.B @ u
+        xs[k] = x
+        us[k], x = lqr_step(model, K, x, box)
     if noise_std > 0.0:
         rng = rng if rng is not None else np.random.default_rng()
         xs = xs + rng.normal(0.0, noise_std, xs.shape)
@@ -245,7 +252,7 @@ def reference_lqr(model: LinearModel, q: Array, x0: Array, steps: int,
         if float(np.max(np.abs(res))) <= 1e-19 * float(np.max(np.abs(P))):
             break
         # Ac'ΔP Ac − ΔP = −res, vec form (column-major): (Acᵀ⊗Acᵀ − I) vec ΔP = −vec res
-        kron = np.kron(Ac.T, Ac.T) - eye.astype(ld)
+        kron: NDArray[np.longdouble] = np.kron(Ac.T, Ac.T) - eye.astype(ld)
         dP = _solve_ld(kron, -res.reshape(-1, order='F')).reshape(n, n, order='F')
         P = P + 0.5 * (dP + dP.T)
     K = _solve_ld(R + B.T @ P @ B, B.T @ P @ A)

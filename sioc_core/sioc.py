@@ -16,7 +16,9 @@ from scipy.linalg import blas, lapack
 from sioc_core.base import CycleEstimator, stacked_H
 from sioc_core.certificate import Theorem1Monitor, error_bound
 from sioc_core.linalg import (
+    TINY,
     complement,
+    inverse_column_norms,
     null_basis,
     null_dimension,
     qr_r,
@@ -40,7 +42,6 @@ if TYPE_CHECKING:
 __all__ = ['SIOC', 'PaperIntersection', 'RowIntersection']
 
 Method = Literal['rows', 'paper']
-_TINY = float(np.finfo(float).tiny)
 
 
 class PaperIntersection:
@@ -115,8 +116,7 @@ class RowIntersection:
 
     def start(self, H: Array) -> None:
         """A new cycle at h: ``R_h = H_h`` equilibrated (``null(H_h) = span(Θ_h)``, eq. 11)."""
-        d = np.sqrt(np.einsum('ij,ij->j', H, H))
-        self._d = d = 1.0 / np.where(d > 0.0, d, 1.0)
+        self._d = d = inverse_column_norms(H)
         self._ratio = d[None, :] / d[:self.n, None]
         self.R = unit(qr_r(unit(H * d), self._mask))
 
@@ -267,16 +267,17 @@ class SIOC(CycleEstimator):
         d = d / d.max()  # D up to scale (s and the bound do not depend on it): no overflow
         v = vt[-1] * d  # s_k (rows) or s_h (paper) up to scale: V_n of eq. (16)
         v /= np.linalg.norm(v)
-        residual = float(sv[-1] / max(np.sqrt(sv @ sv), _TINY))
-        common = {'dim': 1, 'gap': gap, 'residual': residual}
+        residual = float(sv[-1] / max(np.sqrt(sv @ sv), TINY))
         q = self.normalization.apply(v[self.n:], self.model.F(x, u))  # eq. (17)
         if q is None:
-            return self.record(label, 'intersect', **common,
+            return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
                                reason='dimension 1 but the known element of q is zero there')
         bound = error_bound(sv, vt, d, v, q, self.normalization, self.n)
         if bound > self.max_error:
-            return self.record(label, 'intersect', **common, error_bound=bound, reason=(
-                f'dimension 1, not published: error bound {bound:.1e} > max_error'))
+            return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
+                               error_bound=bound, reason=(
+                                   f'dimension 1, not published: error bound {bound:.1e} > '
+                                   'max_error'))
         self.publish(q)
         return self.identified(label, 'intersect', gap=gap, residual=residual,
                                error_bound=bound, monitor=self.theorem1)

@@ -33,7 +33,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from sioc_core.errors import ConfigError
-from sioc_core.simulate import clip, dlqr_gain
+from sioc_core.simulate import dlqr_gain, lqr_step
 from sioc_ros.nodes.common import (
     LATCHED_QOS,
     data_qos,
@@ -155,7 +155,7 @@ class DemoLqrNode(Node):
             self._silent -= 1
             return
         x = self.x
-        u = clip(-self.K @ x, self.box)  # u = clip(−K x): the optimal control in the box
+        u, self.x = lqr_step(self.model, self.K, x, self.box)  # u = clip(−K x), x⁺ = Ax + Bu
         x_obs, u_obs = x, u
         if self.noise_std > 0.0:
             x_obs = x + self.noise_rng.normal(0.0, self.noise_std, x.shape)
@@ -163,7 +163,6 @@ class DemoLqrNode(Node):
         self._publish(stamp, x_obs, u_obs)
         self.published += 1
         self._in_episode += 1
-        self.x = self.model.A @ x + self.model.B @ u  # x⁺ = A x + B u
         if self.max_steps and self.published >= self.max_steps:
             self._done_at = time.monotonic()
             self._finish()

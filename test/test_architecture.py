@@ -1,0 +1,108 @@
+"""The architecture stays as documented: types, import graph, layers, the paper module.
+
+- ``mypy --strict`` on ``sioc_core`` (configured in pyproject.toml) reports 0 errors;
+- no import cycle among ``sioc_core``'s modules, counting lazy and ``TYPE_CHECKING`` imports;
+- no module imports another module's private (``_name``) attributes;
+- only ``sioc_ros/nodes/`` imports rclpy or ROS message packages;
+- the module that defines ``SIOC`` stays within 300 lines.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ROS_MODULES = ('rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
+               'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces', 'ament_index_python')
+
+
+def _imports(path: Path) -> list[tuple[str, list[str]]]:
+    """Every import of a file, at any depth: ``(module, [names])``."""
+    package = '.'.join(path.relative_to(ROOT).with_suffix('').parts[:-1])
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+        if isinstance(node, ast.Import):
+            out += [(alias.name, []) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ''
+            if node.level:  # relative import
+                base = package.split('.')[:len(package.split('.')) - node.level + 1]
+                module = '.'.join([*base, module] if module else base)
+            out.append((module, [alias.name for alias in node.names]))
+    return out
+
+
+def _sources(*packages: str) -> list[Path]:
+    return sorted(p for pkg in packages for p in (ROOT / pkg).rglob('*.py'))
+
+
+def test_mypy_strict_on_sioc_core_is_clean() -> None:
+    proc = subprocess.run([sys.executable, '-m', 'mypy'], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'Success: no issues found' in proc.stdout
+
+
+def test_sioc_core_has_no_import_cycle() -> None:
+    graph: dict[str, set[str]] = {}
+    for path in _sources('sioc_core'):
+        name = f'sioc_core.{path.stem}'
+        deps = graph.setdefault(name, set())
+        for module, names in _imports(path):
+            if module == 'sioc_core':  # from sioc_core import problem / SIOC
+                deps.update(f'sioc_core.{n}' for n in names
+                            if (ROOT / 'sioc_core' / f'{n}.py').exists())
+                deps.add('sioc_core.__init__')
+            elif module.startswith('sioc_core.'):
+                deps.add(module)
+    graph.pop('sioc_core.__init__', None)
+    for deps in graph.values():
+        deps.discard('sioc_core.__init__')
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> None:
+        state[node] = 1
+        stack.append(node)
+        for dep in sorted(graph.get(node, ())):
+            if state.get(dep) == 1:
+                cycle = [*stack[stack.index(dep):], dep]
+                raise AssertionError('import cycle: ' + ' -> '.join(cycle))
+            if dep not in state:
+                visit(dep)
+        stack.pop()
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node)
+
+
+def test_no_module_imports_private_names_of_another() -> None:
+    bad = [f'{path.relative_to(ROOT)}: from {module} import {name}'
+           for path in _sources('sioc_core', 'sioc_ros')
+           for module, names in _imports(path) if module.startswith(('sioc_core', 'sioc_ros'))
+           for name in names if name.startswith('_') and not name.startswith('__')]
+    assert not bad, bad
+
+
+def test_only_the_nodes_layer_imports_ros() -> None:
+    bad = [f'{path.relative_to(ROOT)}: {module}'
+           for path in _sources('sioc_core', 'sioc_ros')
+           if 'nodes' not in path.relative_to(ROOT).parts
+           for module, _names in _imports(path) if module.split('.')[0] in ROS_MODULES]
+    assert not bad, bad
+
+
+def test_the_paper_module_is_short() -> None:
+    lines = (ROOT / 'sioc_core' / 'sioc.py').read_text(encoding='utf-8').splitlines()
+    assert len(lines) <= 300
+    assert any(line.startswith('class SIOC(') for line in lines)
+    tagged: set[int] = set()
+    for first, last in re.findall(r'eqs?\. \(?(\d+)\)?(?:\s*-\s*\(?(\d+)\)?)?', '\n'.join(lines)):
+        tagged.update(range(int(first), int(last or first) + 1))
+    assert set(range(7, 19)) <= tagged, sorted(set(range(7, 19)) - tagged)
