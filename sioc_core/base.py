@@ -15,7 +15,7 @@ reset / :meth:`~EstimatorBase.break_sequence`, publishing and :meth:`~EstimatorB
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from scipy.linalg import blas
@@ -41,6 +41,7 @@ __all__ = ['CycleEstimator', 'EstimatorBase', 'OnlineEstimator', 'batch', 'propa
            'stacked_H']
 
 E = TypeVar('E', bound='EstimatorBase')
+C = TypeVar('C', bound='CycleEstimator')
 
 
 @runtime_checkable
@@ -258,6 +259,9 @@ class EstimatorBase:
 class CycleEstimator(EstimatorBase):
     """An estimator whose constraints accumulate in cycles that end and restart.
 
+    ``param_keys`` pairs the method's own constructor arguments with their problem-file
+    keys, for :meth:`from_params`.
+
     Parameters
     ----------
     model, normalization, box
@@ -270,6 +274,8 @@ class CycleEstimator(EstimatorBase):
     floor : float, optional
         Relative singular value treated as rounding noise; default ``100 · N · eps``.
     """
+
+    param_keys: ClassVar[tuple[tuple[str, str], ...]] = ()
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3,
@@ -299,6 +305,13 @@ class CycleEstimator(EstimatorBase):
                            residual=residual, error_bound=error_bound,
                            certified=self.certificate.certified, reason='identified',
                            steps=steps)
+
+    @classmethod
+    def from_params(cls: type[C], model: Model, normalization: Normalization,
+                    box: Box | None, params: Mapping[str, Any]) -> C:
+        """The cycle keys and the method's own (:attr:`param_keys`), as validated."""
+        return cls(model, normalization, box, **cls.cycle_params(params),
+                   **{arg: params[key] for arg, key in cls.param_keys})
 
     @staticmethod
     def cycle_params(params: Mapping[str, Any]) -> dict[str, Any]:

@@ -44,7 +44,7 @@ with that reason in ``certificate``.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve
@@ -55,7 +55,6 @@ from sioc_core.linalg import EPS, inverse_column_norms, null_dimension, singular
 from sioc_core.models import LinearModel
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
 
     from numpy.typing import ArrayLike, NDArray
 
@@ -194,6 +193,7 @@ class Molloy2020(CycleEstimator):
     """
 
     method = 'molloy2020'
+    param_keys = (('pd_tol', 'estimator.pd_tol'), ('inv_tol', 'estimator.inv_tol'))
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3, floor: float | None = None,
@@ -211,14 +211,6 @@ class Molloy2020(CycleEstimator):
         if not 0.0 < self.pd_tol < 1.0:
             msg = f'pd_tol must be in (0, 1), got {pd_tol}'
             raise ValueError(msg)
-
-    @classmethod
-    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
-                    params: Mapping[str, Any]) -> Molloy2020:
-        """The cycle keys, ``estimator.pd_tol`` and ``estimator.inv_tol``."""
-        return cls(model, normalization, box, **cls.cycle_params(params),
-                   pd_tol=params['estimator.pd_tol'],
-                   inv_tol=float(params['estimator.inv_tol']))
 
     def reset(self) -> None:
         """Forget everything: cycle, previous pair and the latest estimate."""
@@ -385,6 +377,7 @@ class Jin2021(CycleEstimator):
     """
 
     method = 'jin2021'
+    param_keys = (('gamma', 'estimator.gamma'),)
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3, floor: float | None = None,
@@ -394,13 +387,6 @@ class Jin2021(CycleEstimator):
             raise ValueError(msg)
         self.gamma = float(gamma)
         super().__init__(model, normalization, box, max_cycle_steps, gap_min, floor)
-
-    @classmethod
-    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
-                    params: Mapping[str, Any]) -> Jin2021:
-        """The cycle keys and ``estimator.gamma``."""
-        return cls(model, normalization, box, **cls.cycle_params(params),
-                   gamma=float(params['estimator.gamma']))
 
     def reset(self) -> None:
         """Forget everything: cycle, previous pair and the latest estimate."""
@@ -496,6 +482,7 @@ class BatchPMP(CycleEstimator):
     """
 
     method = 'batch'
+    param_keys = (('window', 'estimator.window'),)
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3, floor: float | None = None,
@@ -505,13 +492,6 @@ class BatchPMP(CycleEstimator):
             raise ValueError(msg)
         self.window = int(window)
         super().__init__(model, normalization, box, max_cycle_steps, gap_min, floor)
-
-    @classmethod
-    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
-                    params: Mapping[str, Any]) -> BatchPMP:
-        """The cycle keys and ``estimator.window``."""
-        return cls(model, normalization, box, **cls.cycle_params(params),
-                   window=int(params['estimator.window']))
 
     def reset(self) -> None:
         """Forget everything: window, previous pair and the latest estimate."""
