@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['Demo', 'Problem', 'load_problem', 'problem_from_params']
+__all__ = ['Demo', 'Noise', 'Problem', 'load_problem', 'problem_from_params']
 
 
 def _length(params: Mapping[str, Any], key: str, size: int, what: str) -> Array | None:
@@ -53,6 +53,25 @@ class Demo:
 
 
 @dataclass(frozen=True)
+class Noise:
+    """The ``noise`` section: Gaussian measurement noise on the observed ``x`` and ``u``.
+
+    Attributes
+    ----------
+    state_std : ndarray (n,)
+        Absolute standard deviation per state coordinate.
+    control_std : ndarray (m,)
+        Absolute standard deviation per control coordinate.
+    scale : {'given', 'estimate'}
+        ``estimate``: only the ratios are known; a common factor is estimated.
+    """
+
+    state_std: Array
+    control_std: Array
+    scale: str = 'given'
+
+
+@dataclass(frozen=True)
 class Problem:
     """A validated problem file.
 
@@ -65,12 +84,15 @@ class Problem:
         Control constraints (``None``: unconstrained).
     params : dict
         Every validated key (dotted names), defaults filled in.
+    noise : Noise or None
+        The measurement noise, when the file has a ``noise`` section.
     """
 
     model: Model
     normalization: Normalization
     box: Box | None
     params: dict[str, Any] = field(repr=False)
+    noise: Noise | None = None
 
     @property
     def method(self) -> str:
@@ -165,7 +187,26 @@ def problem_from_params(flat: Mapping[str, Any],
     box = None
     if u_min is not None or u_max is not None:
         box = Box(u_min, u_max, float(p['constraints.tolerance']))
-    return Problem(model, normalization, box, p)
+    return Problem(model, normalization, box, p, _noise(p, model))
+
+
+def _noise(p: Mapping[str, Any], model: Model) -> Noise | None:
+    """The ``noise`` section: both stds (one value or one per coordinate), or none."""
+    state, control = p.get('noise.state_std'), p.get('noise.control_std')
+    if state is None and control is None:
+        if 'noise.scale' in p and p.get('noise.scale') != 'given':
+            raise ConfigError('noise.state_std', 'missing (noise.scale needs both stds)')
+        return None
+    stds = []
+    for key, value, size, what in (('noise.state_std', state, model.n, 'n'),
+                                   ('noise.control_std', control, model.m, 'm')):
+        if value is None:
+            raise ConfigError(key, 'missing (a noise section needs state_std and control_std)')
+        if value.shape[0] not in (1, size):
+            raise ConfigError(key, f'expected 1 or {size} values ({what}={size}), '
+                                   f'got {value.shape[0]}')
+        stds.append(np.broadcast_to(value, (size,)).copy())
+    return Noise(stds[0], stds[1], str(p['noise.scale']))
 
 
 def load_problem(path: str | Path, node_name: str | None = None,

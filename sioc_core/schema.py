@@ -114,6 +114,16 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     Key('estimator.data_precision', 'float', None,
        'rows: relative precision of the observed pairs, for the certificate (default: '
        'machine eps, i.e. noiseless data)', low=0.0, low_open=True, high=1.0),
+    # --- the measurement noise of the observed pairs (the noisy-data estimator) ---
+    Key('noise.state_std', 'vector', None,
+        'absolute std of the measurement noise on x: one value for all, or n values',
+        low=0.0, low_open=True),
+    Key('noise.control_std', 'vector', None,
+        'absolute std of the measurement noise on u: one value for all, or m values',
+        low=0.0, low_open=True),
+    Key('noise.scale', 'choice', 'given',
+        'given: the stds are the noise; estimate: only their ratios are known, a common '
+        'scale factor is estimated from the residuals', choices=('given', 'estimate')),
     Key('demo.q_true', 'floats', None, 'true weights used by simulate and the demo publisher'),
     Key('demo.x0', 'floats', None, 'initial state, length n'),
     Key('demo.steps', 'int', 50, 'number of time steps to simulate', low=1),

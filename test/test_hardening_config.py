@@ -30,7 +30,7 @@ NAN, INF = float('nan'), float('inf')
 
 #: keys whose value is a list of a fixed length in the sim 1 problem
 LENGTHS = {'system.A': 9, 'system.B': 6, 'constraints.u_min': 2, 'constraints.u_max': 2,
-           'demo.q_true': 5, 'demo.x0': 3}
+           'demo.q_true': 5, 'demo.x0': 3, 'noise.state_std': 3, 'noise.control_std': 2}
 #: keys that only make sense without n, m, A, B (tested on a user-model file)
 MODEL_KEYS = ('system.model',)
 #: an error on this key may legitimately be reported on a related key
@@ -65,6 +65,18 @@ def bad_values(spec: Key) -> list[tuple[str, Any]]:
         size = LENGTHS.get(spec.name)
         if size is not None:
             out += [('too short', [0.5] * (size - 1)), ('too long', [0.5] * (size + 1))]
+    elif spec.kind == 'vector':  # a number or a list of numbers (noise stds)
+        out += [('type str', 'abc'), ('empty', []), ('type items', ['a']),
+                ('non-finite nan', NAN), ('non-finite inf', [INF]), ('type map', {'a': 1.0}),
+                ('type bool', True)]
+        if spec.low is not None:
+            out += [('below range', spec.low if spec.low_open else spec.low - 1.0),
+                    ('below range item', [1.0, spec.low - 1.0])]
+        size = LENGTHS.get(spec.name)
+        if size is not None:
+            out.append(('wrong length', [0.5] * (size + 1)))
+    elif spec.kind == 'strs':
+        out += [('type str', 'abc'), ('empty', []), ('type items', [1, 2]), ('empty item', [''])]
     elif spec.kind == 'bool':
         out += [('type str', 'yes'), ('type int', 1), ('type list', [True])]
     elif spec.kind == 'str':
@@ -118,6 +130,9 @@ def base_params(key: str) -> dict[str, Any]:
     if key.startswith('constraints.'):
         flat['constraints.u_min'] = [-5.0, -5.0]
         flat['constraints.u_max'] = [5.0, 5.0]
+    if key.startswith('noise.'):
+        flat['noise.state_std'] = 1e-3
+        flat['noise.control_std'] = [1e-3, 2e-3]
     return flat
 
 
