@@ -44,18 +44,17 @@ with that reason in ``certificate``.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 
 from sioc_core.base import CycleEstimator, propagate
 from sioc_core.errors import NotApplicableError
-from sioc_core.linalg import EPS, null_dimension, singular_values, svd
+from sioc_core.linalg import EPS, inverse_column_norms, null_dimension, singular_values, svd
 from sioc_core.models import LinearModel
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
 
     from numpy.typing import ArrayLike, NDArray
 
@@ -65,18 +64,12 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['BatchPMP', 'Jin2021', 'Molloy2020', 'inverse_column_norms', 'solve_rows']
+__all__ = ['BatchPMP', 'Jin2021', 'Molloy2020', 'solve_rows']
 
 # --------------------------------------------------------------------------- helpers
-def inverse_column_norms(a: Array) -> Array:
-    """``1/‖a_j‖`` per column (1 for a zero column): the equilibration ``D``."""
-    d = np.sqrt(np.einsum('ij,ij->j', a, a))
-    return 1.0 / np.where(d > 0.0, d, 1.0)
-
-
 def _residual(R: Array, v: Array) -> float:
     """``‖R v‖ / (‖R‖_F ‖v‖)``."""
-    return float(np.linalg.norm(R @ v) / max(np.linalg.norm(R) * np.linalg.norm(v), EPS))
+    return float(np.linalg.norm(R @ v)) / max(float(np.linalg.norm(R) * np.linalg.norm(v)), EPS)
 
 
 def solve_rows(R: Array, n: int, normalization: Normalization, features: Array,
@@ -200,6 +193,7 @@ class Molloy2020(CycleEstimator):
     """
 
     method = 'molloy2020'
+    param_keys = (('pd_tol', 'estimator.pd_tol'), ('inv_tol', 'estimator.inv_tol'))
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3, floor: float | None = None,
@@ -217,14 +211,6 @@ class Molloy2020(CycleEstimator):
         if not 0.0 < self.pd_tol < 1.0:
             msg = f'pd_tol must be in (0, 1), got {pd_tol}'
             raise ValueError(msg)
-
-    @classmethod
-    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
-                    params: Mapping[str, Any]) -> Molloy2020:
-        """The cycle keys, ``estimator.pd_tol`` and ``estimator.inv_tol``."""
-        return cls(model, normalization, box, **cls.cycle_params(params),
-                   pd_tol=params['estimator.pd_tol'],
-                   inv_tol=float(params['estimator.inv_tol']))
 
     def reset(self) -> None:
         """Forget everything: cycle, previous pair and the latest estimate."""
@@ -307,7 +293,8 @@ class Molloy2020(CycleEstimator):
         if q is not None and z is not None and interior:
             self.publish(q)
             residual = float(math.sqrt(max(float(z @ self.G @ z), 0.0))
-                             / max(math.sqrt(float(np.trace(self.G))) * np.linalg.norm(z),
+                             / max(math.sqrt(float(np.trace(self.G)))
+                                   * float(np.linalg.norm(z)),
                                    EPS))
             steps = self.steps_in_cycle
             self._restart(M_top, S, S_prev, prev, interior, label)
@@ -390,6 +377,7 @@ class Jin2021(CycleEstimator):
     """
 
     method = 'jin2021'
+    param_keys = (('gamma', 'estimator.gamma'),)
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3, floor: float | None = None,
@@ -399,13 +387,6 @@ class Jin2021(CycleEstimator):
             raise ValueError(msg)
         self.gamma = float(gamma)
         super().__init__(model, normalization, box, max_cycle_steps, gap_min, floor)
-
-    @classmethod
-    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
-                    params: Mapping[str, Any]) -> Jin2021:
-        """The cycle keys and ``estimator.gamma``."""
-        return cls(model, normalization, box, **cls.cycle_params(params),
-                   gamma=float(params['estimator.gamma']))
 
     def reset(self) -> None:
         """Forget everything: cycle, previous pair and the latest estimate."""
@@ -501,6 +482,7 @@ class BatchPMP(CycleEstimator):
     """
 
     method = 'batch'
+    param_keys = (('window', 'estimator.window'),)
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3, floor: float | None = None,
@@ -510,13 +492,6 @@ class BatchPMP(CycleEstimator):
             raise ValueError(msg)
         self.window = int(window)
         super().__init__(model, normalization, box, max_cycle_steps, gap_min, floor)
-
-    @classmethod
-    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
-                    params: Mapping[str, Any]) -> BatchPMP:
-        """The cycle keys and ``estimator.window``."""
-        return cls(model, normalization, box, **cls.cycle_params(params),
-                   window=int(params['estimator.window']))
 
     def reset(self) -> None:
         """Forget everything: window, previous pair and the latest estimate."""
