@@ -142,32 +142,14 @@ class URDFModel(Model):
                  target: ArrayLike | None = None) -> None:
         pin = pinocchio()
         self.urdf = Path(urdf)
-        if not self.urdf.is_file():
-            msg = f'URDF file {str(self.urdf)!r} not found'
-            raise ModelError(msg)
-        try:
-            model = pin.buildModelFromUrdf(str(self.urdf))
-        except Exception as exc:  # noqa: BLE001 - Pinocchio raises ValueError, RuntimeError...
-            msg = f'URDF file {str(self.urdf)!r} cannot be read by Pinocchio: {exc}'
-            raise ModelError(msg) from None
+        model = _load_urdf(pin, self.urdf)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             msg = f'dt must be a positive number, got {dt!r}'
             raise ModelError(msg)
         if integrator not in INTEGRATORS:
             msg = f"unknown integrator {integrator!r}; expected one of {', '.join(INTEGRATORS)}"
             raise ModelError(msg)
-        for j in range(1, model.njoints):
-            joint = model.joints[j]
-            if joint.nq != joint.nv:
-                msg = (f'URDF {self.urdf.name}: joint {model.names[j]!r} '
-                       f'({joint.shortname()}) has {joint.nq} configuration but {joint.nv} '
-                       f'velocity coordinates; only joints with nq = nv (revolute, '
-                       f'prismatic) are supported, not continuous, planar or floating ones')
-                raise ModelError(msg)
         nv = int(model.nv)
-        if nv == 0:
-            msg = f'URDF {self.urdf.name}: the robot has no movable joint'
-            raise ModelError(msg)
         self.pin_model: Any = model
         self._data: Any = model.createData()  # dynamics
         self._kin: Any = model.createData()  # kinematics of the end-effector term
@@ -179,20 +161,7 @@ class URDFModel(Model):
         self.joints: list[str] = [str(model.names[j]) for j in range(1, model.njoints)]
         self.gravity: Array = np.array(model.gravity.linear, dtype=float)
         self.q_ref: Array = _vector(q_ref, nv, 'q_ref', f'one per joint, nv={nv}')
-        if (frame is None) != (target is None):
-            msg = 'the end-effector term needs both frame and target'
-            raise ModelError(msg)
-        self.frame = frame
-        self.frame_id: int | None = None
-        self.target: Array | None = None
-        if frame is not None:
-            if not model.existFrame(frame):
-                names = sorted({str(f.name) for f in model.frames})
-                msg = (f'URDF {self.urdf.name}: no frame {frame!r}; frames: '
-                       f"{', '.join(names)}")
-                raise ModelError(msg)
-            self.frame_id = int(model.getFrameId(frame))
-            self.target = _vector(target, 3, 'target', 'a point x, y, z')
+        self._set_frame(frame, target)
         self.n, self.m = 2 * nv, nv
         self.n_f = 3 * nv + (frame is not None)
         self.labels = ([f'q:{j}^2' for j in self.joints] + [f'v:{j}^2' for j in self.joints]
@@ -200,6 +169,24 @@ class URDFModel(Model):
         if frame is not None:
             self.labels.append(f'ee:{frame}^2')
         self._build_templates()
+
+    def _set_frame(self, frame: str | None, target: ArrayLike | None) -> None:
+        """``frame``, ``frame_id`` and ``target`` of the end-effector term (or ``None``)."""
+        if (frame is None) != (target is None):
+            msg = 'the end-effector term needs both frame and target'
+            raise ModelError(msg)
+        self.frame = frame
+        self.frame_id: int | None = None
+        self.target: Array | None = None
+        if frame is None:
+            return
+        model = self.pin_model
+        if not model.existFrame(frame):
+            names = sorted({str(f.name) for f in model.frames})
+            msg = f"URDF {self.urdf.name}: no frame {frame!r}; frames: {', '.join(names)}"
+            raise ModelError(msg)
+        self.frame_id = int(model.getFrameId(frame))
+        self.target = _vector(target, 3, 'target', 'a point x, y, z')
 
     # ------------------------------------------------------------------ dynamics
     def _split(self, x: Array) -> tuple[Array, Array]:
@@ -367,6 +354,30 @@ class URDFModel(Model):
         qa = _vector(q, self.nv, 'q', f'one per joint, nv={self.nv}')
         va = _vector(v, self.nv, 'v', f'one per joint, nv={self.nv}')
         return np.concatenate((qa, va))
+
+
+def _load_urdf(pin: Any, path: Path) -> Any:
+    """Pinocchio's model of the URDF at ``path``; refuses joints with ``nq ≠ nv``."""
+    if not path.is_file():
+        msg = f'URDF file {str(path)!r} not found'
+        raise ModelError(msg)
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+    except Exception as exc:  # noqa: BLE001 - Pinocchio raises ValueError, RuntimeError...
+        msg = f'URDF file {str(path)!r} cannot be read by Pinocchio: {exc}'
+        raise ModelError(msg) from None
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        if joint.nq != joint.nv:
+            msg = (f'URDF {path.name}: joint {model.names[j]!r} ({joint.shortname()}) has '
+                   f'{joint.nq} configuration but {joint.nv} velocity coordinates; only '
+                   f'joints with nq = nv (revolute, prismatic) are supported, not '
+                   f'continuous, planar or floating ones')
+            raise ModelError(msg)
+    if model.nv == 0:
+        msg = f'URDF {path.name}: the robot has no movable joint'
+        raise ModelError(msg)
+    return model
 
 
 def _vector(value: ArrayLike | None, size: int, name: str, what: str) -> Array:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from sioc_core import SIOC, ModelError, Normalization, batch
-from sioc_core.models import _central_difference, check_model
+from sioc_core.models import check_model
 from sioc_core.robots import URDFModel, example_urdf, plan_episode, urdf_model
 
 DT = 0.01
@@ -26,6 +26,17 @@ ROBOTS = {
     'ur5': ('ur5', 'tool0', [0.4, 0.2, 0.5]),
     'xarm7': ('xarm7', 'link7', [0.3, -0.2, 0.4]),
 }
+
+
+def central_difference(fun, z: np.ndarray, step: float = 1e-6) -> np.ndarray:
+    """Jacobian of ``fun`` at ``z`` by central differences (relative step)."""
+    cols = []
+    for j in range(z.shape[0]):
+        h = step * max(1.0, abs(float(z[j])))
+        e = np.zeros_like(z)
+        e[j] = h
+        cols.append((fun(z + e) - fun(z - e)) / (2.0 * h))
+    return np.stack(cols, axis=1)
 
 
 def make(key: str, **kw: object) -> URDFModel:
@@ -57,7 +68,7 @@ def test_jacobians_match_central_differences(key: str) -> None:
         cases = [(fx, lambda z, u=u: model.f(z, u), x), (fu, lambda z, x=x: model.f(x, z), u),
                  (Fx, lambda z, u=u: model.F(z, u), x), (Fu, lambda z, x=x: model.F(x, z), u)]
         for exact, fun, z in cases:
-            fd = _central_difference(fun, z, 1e-6)
+            fd = central_difference(fun, z)
             err = np.abs(exact - fd).max() / np.abs(exact).max()
             assert err < 1e-7, (key, err)  # measured 1e-11 ... 7e-10
         Mt, S = model.stage_rows(x, u)
