@@ -33,7 +33,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sioc_core import SIOC, Normalization  # noqa: E402
-from sioc_core.robots import URDFModel, example_urdf, plan_episode  # noqa: E402
+from sioc_core.robots import URDFModel, example_urdf, pinocchio, plan_episode  # noqa: E402
 
 ARMS = {'ur5': ('ur5', 'tool0', [0.4, 0.2, 0.5]), 'xarm7': ('xarm7', 'link7', [0.3, -0.2, 0.4])}
 
@@ -58,7 +58,8 @@ def episodes(model: URDFModel, q: np.ndarray, pairs: int, seed: int,
 def time_case(case: str, model: URDFModel, est: SIOC, xs: np.ndarray, us: np.ndarray,
               steps: np.ndarray) -> tuple[np.ndarray, int]:
     """µs of each call of ``case`` over the pairs, and the identifications (update only)."""
-    pin = model._pin
+    pin = pinocchio()
+    data = model.pin_model.createData()
     out = np.empty(xs.shape[0])
     clock = time.perf_counter_ns
     ids = 0
@@ -69,7 +70,7 @@ def time_case(case: str, model: URDFModel, est: SIOC, xs: np.ndarray, us: np.nda
         if case == 'aba_d':
             q, v = x[:nv], x[nv:]
             t0 = clock()
-            pin.computeABADerivatives(model.pin_model, model._data, q, v, u)
+            pin.computeABADerivatives(model.pin_model, data, q, v, u)
         elif case == 'rows':
             t0 = clock()
             model.stage_rows(x, u)
