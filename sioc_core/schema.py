@@ -59,15 +59,34 @@ class Key:
 #: Every key of the core's problem file; sections not listed here (or in the keys a
 #: consumer such as ``sioc_ros`` adds) are refused: a misspelt key must not be ignored.
 KEYS: dict[str, Key] = {k.name: k for k in [
-    Key('system.n', 'int', None, 'state dimension n (with A, B)', low=1),
-    Key('system.m', 'int', None, 'control dimension m (with A, B)', low=1),
+    Key('system.n', 'int', None, 'state dimension n (with A, B; with urdf: derived, checked)',
+        low=1),
+    Key('system.m', 'int', None, 'control dimension m (with A, B; with urdf: derived, checked)',
+        low=1),
     Key('system.A', 'floats', None, 'row-major n*n dynamics matrix of x+ = A x + B u'),
     Key('system.B', 'floats', None, 'row-major n*m input matrix'),
     Key('system.model', 'str', None,
        "user model 'package.module:factory' instead of n, m, A, B (see README)"),
-    Key('features.kind', 'choice', 'diagonal',
-       'quadratic features of the linear system: diagonal | full',
-       choices=('diagonal', 'full')),
+    # --- robots from their URDF (sioc_core.robots; needs the robots extra) ---
+    Key('system.urdf', 'str', None,
+        'URDF file of a fixed-base robot instead of A, B or model: x = [q; v], u = tau, '
+        'every joint actuated (Pinocchio)'),
+    Key('system.dt', 'float', None, 'time step (s) of the URDF model', low=0.0,
+        low_open=True),
+    Key('system.integrator', 'choice', None,
+        'URDF model step: euler (default; semi-implicit, as Crocoddyl '
+        'IntegratedActionModelEuler)', choices=('euler',)),
+    Key('features.kind', 'choice', None,
+        'diagonal | full: quadratic features of the linear system (default diagonal); '
+        'joint_quadratic: of a URDF model (its default)',
+        choices=('diagonal', 'full', 'joint_quadratic')),
+    Key('features.q_ref', 'floats', None,
+        'joint_quadratic: reference positions of (q - q_ref)^2, one per joint (default 0)'),
+    Key('features.frame', 'str', None,
+        'joint_quadratic: frame of the end-effector term 1/2 |p_frame(q) - target|^2 '
+        '(the last feature)'),
+    Key('features.target', 'floats', None,
+        'joint_quadratic: world position x, y, z of the end-effector term'),
     Key('normalization.index', 'int', None, '0-based index of the known element of q', low=0),
     Key('normalization.value', 'float', 1.0, 'value of the known element'),
     Key('normalization.norm', 'float', None, 'known norm of q (instead of index/value)',
