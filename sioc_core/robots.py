@@ -56,6 +56,7 @@ __all__ = [
     'URDFModel',
     'example_urdf',
     'plan_episode',
+    'resolve_urdf',
     'urdf_model',
 ]
 
@@ -64,6 +65,9 @@ INSTALL_HINT = ("install the robots extra: pip install 'sioc_ros[robots]' (Pinoc
                 "Crocoddyl, example-robot-data), or run bash scripts/setup.sh")
 
 INTEGRATORS = ('euler',)
+
+#: A URDF named ``example-robot-data:NAME`` is example-robot-data's robot ``NAME``.
+EXAMPLE_PREFIX = 'example-robot-data:'
 
 
 def _import(name: str, what: str) -> Any:
@@ -86,8 +90,10 @@ class URDFModel(Model):
     Parameters
     ----------
     urdf : str or Path
-        The URDF file. Joints must have as many configuration as velocity coordinates
-        (revolute, prismatic; see below); fixed joints are merged by Pinocchio.
+        The URDF file, or ``'example-robot-data:NAME'`` for a robot shipped by
+        example-robot-data (:func:`resolve_urdf`). Joints must have as many
+        configuration as velocity coordinates (revolute, prismatic; see below); fixed
+        joints are merged by Pinocchio.
     dt : float
         Time step (s), positive.
     integrator : {'euler'}
@@ -141,7 +147,7 @@ class URDFModel(Model):
                  q_ref: ArrayLike | None = None, frame: str | None = None,
                  target: ArrayLike | None = None) -> None:
         pin = pinocchio()
-        self.urdf = Path(urdf)
+        self.urdf = resolve_urdf(urdf)
         model = _load_urdf(pin, self.urdf)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             msg = f'dt must be a positive number, got {dt!r}'
@@ -414,6 +420,19 @@ def urdf_model(urdf: str | Path, dt: float, integrator: str = 'euler',
                    f'{name}={derived} ({what}, nv={model.nv})')
             raise ModelError(msg)
     return model
+
+
+def resolve_urdf(urdf: str | Path) -> Path:
+    """The file of ``urdf``: ``'example-robot-data:NAME'`` via :func:`example_urdf`, else a path.
+
+    The example name keeps a problem file portable (no absolute path to a venv); a
+    plain path is returned unchanged (relative to the working directory; the problem
+    file loader makes it relative to the file's directory first).
+    """
+    text = str(urdf)
+    if text.startswith(EXAMPLE_PREFIX):
+        return example_urdf(text[len(EXAMPLE_PREFIX):])
+    return Path(urdf)
 
 
 def example_urdf(name: str) -> Path:

@@ -27,7 +27,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['KEYS', 'REQUIRED', 'Key', 'flatten', 'keys_table', 'load_params', 'validate']
+__all__ = ['KEYS', 'PATH_KEYS', 'REQUIRED', 'Key', 'flatten', 'keys_table', 'load_params',
+           'relative_to', 'validate']
 
 REQUIRED = object()
 
@@ -70,7 +71,8 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     # --- robots from their URDF (sioc_core.robots; needs the robots extra) ---
     Key('system.urdf', 'str', None,
         'URDF file of a fixed-base robot instead of A, B or model: x = [q; v], u = tau, '
-        'every joint actuated (Pinocchio)'),
+        'every joint actuated (Pinocchio); a relative path is relative to the problem '
+        "file's directory; example-robot-data:NAME names a robot of example-robot-data"),
     Key('system.dt', 'float', None, 'time step (s) of the URDF model', low=0.0,
         low_open=True),
     Key('system.integrator', 'choice', None,
@@ -149,10 +151,12 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     Key('demo.noise_std', 'float', 0.0, 'std of Gaussian noise added to observed x and u',
        low=0.0),
     Key('demo.seed', 'int', 0, 'random seed of the noise and of re-excitation'),
-    Key('demo.rate', 'float', 50.0, 'demo publisher: pairs per second', low=0.0,
-       low_open=True),
+    Key('demo.rate', 'float', 50.0,
+       'demo publisher: pairs per second (robot_planner: 1/system.dt unless given)',
+       low=0.0, low_open=True),
     Key('demo.episode_steps', 'int', 100,
-       'demo publisher: re-excite with a new random x0 after this many steps (0: never)',
+       'demo publisher: re-excite with a new random x0 after this many steps (0: never; '
+       'robot_planner: pairs per episode, 0: demo.steps)',
        low=0),
     Key('demo.min_norm', 'float', 1e-3,
        'demo publisher: re-excite when ||x|| falls below this', low=0.0),
@@ -160,8 +164,12 @@ KEYS: dict[str, Key] = {k.name: k for k in [
        'demo publisher: exit (code 0) after publishing this many pairs (0: run forever)',
        low=0),
     Key('demo.wait_for_subscribers', 'int', 0,
-       'demo publisher: wait until state and control each have this many subscribers',
+       'demo publisher: wait until state and control (robot_planner: joint_states) each '
+       'have this many subscribers',
        low=0),
+    Key('demo.extra_joints', 'strs', None,
+        'robot_planner: unrelated joints also published on joint_states (random values), '
+        'which the estimator must ignore'),
 ]}
 
 #: Keys owned by others, not checked here unless ``keys`` claims them: rclpy's own
@@ -171,7 +179,29 @@ FOREIGN_PREFIXES: tuple[str, ...] = ('use_sim_time', 'qos_overrides.', 'system.p
                                      'input.', 'diagnostics.', 'node.')
 
 
+#: Keys holding a file path: a relative one is relative to the problem file's directory.
+PATH_KEYS = ('system.urdf',)
+
+#: Values of :data:`PATH_KEYS` that name a resource rather than a path (kept as given).
+RESOURCE_PREFIXES = ('example-robot-data:',)
+
+
 # --------------------------------------------------------------------------- reading
+def relative_to(flat: dict[str, Any], directory: str | Path) -> dict[str, Any]:
+    """``flat`` with each relative path of :data:`PATH_KEYS` joined to ``directory``.
+
+    Absolute paths, resource names (:data:`RESOURCE_PREFIXES`) and non-strings (left
+    for :func:`validate` to refuse) are kept as given.
+    """
+    out = dict(flat)
+    for key in PATH_KEYS:
+        value = out.get(key)
+        if (isinstance(value, str) and value and not value.startswith(RESOURCE_PREFIXES)
+                and not Path(value).is_absolute()):
+            out[key] = str(Path(directory).absolute() / value)
+    return out
+
+
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     """Nested mappings to dotted names, as ROS 2 does for ``ros__parameters``."""
     flat: dict[str, Any] = {}
@@ -184,11 +214,14 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
-def load_params(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
+def load_params(path: str | Path, node_name: str | None = None, *,
+                resolve: bool = True) -> dict[str, Any]:
     """Read a ROS 2 parameters file into one flat mapping.
 
     The ``/**`` section is read first, then the section of ``node_name`` (with or
-    without a leading ``/``) on top, as ``--params-file`` does for that node.
+    without a leading ``/``) on top, as ``--params-file`` does for that node. With
+    ``resolve`` (default), relative paths (``system.urdf``) become relative to the
+    file's directory (:func:`relative_to`), so the file works from any directory.
 
     Raises
     ------
@@ -226,7 +259,7 @@ def load_params(path: str | Path, node_name: str | None = None) -> dict[str, Any
         found = True
     if not found:
         raise ConfigError(where, "no '/**' section with 'ros__parameters' (ROS 2 params file)")
-    return flat
+    return relative_to(flat, Path(path).parent) if resolve else flat
 
 
 # --------------------------------------------------------------------------- checking

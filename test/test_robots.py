@@ -376,3 +376,91 @@ def test_cli_exits_2_naming_the_key_or_the_file(tmp_path: Path) -> None:
                            '--data', str(data)], capture_output=True, text=True, timeout=60,
                           check=False)
     assert proc.returncode == 2 and 'system.urdff: unknown key' in proc.stderr
+
+
+# ---------------------------------------------------------------------------- portable names
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_example_robot_data_names_resolve_and_bad_names_are_named(tmp_path: Path) -> None:
+    from sioc_core.errors import ConfigError
+    from sioc_core.problem import load_problem
+    from sioc_core.robots import resolve_urdf
+
+    assert resolve_urdf('example-robot-data:ur5') == example_urdf('ur5')
+    assert resolve_urdf('some/robot.urdf') == Path('some/robot.urdf')
+    model = URDFModel('example-robot-data:double_pendulum', DT)
+    assert model.urdf == example_urdf('double_pendulum') and model.nv == 2
+    path = tmp_path / 'p.yaml'
+    path.write_text(problem_text('example-robot-data:ur5'))
+    problem = load_problem(path)
+    assert isinstance(problem.model, URDFModel)
+    assert problem.model.urdf == example_urdf('ur5') and problem.model.n_f == 19
+    path.write_text(problem_text('example-robot-data:ur6'))
+    with pytest.raises(ConfigError, match="example-robot-data has no robot 'ur6'; known: .*ur5"
+                       ) as info:
+        load_problem(path)
+    assert info.value.key == 'system.urdf'
+
+
+def test_a_relative_urdf_is_relative_to_the_problem_file(tmp_path: Path) -> None:
+    """From another working directory, a relative system.urdf is found beside the file."""
+    robot = tmp_path / 'robots' / 'arm'
+    robot.mkdir(parents=True)
+    (robot / 'ur5.urdf').write_text(example_urdf('ur5').read_text())
+    config = tmp_path / 'configs' / 'ur5.yaml'
+    config.parent.mkdir()
+    config.write_text(problem_text('../robots/arm/ur5.urdf'))
+    elsewhere = tmp_path / 'elsewhere'
+    elsewhere.mkdir()
+    code = ('from sioc_core.problem import load_problem; import sys; '
+            'm = load_problem(sys.argv[1]).model; print(m.urdf, m.n, m.n_f)')
+    out = subprocess.run([sys.executable, '-c', code, str(config.relative_to(tmp_path))],
+                         cwd=tmp_path, capture_output=True, text=True, check=True,
+                         timeout=60).stdout.split()
+    assert Path(out[0]).resolve() == (robot / 'ur5.urdf').resolve() and out[1:] == ['12', '19']
+    proc = subprocess.run([sys.executable, '-c', code, str(config)], cwd=elsewhere,
+                          capture_output=True, text=True, check=True, timeout=60)
+    assert Path(proc.stdout.split()[0]).resolve() == (robot / 'ur5.urdf').resolve()
+    config.write_text(problem_text('nothere/ur5.urdf'))  # the error names the resolved file
+    proc = subprocess.run([sys.executable, '-m', 'sioc_ros.cli', 'simulate', str(config),
+                           '--out', 'x.csv'], cwd=elsewhere, capture_output=True, text=True,
+                          check=False, timeout=60)
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr
+    assert f"system.urdf: URDF file '{config.parent / 'nothere' / 'ur5.urdf'}' not found" \
+        in proc.stderr, proc.stderr
+
+
+# ---------------------------------------------------------------------------- sioc simulate
+@pytest.mark.parametrize('name', ['ur5', 'double_pendulum'])
+def test_simulate_on_a_shipped_urdf_problem_is_an_fddp_episode(tmp_path: Path,
+                                                               name: str) -> None:
+    """``sioc simulate config/NAME.yaml`` from any directory: Crocoddyl's optimum, estimable."""
+    from sioc_core.data import read_csv
+    from sioc_core.problem import load_problem
+
+    config = ROOT / 'config' / f'{name}.yaml'
+    proc = subprocess.run([sys.executable, '-m', 'sioc_ros.cli', 'simulate', str(config),
+                           '--out', 'episode.csv', '--steps', '40'], cwd=tmp_path,
+                          capture_output=True, text=True, check=False, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    problem = load_problem(config)
+    model, demo = problem.model, problem.demo()
+    assert isinstance(model, URDFModel) and model.urdf == example_urdf(name)
+    steps, xs, us = read_csv(tmp_path / 'episode.csv', model.n, model.m)
+    assert xs.shape == (40, model.n) and list(steps) == list(range(40))
+    ep = plan_episode(model, demo.q_true, demo.x0, 40)
+    np.testing.assert_allclose(xs, ep.xs, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(us, ep.us, rtol=0, atol=1e-12)
+    dyn, stat, _ = pmp_residuals(model, demo.q_true, ep)
+    assert dyn < 1e-12 and stat < (1e-5 if name == 'double_pendulum' else 1e-9), (dyn, stat)
+    est = subprocess.run([sys.executable, '-m', 'sioc_ros.cli', 'estimate', str(config),
+                          '--data', 'episode.csv'], cwd=tmp_path, capture_output=True,
+                         text=True, check=True, timeout=120).stdout
+    import json
+
+    found = [json.loads(line) for line in est.splitlines()]
+    errors = [np.linalg.norm(np.array(r['weights']) - demo.q_true)
+              / np.linalg.norm(demo.q_true) for r in found if r['identified']]
+    # measured: ur5 12 identifications in 40 pairs, errors ≤ 8.5e-9; the pendulum 7, ≤ 1.3e-8
+    assert len(errors) >= 3 and max(errors) < 1e-6, errors

@@ -20,6 +20,7 @@ from sioc_ros.pipeline.params import load_problem
 if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
 
+    from sioc_core.models import Model
     from sioc_core.problem import Problem
     from sioc_core.records import Estimate
 
@@ -53,10 +54,11 @@ def simulate(config: str, out: str, steps: int | None = None,
     """Optimal data on ``demo.q_true`` to a CSV (or a bag when ``out`` says so).
 
     A linear system runs the closed loop ``u = clip(-K x)``, ``K`` from ``control.dlqr``;
-    a user model gets the finite-horizon optimum (``sioc_core.simulate.optimal_trajectory``).
+    a URDF model one Crocoddyl FDDP episode (``sioc_core.robots.plan_episode``); another
+    user model the finite-horizon optimum (``sioc_core.simulate.optimal_trajectory``).
     """
     from sioc_core.data import write_csv  # noqa: PLC0415
-    from sioc_core.simulate import dlqr_gain, optimal_trajectory, simulate_lqr  # noqa: PLC0415
+    from sioc_core.simulate import dlqr_gain, simulate_lqr  # noqa: PLC0415
 
     problem = load_problem(config)
     demo = problem.demo()
@@ -74,7 +76,7 @@ def simulate(config: str, out: str, steps: int | None = None,
                               demo.noise_std, rng)
     else:
         try:
-            xs, us = optimal_trajectory(model, demo.q_true, start, count)
+            xs, us = _optimal(model, demo.q_true, start, count)
         except ValueError as exc:
             return _error(str(exc))
         if demo.noise_std > 0.0:
@@ -88,6 +90,22 @@ def simulate(config: str, out: str, steps: int | None = None,
         write_csv(out, xs, us)
     print(f'wrote {xs.shape[0]} steps to {out}', file=sys.stderr)
     return 0
+
+
+def _optimal(model: Model, q_true: np.ndarray, x0: np.ndarray,
+             steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal pairs of a nonlinear model: FDDP for a URDF model, else shooting."""
+    from sioc_core.robots import URDFModel, plan_episode  # noqa: PLC0415
+    from sioc_core.simulate import optimal_trajectory  # noqa: PLC0415
+
+    if isinstance(model, URDFModel):
+        episode = plan_episode(model, q_true, x0, steps)
+        if not episode.converged:
+            msg = (f'Crocoddyl FDDP did not converge in {episode.iterations} iterations '
+                   f'(stop {episode.stop:.1e}) from x0 = {x0.tolist()}')
+            raise ValueError(msg)
+        return episode.xs, episode.us
+    return optimal_trajectory(model, q_true, x0, steps)
 
 
 def _print_records(records: Iterable[Estimate], fmt: str, labels: Sequence[str]) -> None:
@@ -159,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='sioc', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
 
-    p = sub.add_parser('simulate', help='closed-loop LQR data from a problem file')
+    p = sub.add_parser('simulate', help='optimal data from a problem file (LQR; FDDP for a URDF)')
     p.add_argument('config')
     p.add_argument('--out', required=True, help='trajectory .csv (or .mcap/.db3 bag)')
     p.add_argument('--steps', type=int)

@@ -6,6 +6,7 @@ Imports rclpy (only the node modules, the demo launcher and tests import this).
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rclpy.qos import (
@@ -78,15 +79,43 @@ def collect_params(node: Node) -> dict[str, Any]:
             if name not in ROS_OWNED}
 
 
-def node_problem(node: Node) -> Problem:
+def node_problem(node: Node, argv: Sequence[str] | None = None) -> Problem:
     """Validate the node's parameters into a :class:`~sioc_core.problem.Problem`.
+
+    A relative path (``system.urdf``) is relative to the directory of the
+    ``--params-file`` of ``argv`` (default ``sys.argv``) that set it, as the ``sioc``
+    CLI reads it; given with ``-p``, to the working directory.
 
     Raises
     ------
     ConfigError
         Naming the first bad parameter (the same message as the ``sioc`` CLI).
     """
-    return problem_from_params(collect_params(node))
+    params = collect_params(node)
+    argv = list(sys.argv if argv is None else argv)
+    files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
+    params = _paths_from_files(params, files, node.get_name())
+    return problem_from_params(params)
+
+
+def _paths_from_files(params: dict[str, Any], files: Sequence[str],
+                      name: str) -> dict[str, Any]:
+    """Resolve each relative path key against the last params file that gave its value."""
+    from sioc_core.schema import PATH_KEYS, load_params, relative_to  # noqa: PLC0415
+
+    out = dict(params)
+    for key in PATH_KEYS:
+        value = out.get(key)
+        for path in reversed(files):
+            try:
+                raw = load_params(path, name, resolve=False).get(key)
+            except ConfigError:
+                continue  # rcl read it; a file that only rcl understands sets no path here
+            if raw is not None:
+                if raw == value:
+                    out[key] = relative_to({key: value}, Path(path).parent)[key]
+                break
+    return out
 
 
 def refuse_changes(node: Node) -> None:
