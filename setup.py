@@ -40,6 +40,7 @@ setup(
             'sioc = sioc_ros.cli.main:main',
             'estimator = sioc_ros.nodes.estimator:main',
             'demo_lqr = sioc_ros.nodes.demo_lqr:main',
+            'robot_planner = sioc_ros.nodes.robot_planner:main',
         ],
     },
 )

@@ -1,0 +1,167 @@
+"""The ``robot_planner`` node over real DDS: what it publishes is what it planned (domains 205-208).
+
+A plain rclpy subscriber in this process receives ``joint_states`` from the node (a child
+process, network rule), and the test checks the messages against Crocoddyl re-planned
+here: every joint present once, names shuffled, stamps at ``dt`` with holes between
+episodes, states and torques equal to the FDDP optimum from each episode's start.
+"""
+
+from __future__ import annotations
+
+import shutil
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers_nodes import (
+    CONFIG,
+    RosNode,
+    deep_qos,
+    finish,
+    latched_qos,
+    node_cmd,
+    spawn,
+    stamp_of,
+)
+
+from sioc_core import SIOC, batch
+from sioc_core.problem import load_problem
+from sioc_core.robots import URDFModel, example_urdf, plan_episode
+from sioc_ros.nodes.demo_lqr import hole_ticks
+
+pytestmark = pytest.mark.ros
+
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+UR5 = CONFIG / 'ur5.yaml'
+
+
+def capture(domain: int, tmp_path: Path, config: Path, steps: int, *extra: str,
+            timeout: float = 120.0) -> tuple[list[JointState], list[Float64MultiArray], str]:
+    """Run the planner to ``demo.max_steps = steps``; every joint_states and true_weights."""
+    ros = RosNode('planner_capture', domain, tmp_path)
+    states: list[JointState] = []
+    truth: list[Float64MultiArray] = []
+    ros.node.create_subscription(JointState, '/joint_states', states.append, deep_qos())
+    ros.node.create_subscription(Float64MultiArray, '/true_weights', truth.append,
+                                 latched_qos())
+    proc = spawn(node_cmd('nodes.robot_planner', config, '-p', f'demo.max_steps:={steps}',
+                          '-p', 'demo.wait_for_subscribers:=1', *extra), domain, tmp_path)
+    try:
+        assert ros.spin_until(lambda: proc.poll() is not None, timeout), 'planner hung'
+        ros.spin_until(lambda: len(states) >= steps and truth, 5)
+    finally:
+        ros.close()
+        rc, out, err = finish(proc, signal.SIGINT)
+    assert rc == 0, err
+    assert 'Traceback' not in out + err
+    return states, truth, err
+
+
+def split_episodes(msgs: list[JointState], joints: list[str], period_ns: int
+                   ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[int]]:
+    """Messages → episodes of (xs, us) in the URDF's joint order, split at stamp holes."""
+    stamps = np.array([stamp_of(m.header) for m in msgs])
+    gaps = np.diff(stamps)
+    episodes, start = [], 0
+    for end in [*(np.flatnonzero(gaps != period_ns) + 1).tolist(), len(msgs)]:
+        xs, us = [], []
+        for msg in msgs[start:end]:
+            where = {name: i for i, name in enumerate(msg.name)}
+            idx = [where[j] for j in joints]
+            xs.append(np.concatenate((np.array(msg.position)[idx], np.array(msg.velocity)[idx])))
+            us.append(np.array(msg.effort)[idx])
+        episodes.append((np.array(xs), np.array(us)))
+        start = end
+    return episodes, gaps.tolist()
+
+
+def test_publishes_the_planned_optimum_with_shuffled_names_and_stamp_holes(tmp_path):
+    problem = load_problem(UR5)
+    model, demo = problem.model, problem.demo()
+    assert isinstance(model, URDFModel)
+    length, steps = 30, 75  # two whole episodes and half of a third
+    msgs, truth, err = capture(205, tmp_path, UR5, steps, '-p', f'demo.episode_steps:={length}',
+                               '-p', 'demo.extra_joints:=[gripper_finger, conveyor]')
+    assert len(msgs) == steps
+    # the truth, latched, labelled as the estimator's weights
+    assert truth and np.array_equal(truth[-1].data, demo.q_true)
+    assert [d.label for d in truth[-1].layout.dim[1:]] == model.labels
+    # every joint (and the extra ones) exactly once, with position, velocity and effort
+    expected = sorted([*model.joints, 'gripper_finger', 'conveyor'])
+    orders = set()
+    for msg in msgs:
+        assert sorted(msg.name) == expected
+        assert len(msg.position) == len(msg.velocity) == len(msg.effort) == len(expected)
+        orders.add(tuple(msg.name))
+    assert len(orders) >= steps - 2  # 8! orders: a new order for (nearly) every message
+    # stamps: dt within an episode, a hole of hole_ticks (or more) sample times between
+    period = round(model.dt * 1e9)
+    episodes, gaps = split_episodes(msgs, model.joints, period)
+    assert [xs.shape[0] for xs, _ in episodes] == [30, 30, 15]
+    holes = [g for g in gaps if g != period]
+    assert len(holes) == 2
+    assert all(g % period == 0 and g // period >= 1 + hole_ticks(1.5) for g in holes), holes
+    # the data are the FDDP optimum from each episode's start, the first from demo.x0,
+    # the others random starts of the same norm
+    np.testing.assert_array_equal(episodes[0][0][0], demo.x0)
+    for xs, us in episodes:
+        x0 = xs[0]
+        assert np.isclose(np.linalg.norm(x0), np.linalg.norm(demo.x0), rtol=1e-12)
+        plan = plan_episode(model, demo.q_true, x0, length)
+        k = xs.shape[0]
+        np.testing.assert_allclose(xs, plan.xs[:k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(us, plan.us[:k], rtol=0, atol=1e-12)
+        for i in range(k - 1):  # the arm's own dynamics link consecutive samples
+            np.testing.assert_allclose(model.f(xs[i], us[i]), xs[i + 1], rtol=0, atol=1e-12)
+    # ... and they identify the weights, end-effector term included
+    est = problem.estimator()
+    errors = []
+    for xs, us in episodes:
+        est.break_sequence()
+        errors += [np.linalg.norm(r.weights - demo.q_true) / np.linalg.norm(demo.q_true)
+                   for r in batch(est, xs, us) if r.identified]
+    # measured: 19 identifications, errors ≤ 7.4e-9
+    assert isinstance(est, SIOC) and len(errors) >= 10 and max(errors) < 1e-6, errors
+    assert 'published 75 pairs (3 episodes, 0 skipped)' in err and 'FDDP per episode' in err
+
+
+def test_noise_relative_urdf_and_rate(tmp_path):
+    """Measurement noise of the noise section; a URDF relative to the params file."""
+    robot = tmp_path / 'robot'
+    robot.mkdir()
+    shutil.copy(example_urdf('ur5'), robot / 'arm.urdf')
+    text = UR5.read_text().replace('urdf: example-robot-data:ur5', 'urdf: robot/arm.urdf')
+    text = text.replace('    demo:\n', '    noise: {state_std: 0.001, control_std: 0.01}\n'
+                                      '    demo:\n')
+    config = tmp_path / 'noisy.yaml'
+    config.write_text(text)  # the node runs in the repository: the path is the file's
+    problem = load_problem(config)
+    model, demo = problem.model, problem.demo()
+    assert isinstance(model, URDFModel) and model.urdf == robot / 'arm.urdf'
+    length = 100
+    msgs, _, err = capture(206, tmp_path, config, 2 * length, '-p', 'demo.rate:=200.0')
+    assert 'at 200 Hz' in err
+    episodes, _ = split_episodes(msgs, model.joints, round(model.dt * 1e9))
+    assert [xs.shape[0] for xs, _ in episodes] == [length, length]
+    # episode 0 starts at demo.x0 (episode 1's start is noisy: not re-plannable exactly)
+    plan = plan_episode(model, demo.q_true, demo.x0, length)
+    dx, du = episodes[0][0] - plan.xs, episodes[0][1] - plan.us
+    # 1200 and 600 draws: the sample std is within 10 % of the true one (≈ 5 sigma)
+    assert abs(dx.std() / 1e-3 - 1.0) < 0.1 and abs(du.std() / 1e-2 - 1.0) < 0.1, (
+        dx.std(), du.std())
+    assert abs(dx.mean()) < 2e-4 and abs(du.mean()) < 2e-3
+
+
+@pytest.mark.parametrize(('args', 'key'), [
+    (['--params-file', str(CONFIG / 'demo.yaml')], 'system.urdf'),
+    (['--params-file', str(UR5), '-p', 'demo.extra_joints:=[elbow_joint]'],
+     'demo.extra_joints'),
+])
+def test_bad_configuration_exits_2_naming_the_key(tmp_path, args, key):
+    proc = spawn(['-m', 'sioc_ros.nodes.robot_planner', '--ros-args', *args], 207, tmp_path)
+    rc, out, err = finish(proc, timeout=60, fail_on_hang=True)
+    assert rc == 2, err
+    assert f'bad parameter {key}:' in err and 'Traceback' not in out + err
