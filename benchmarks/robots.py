@@ -11,7 +11,11 @@ starts, a hole between episodes). Per pair, timed on its own with ``perf_counter
 
 - ``aba_d``: Pinocchio's ``computeABADerivatives`` alone (the floor of the model);
 - ``rows``: ``URDFModel.stage_rows`` (ABA derivatives, frame Jacobian, both blocks);
-- ``update``: ``SIOC.update`` (method rows), which calls ``stage_rows`` itself.
+- ``update``: ``SIOC.update`` (method rows), which calls ``stage_rows`` itself;
+- ``upd_svd``: the same update with the certificate's Theorem 1 monitor blind to the
+  URDF structure, so that it ranks ``fxᵀ`` and ``fuᵀ`` by SVD on every pair (what the
+  update cost before ``URDFModel.condition_bounds`` let it skip them); the verdicts
+  are the same (test_robots).
 
 Medians and 90th percentiles over every pair; the cases alternate in blocks in the same
 run so the machine's drifting load skews no ratio.
@@ -29,10 +33,12 @@ for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
 import argparse  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from sioc_core import SIOC, Normalization  # noqa: E402
+from sioc_core.certificate import Theorem1Monitor  # noqa: E402
 from sioc_core.robots import URDFModel, example_urdf, pinocchio, plan_episode  # noqa: E402
 
 ARMS = {'ur5': ('ur5', 'tool0', [0.4, 0.2, 0.5]), 'xarm7': ('xarm7', 'link7', [0.3, -0.2, 0.4])}
@@ -101,23 +107,27 @@ def main() -> None:
                             rng.uniform(0.01, 0.1, nv), [5.0]))
         xs, us, steps = episodes(model, q, args.pairs, seed=2)
         setups[key] = (model, q, xs, us, steps)
-    cases = ('aba_d', 'rows', 'update')
+    cases = ('aba_d', 'rows', 'update', 'upd_svd')
     times: dict[tuple[str, str], list[np.ndarray]] = {}
     ids: dict[str, int] = {}
     for _ in range(args.blocks):
         for key, (model, q, xs, us, steps) in setups.items():
             for case in cases:
                 est = SIOC(model, Normalization(index=2 * model.nv, value=float(q[2 * model.nv])))
+                if case == 'upd_svd':  # a monitor that knows only n and m: SVD ranks
+                    blind = SimpleNamespace(n=model.n, m=model.m)
+                    est.theorem1 = Theorem1Monitor(blind, est.certificate_rule.rank_tol)
                 t, n_id = time_case(case, model, est, xs, us, steps)
                 times.setdefault((key, case), []).append(t)
-                if case == 'update':
-                    ids[key] = ids.get(key, 0) + n_id
+                if case in ('update', 'upd_svd'):
+                    ids[case, key] = ids.get((case, key), 0) + n_id
     print(f"{'arm':<7} {'joints':>6} {'N':>4} {'case':<7} {'median µs':>10} {'p90 µs':>8} "
           f"{'pairs':>6}")
     result: dict[str, dict[str, float]] = {}
     for key, (model, _q, _xs, _us, _steps) in setups.items():
+        assert ids['update', key] == ids['upd_svd', key]  # the same identifications
         result[key] = {'joints': model.nv, 'N': model.n + model.n_f,
-                       'identifications_per_block': ids[key] / args.blocks}
+                       'identifications_per_block': ids['update', key] / args.blocks}
         for case in cases:
             allt = np.concatenate(times[(key, case)])
             med, p90 = float(np.median(allt)), float(np.percentile(allt, 90))
@@ -126,7 +136,10 @@ def main() -> None:
                   f'{p90:>8.1f} {allt.size:>6}')
         share = result[key]['rows_us'] / result[key]['update_us']
         result[key]['rows_share_of_update'] = share
-        print(f'{key:<7} stage_rows = {100 * share:.0f} % of the update; '
+        saved = 1.0 - result[key]['update_us'] / result[key]['upd_svd_us']
+        result[key]['update_saving_vs_svd'] = saved
+        print(f'{key:<7} stage_rows = {100 * share:.0f} % of the update; the rank shortcut '
+              f'saves {100 * saved:.0f} % of the SVD-ranked update; '
               f'{result[key]["identifications_per_block"]:.0f} identifications per '
               f'{args.pairs} pairs')
     if args.json:

@@ -42,7 +42,13 @@ by ``test/test_properties.py``): on noiseless data a certified estimate is withi
 
 Cost: for :class:`~sioc_core.models.LinearModel` the Jacobians ``fx = A`` and ``fu = B``
 are constant and checked once; with diagonal features ``Fu(i)ᵀ = [0 diag(u_i)]``, whose
-rank is read off ``u_i``. Other models pay one small SVD per Jacobian and step.
+rank is read off ``u_i``. A :class:`~sioc_core.robots.URDFModel` has the same ``Fu(i)ᵀ``
+(``[0 diag(τ_i) 0]``), and its ``fx`` and ``fu`` have full numerical rank whenever the
+cheap upper bounds of :meth:`~sioc_core.robots.URDFModel.condition_bounds` on their
+condition numbers are below ``SHORTCUT_MARGIN / rank_tol``; the SVD is then skipped
+(its decision would be the same: ``σ_min/σ_max ≥ rank_tol / SHORTCUT_MARGIN`` leaves
+room for every rounding error), and done otherwise. Other models pay one small SVD per
+Jacobian and step.
 """
 
 from __future__ import annotations
@@ -54,6 +60,7 @@ import numpy as np
 
 from sioc_core.linalg import EPS
 from sioc_core.models import LinearModel
+from sioc_core.robots import URDFModel
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -65,6 +72,10 @@ if TYPE_CHECKING:
 
 __all__ = ['RANGE', 'CertificateRule', 'Theorem1Monitor', 'Verdict', 'error_bound',
            'numerical_rank']
+
+#: A condition-number bound below ``SHORTCUT_MARGIN / rank_tol`` proves full numerical
+#: rank (URDF models' ``fx`` and ``fu``) without an SVD.
+SHORTCUT_MARGIN = 1e-2
 
 #: Largest entry of a pair that keeps its squares and products well inside the normal
 #: floating-point range (check 0, "range").
@@ -174,8 +185,10 @@ class Theorem1Monitor:
             self._fx_ok = numerical_rank(model.A, rank_tol) == self.n
             self._fu_rank = numerical_rank(model.B, rank_tol)
         self._fu_deficit = self.m - (self._fu_rank or 0)  # per step, linear models
-        # diagonal features: Fu(i)ᵀ = [0 diag(u_i)], singular values |u_i|
-        self._diag_u = linear and getattr(model, 'kind', '') == 'diagonal'
+        # diagonal features: Fu(i)ᵀ = [0 diag(u_i)], singular values |u_i| (also URDF models)
+        self._urdf = model if isinstance(model, URDFModel) else None
+        self._diag_u = (linear and getattr(model, 'kind', '') == 'diagonal') \
+            or self._urdf is not None
         self.start()
 
     def start(self) -> None:
@@ -216,7 +229,7 @@ class Theorem1Monitor:
             self._start_pair = (x, u)
         self._pair = (x, u)
         if self._fu_rank is None:  # Jacobians that change along the trajectory
-            self._observe_general(prev, dim, u, Mt, S)
+            self._observe_general(prev, dim, x, u, Mt, S)
             return
         # linear model: fx = A, fu = B constant; only Fu(i) (and the dimensions) change
         if prev is not None and prev > 1 and dim >= prev and self._fx_ok \
@@ -224,13 +237,20 @@ class Theorem1Monitor:
             self.violations += 1  # Theorem 1 promised dim Ω_{h:i} < dim Ω_{h:i-1}
         self._deficit += self._fu_deficit
 
-    def _observe_general(self, prev: int | None, dim: int, u: Array, Mt: Array,
+    def _observe_general(self, prev: int | None, dim: int, x: Array, u: Array, Mt: Array,
                          S: Array) -> None:
-        self._fx_all = self._fx_all and numerical_rank(Mt[:, :self.n], self.rank_tol) == self.n
+        fx_full, fu_full = False, False  # proven full rank without an SVD (URDF models)
+        if self._urdf is not None:
+            limit = SHORTCUT_MARGIN / self.rank_tol
+            cond_fx, cond_fu = self._urdf.condition_bounds(x, Mt, S)
+            fx_full, fu_full = cond_fx < limit, cond_fu < limit
+        self._fx_all = self._fx_all and (
+            fx_full or numerical_rank(Mt[:, :self.n], self.rank_tol) == self.n)
         if prev is not None and prev > 1 and dim >= prev and self._fx_all \
                 and (self._fu_full or self._deficit < self.m) and self._Fu_full_at(u, S):
             self.violations += 1
-        rank_fu = numerical_rank(S[:, :self.n], self.rank_tol)  # fu(i)ᵀ: S_i's first n cols
+        # fu(i)ᵀ: S_i's first n columns
+        rank_fu = self.m if fu_full else numerical_rank(S[:, :self.n], self.rank_tol)
         self._deficit += self.m - rank_fu
         self._fu_full = self._fu_full and rank_fu == self.m
 

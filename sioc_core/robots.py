@@ -159,6 +159,7 @@ class URDFModel(Model):
         self.pin_model: Any = model
         self._data: Any = model.createData()  # dynamics
         self._kin: Any = model.createData()  # kinematics of the end-effector term
+        self._mass: Any = model.createData()  # CRBA of condition_bounds
         self._pin = pin
         self._lwa: Any = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self.nv = nv
@@ -354,6 +355,40 @@ class URDFModel(Model):
         np.multiply(minv, dt * dt, out=S[:, :nv])
         S.put(self._iu, u)
         return Mt, S
+
+    def condition_bounds(self, x: Array, Mt: Array, S: Array) -> tuple[float, float]:
+        """Upper bounds on ``cond₂ fx`` and ``cond₂ fu`` at ``x``, from its stage rows.
+
+        Cheap (a few norms and one CRBA) where an SVD would be needed otherwise; the
+        certificate uses them to skip the per-pair rank checks of Theorem 1.
+
+        - ``fx = E G`` with ``E = [[I, dt I], [0, I]]``, ``G = [[I, 0], [B, C]]``,
+          ``B = dt a_q``, ``C = I + dt a_v`` (semi-implicit Euler). With
+          ``δ = ‖C − I‖_F < 1``, ``‖C⁻¹‖ ≤ 1/(1 − δ)``, ``‖G⁻¹‖ ≤ 1 + ‖C⁻¹‖(‖B‖ + 1)`` and
+          ``‖E⁻¹‖ ≤ 1 + dt``, so
+          ``cond fx ≤ ‖fx‖_F (1 + dt) (1 + (‖B‖_F + 1)/(1 − δ))`` (``inf`` if ``δ ≥ 1``).
+        - ``fu = [dt²; dt] ⊗ M⁻¹`` has the singular values ``dt √(1 + dt²) λ(M⁻¹)``
+          (``M`` symmetric positive definite), so
+          ``cond fu = cond M ≤ tr(M) tr(M⁻¹)``, ``M`` from CRBA and ``M⁻¹ = S[:, nv:n]/dt``.
+
+        Parameters
+        ----------
+        x : ndarray (n,)
+        Mt, S : ndarray
+            :meth:`stage_rows` at ``x`` (``Mt[:, :n] = fxᵀ``, ``S[:, :n] = fuᵀ``).
+        """
+        nv, n, dt = self.nv, self.n, self.dt
+        fxt = Mt[:, :n]
+        sq = fxt * fxt
+        fro = math.sqrt(float(sq.sum()))
+        b = math.sqrt(float(sq[:nv, nv:].sum()))  # ‖Bᵀ‖_F = ‖B‖_F
+        d = Mt[nv:, nv:n] - np.eye(nv)  # Cᵀ − I
+        delta = math.sqrt(float(np.vdot(d, d)))
+        cond_fx = (fro * (1.0 + dt) * (1.0 + (b + 1.0) / (1.0 - delta)) if delta < 1.0
+                   else math.inf)
+        mass = self._pin.crba(self.pin_model, self._mass, x[:nv])  # upper triangle; diagonal
+        cond_fu = float(np.trace(mass)) * float(np.trace(S[:, nv:n])) / dt
+        return cond_fx, cond_fu
 
     def state(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
         """``x = [q; v]`` (``v`` default 0), checked for length."""

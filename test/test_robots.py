@@ -464,3 +464,55 @@ def test_simulate_on_a_shipped_urdf_problem_is_an_fddp_episode(tmp_path: Path,
               / np.linalg.norm(demo.q_true) for r in found if r['identified']]
     # measured: ur5 12 identifications in 40 pairs, errors ≤ 8.5e-9; the pendulum 7, ≤ 1.3e-8
     assert len(errors) >= 3 and max(errors) < 1e-6, errors
+
+
+# ---------------------------------------------------------------------------- the certificate
+@pytest.mark.parametrize('key', sorted(ROBOTS))
+def test_condition_bounds_hold_and_the_certificate_shortcut_changes_no_verdict(key: str) -> None:
+    """Theorem 1's rank checks skip their SVDs on a URDF model with the same verdicts."""
+    from types import SimpleNamespace
+
+    from sioc_core.certificate import SHORTCUT_MARGIN, Theorem1Monitor
+
+    model = make(key)
+    rng = np.random.default_rng(51)
+    q = true_weights(model, rng)
+    known = 2 * model.nv
+    xs, us = [], []
+    for _ in range(3):
+        ep = plan_episode(model, q, random_start(model, rng), 40)
+        xs.append(ep.xs)
+        us.append(ep.us)
+    # the bounds are upper bounds of the condition numbers (SVD), on the data and off it
+    shortcut = 0
+    for x, u in [*zip(np.vstack(xs), np.vstack(us), strict=True),
+                 *((random_start(model, rng), rng.normal(size=model.m)) for _ in range(20))]:
+        Mt, S = model.stage_rows(x, u)
+        cond_fx, cond_fu = model.condition_bounds(x, Mt, S)
+        assert cond_fx >= np.linalg.cond(model.fx(x, u)) * (1 - 1e-12)
+        assert cond_fu >= np.linalg.cond(model.fu(x, u)) * (1 - 1e-12)
+        shortcut += max(cond_fx, cond_fu) < SHORTCUT_MARGIN / 1e-8
+    assert shortcut >= 0.9 * (len(np.vstack(xs)) + 20), shortcut  # the SVDs are skipped
+    for rank_tol in (1e-8, 1e-3):
+        records = []
+        for general in (False, True):
+            est = SIOC(model, Normalization(index=known, value=float(q[known])))
+            est.certificate_rule = replace_rank_tol(est.certificate_rule, rank_tol)
+            # the general path: a monitor that sees only n and m (no model structure)
+            plain = SimpleNamespace(n=model.n, m=model.m)
+            est.theorem1 = Theorem1Monitor(plain if general else model, rank_tol)  # type: ignore[arg-type]
+            run = []
+            for x_ep, u_ep in zip(xs, us, strict=True):
+                est.break_sequence()
+                for rec in batch(est, x_ep, u_ep):
+                    run.append((rec.dim, rec.identified, rec.certified, rec.reason,
+                                est.theorem1.violations))
+            records.append(run)
+        assert records[0] == records[1]
+        assert any(r[2] for r in records[0]) or rank_tol > 1e-8
+
+
+def replace_rank_tol(rule, rank_tol):
+    from dataclasses import replace
+
+    return replace(rule, rank_tol=rank_tol)

@@ -90,6 +90,7 @@ class RobotPlannerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
+        given = collect_params(self)  # what the file or -p set (before any declaration)
         problem = node_problem(self)
         model = problem.model
         if not isinstance(model, URDFModel):
@@ -100,7 +101,6 @@ class RobotPlannerNode(Node):
         self.model, self.q_true = model, demo.q_true
         self.dt = model.dt
         self.period_ns = round(model.dt * 1e9)
-        given = collect_params(self)
         self.rate = float(p['demo.rate']) if 'demo.rate' in given else 1.0 / model.dt
         self.steps = int(p['demo.episode_steps']) or demo.steps
         self.max_steps = int(p['demo.max_steps'])
