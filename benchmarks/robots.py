@@ -15,7 +15,9 @@ starts, a hole between episodes). Per pair, timed on its own with ``perf_counter
 - ``upd_svd``: the same update with the certificate's Theorem 1 monitor blind to the
   URDF structure, so that it ranks ``fxᵀ`` and ``fuᵀ`` by SVD on every pair (what the
   update cost before ``URDFModel.condition_bounds`` let it skip them); the verdicts
-  are the same (test_robots).
+  are the same (test_robots);
+- ``mon`` / ``mon_svd``: the Theorem 1 monitor's ``observe`` alone (one step of a
+  cycle, stage rows computed beforehand), with the URDF shortcut / blind (SVD ranks).
 
 Medians and 90th percentiles over every pair; the cases alternate in blocks in the same
 run so the machine's drifting load skews no ratio.
@@ -80,6 +82,13 @@ def time_case(case: str, model: URDFModel, est: SIOC, xs: np.ndarray, us: np.nda
         elif case == 'rows':
             t0 = clock()
             model.stage_rows(x, u)
+        elif case in ('mon', 'mon_svd'):
+            Mt, S = model.stage_rows(x, u)
+            monitor = est.theorem1
+            monitor.start()
+            monitor.observe(model.n + model.n_f, x, u, Mt, S)  # the cycle's first step
+            t0 = clock()
+            monitor.observe(model.n + model.n_f - model.m, x, u, Mt, S)
         else:
             if last is not None and steps[i] != last + 1:
                 est.break_sequence()
@@ -107,14 +116,14 @@ def main() -> None:
                             rng.uniform(0.01, 0.1, nv), [5.0]))
         xs, us, steps = episodes(model, q, args.pairs, seed=2)
         setups[key] = (model, q, xs, us, steps)
-    cases = ('aba_d', 'rows', 'update', 'upd_svd')
+    cases = ('aba_d', 'rows', 'mon', 'mon_svd', 'update', 'upd_svd')
     times: dict[tuple[str, str], list[np.ndarray]] = {}
     ids: dict[str, int] = {}
     for _ in range(args.blocks):
         for key, (model, q, xs, us, steps) in setups.items():
             for case in cases:
                 est = SIOC(model, Normalization(index=2 * model.nv, value=float(q[2 * model.nv])))
-                if case == 'upd_svd':  # a monitor that knows only n and m: SVD ranks
+                if case in ('upd_svd', 'mon_svd'):  # a monitor knowing only n, m: SVDs
                     blind = SimpleNamespace(n=model.n, m=model.m)
                     est.theorem1 = Theorem1Monitor(blind, est.certificate_rule.rank_tol)
                 t, n_id = time_case(case, model, est, xs, us, steps)
@@ -138,8 +147,10 @@ def main() -> None:
         result[key]['rows_share_of_update'] = share
         saved = 1.0 - result[key]['update_us'] / result[key]['upd_svd_us']
         result[key]['update_saving_vs_svd'] = saved
+        mon_saved = result[key]['mon_svd_us'] - result[key]['mon_us']
         print(f'{key:<7} stage_rows = {100 * share:.0f} % of the update; the rank shortcut '
-              f'saves {100 * saved:.0f} % of the SVD-ranked update; '
+              f'saves {mon_saved:.1f} µs of the monitor, {100 * saved:.0f} % of the '
+              f'SVD-ranked update; '
               f'{result[key]["identifications_per_block"]:.0f} identifications per '
               f'{args.pairs} pairs')
     if args.json:

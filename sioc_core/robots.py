@@ -160,6 +160,7 @@ class URDFModel(Model):
         self._data: Any = model.createData()  # dynamics
         self._kin: Any = model.createData()  # kinematics of the end-effector term
         self._mass: Any = model.createData()  # CRBA of condition_bounds
+        self._eye: Array = np.eye(int(model.nv))
         self._pin = pin
         self._lwa: Any = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self.nv = nv
@@ -378,16 +379,15 @@ class URDFModel(Model):
             :meth:`stage_rows` at ``x`` (``Mt[:, :n] = fxᵀ``, ``S[:, :n] = fuᵀ``).
         """
         nv, n, dt = self.nv, self.n, self.dt
-        fxt = Mt[:, :n]
-        sq = fxt * fxt
+        sq = np.square(Mt[:, :n])  # fxᵀ squared
         fro = math.sqrt(float(sq.sum()))
         b = math.sqrt(float(sq[:nv, nv:].sum()))  # ‖Bᵀ‖_F = ‖B‖_F
-        d = Mt[nv:, nv:n] - np.eye(nv)  # Cᵀ − I
+        d = Mt[nv:, nv:n] - self._eye  # Cᵀ − I
         delta = math.sqrt(float(np.vdot(d, d)))
         cond_fx = (fro * (1.0 + dt) * (1.0 + (b + 1.0) / (1.0 - delta)) if delta < 1.0
                    else math.inf)
         mass = self._pin.crba(self.pin_model, self._mass, x[:nv])  # upper triangle; diagonal
-        cond_fu = float(np.trace(mass)) * float(np.trace(S[:, nv:n])) / dt
+        cond_fu = float(mass.trace()) * float(S[:, nv:n].trace()) / dt
         return cond_fx, cond_fu
 
     def state(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
