@@ -86,12 +86,14 @@ def main() -> None:
     inside = np.diff(stamps) == period  # consecutive samples of one episode
     gaps = np.diff(t)[inside] * 1e3
     summary = next((line for line in log.splitlines() if 'published' in line), '')
-    timer = re.search(r'([\d.]+) sample times/s \(target ([\d.]+)\)', summary)
+    timer = re.search(r'([\d.]+) sample times/s \(target ([\d.]+), largest catch-up (\d+)\)',
+                      summary)
     plan = re.search(r'median (\d+) ms, max (\d+) ms', summary)
     result = {
         'received': len(arrivals), 'pairs': args.pairs,
         'target_hz': float(timer.group(2)) if timer else float('nan'),
         'timer_sample_times_per_s': float(timer.group(1)) if timer else float('nan'),
+        'largest_catch_up': int(timer.group(3)) if timer else -1,
         'received_per_s': (len(t) - 1) / float(t[-1] - t[0]),
         'interarrival_median_ms': float(np.median(gaps)),
         'interarrival_p99_ms': float(np.percentile(gaps, 99)),

@@ -21,6 +21,11 @@ starts, a hole between episodes). Per pair, timed on its own with ``perf_counter
 
 Medians and 90th percentiles over every pair; the cases alternate in blocks in the same
 run so the machine's drifting load skews no ratio.
+
+Then FDDP itself (``--fddp K``): ``plan_episode`` of 100 steps from ``K`` random starts
+per arm, with Crocoddyl's shooting problem on 1 thread (``plan_episode``'s default) and
+on 2 (Crocoddyl's own default on this machine), alternating: ms per episode and per
+iteration.
 """
 
 from __future__ import annotations
@@ -104,6 +109,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--pairs', type=int, default=2000)
     parser.add_argument('--blocks', type=int, default=5, help='alternating timing blocks')
+    parser.add_argument('--fddp', type=int, default=6, metavar='K',
+                        help='FDDP episodes per arm and thread count (0: skip)')
     parser.add_argument('--json', metavar='OUT')
     args = parser.parse_args()
 
@@ -153,9 +160,37 @@ def main() -> None:
               f'SVD-ranked update; '
               f'{result[key]["identifications_per_block"]:.0f} identifications per '
               f'{args.pairs} pairs')
+    if args.fddp:
+        result['fddp'] = fddp_times(setups, args.fddp)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(result, fh, indent=2)
+
+
+def fddp_times(setups: dict, episodes_per_case: int) -> dict[str, dict[str, float]]:
+    """ms per 100-step FDDP episode and per iteration, 1 vs 2 Crocoddyl threads."""
+    print(f"{'arm':<7} {'threads':>7} {'ms/episode':>11} {'ms/iteration':>13} {'iterations':>10}")
+    out: dict[str, dict[str, float]] = {}
+    for key, (model, q, _xs, _us, _steps) in setups.items():
+        rng = np.random.default_rng(3)
+        starts = [np.concatenate((rng.uniform(-1, 1, model.nv), rng.uniform(-1, 1, model.nv)))
+                  for _ in range(episodes_per_case)]
+        times: dict[int, list[tuple[float, int]]] = {1: [], 2: []}
+        for x0 in starts:
+            for threads in (1, 2):
+                t0 = time.perf_counter()
+                ep = plan_episode(model, q, x0, 100, nthreads=threads)
+                times[threads].append((time.perf_counter() - t0, ep.iterations))
+        for threads, runs in times.items():
+            sec = np.array([t for t, _ in runs])
+            its = np.array([i for _, i in runs])
+            out[f'{key}_threads{threads}'] = {'ms_per_episode': 1e3 * float(np.median(sec)),
+                                              'ms_per_iteration': 1e3 * float(np.median(sec / its)),
+                                              'iterations': float(np.median(its))}
+            row = out[f'{key}_threads{threads}']
+            print(f"{key:<7} {threads:>7} {row['ms_per_episode']:>11.0f} "
+                  f"{row['ms_per_iteration']:>13.2f} {row['iterations']:>10.0f}")
+    return out
 
 
 if __name__ == '__main__':

@@ -519,7 +519,7 @@ class Episode(NamedTuple):
 
 def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int, *,
                  terminal_weight: float = 1.0, maxiter: int = 1000, tol: float = 1e-22,
-                 us_init: Sequence[ArrayLike] | None = None) -> Episode:
+                 us_init: Sequence[ArrayLike] | None = None, nthreads: int = 1) -> Episode:
     """Optimal pairs of ``min Σ_{k<K} q_trueᵀF(x_k, u_k) + w_T·q_trueᵀF(x_K, 0)`` by FDDP.
 
     The problem is built in Crocoddyl on the model's own Pinocchio model, with
@@ -552,6 +552,10 @@ def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int,
         FDDP's iteration limit and ``th_stop``.
     us_init : sequence of array_like, optional
         Initial torques (default: quasi-static, gravity compensation at ``x0``).
+    nthreads : int
+        Crocoddyl's threads for the nodes' ``calc``/``calcDiff`` (its default is every
+        core). One by default: its OpenMP threads spin, and on a machine shared with
+        other work that made FDDP several times slower (benchmarks/RESULTS.md).
 
     Returns
     -------
@@ -596,6 +600,7 @@ def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int,
         croc.DifferentialActionModelFreeFwdDynamics(
             state, actuation, costs(float(terminal_weight), False)), 0.0)
     problem = croc.ShootingProblem(x_start, [running] * steps, terminal)
+    problem.nthreads = max(1, int(nthreads))
     solver = croc.SolverFDDP(problem)
     solver.th_stop = float(tol)
     xs_init = [x_start.copy() for _ in range(steps + 1)]

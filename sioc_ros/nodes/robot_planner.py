@@ -65,6 +65,9 @@ __all__ = ['NODE_NAME', 'RobotPlannerNode', 'main']
 
 NODE_NAME = 'robot_planner'
 
+#: Most samples one timer callback publishes to catch up after a late start.
+MAX_BURST = 20
+
 
 class RobotPlannerNode(Node):
     """Publishes Crocoddyl-optimal episodes of a URDF arm (see the module docstring).
@@ -74,7 +77,9 @@ class RobotPlannerNode(Node):
     model : URDFModel
     q_true : ndarray (n_f,)
     rate : float
-        Messages per second.
+        Sample times per second (``demo.rate``, default ``1/dt``).
+    tick_ns : int
+        Their spacing on the steady clock, ``1/rate`` in ns.
     period_ns : int
         Stamp step, ``dt`` in ns.
     published : int
@@ -83,6 +88,8 @@ class RobotPlannerNode(Node):
         Episodes started so far.
     skipped : int
         Episodes FDDP did not converge on (not published).
+    max_burst : int
+        Most sample times one timer callback found due (1: never late).
     finished : bool
         True once ``demo.max_steps`` pairs were published and acknowledged.
     """
@@ -102,6 +109,7 @@ class RobotPlannerNode(Node):
         self.dt = model.dt
         self.period_ns = round(model.dt * 1e9)
         self.rate = float(p['demo.rate']) if 'demo.rate' in given else 1.0 / model.dt
+        self.tick_ns = round(1e9 / self.rate)
         self.steps = int(p['demo.episode_steps']) or demo.steps
         self.max_steps = int(p['demo.max_steps'])
         self.wait_for = int(p['demo.wait_for_subscribers'])
@@ -116,6 +124,7 @@ class RobotPlannerNode(Node):
         self.published = 0
         self.episodes = 0
         self.skipped = 0
+        self.max_burst = 0
         self.finished = False
         self.exit_code = 0
         self._current: Planned | None = None
@@ -123,7 +132,7 @@ class RobotPlannerNode(Node):
         self._silent = 0
         self._tick = 0
         self._t0: int | None = None
-        self._started: float | None = None
+        self._started_ns = self._last_ns = 0
         self._done_at: float | None = None
         refuse_changes(self)
 
@@ -144,7 +153,12 @@ class RobotPlannerNode(Node):
 
     # ------------------------------------------------------------------ timer
     def timer_callback(self) -> None:
-        """One sample time: publish the next pair (or stay silent in a hole)."""
+        """Every sample time now due on the steady clock: publish its pair or stay silent.
+
+        A late timer (a loaded machine) catches up with a burst of at most
+        :data:`MAX_BURST` samples, so the rate stays ``demo.rate`` on average and the
+        stamps stay ``dt`` apart: no sample time is lost.
+        """
         if self._done_at is not None:
             self._finish()
             return
@@ -155,9 +169,19 @@ class RobotPlannerNode(Node):
             if self._current is None:
                 return
             self._t0 = self.get_clock().now().nanoseconds
-            self._started = time.monotonic()
-        stamp = self._t0 + self._tick * self.period_ns
+            self._started_ns = time.monotonic_ns()
+        due = (time.monotonic_ns() - self._started_ns) // self.tick_ns + 1
+        self.max_burst = max(self.max_burst, due - self._tick)
+        for _ in range(min(due - self._tick, MAX_BURST)):
+            self._sample()
+            if self._done_at is not None or self.finished:
+                return
+
+    def _sample(self) -> None:
+        """One sample time: the next pair of the episode, or a silent tick of a hole."""
+        stamp = int(self._t0 or 0) + self._tick * self.period_ns
         self._tick += 1
+        self._last_ns = time.monotonic_ns()
         if self._silent:
             self._silent -= 1
             return
@@ -229,14 +253,14 @@ class RobotPlannerNode(Node):
 
     def summary(self) -> str:
         """Pairs, episodes, achieved rate and FDDP planning times so far (one line)."""
-        span = (time.monotonic() - self._started) if self._started is not None else 0.0
+        span = (self._last_ns - self._started_ns) * 1e-9  # first to last sample time
         plans = self.source.plan_seconds
         plan = (f'FDDP per episode median {1e3 * statistics.median(plans):.0f} ms, max '
                 f'{1e3 * max(plans):.0f} ms' if plans else 'no episode planned')
-        rate = self._tick / span if span > 0.0 else math.nan
+        rate = (self._tick - 1) / span if span > 0.0 else math.nan
         return (f'published {self.published} pairs ({self.episodes} episodes, '
                 f'{self.skipped} skipped) in {span:.2f} s: {rate:.1f} sample times/s '
-                f'(target {self.rate:g}); {plan}; done')
+                f'(target {self.rate:g}, largest catch-up {self.max_burst}); {plan}; done')
 
     def destroy_node(self) -> None:
         """Stop the planning process, then destroy the node."""
