@@ -1,0 +1,248 @@
+r"""Output-error maximum likelihood for linear-quadratic data (the LQR model, offline).
+
+The observed pairs are the closed loop ``x⁺ = A x + B u``, ``u = clip(−K(q) x)`` (``K``
+from the discrete algebraic Riccati equation) plus Gaussian noise of known stds per
+coordinate. The fit minimises the whitened residuals of every observed ``x`` and ``u``
+over the free weights and each run's initial state,
+
+.. math::
+
+    \min_{q, x_0} \tfrac12 \sum_k \|(x_k(q, x_0) − x̃_k)/σ_x\|²
+    + \|(u_k(q, x_0) − ũ_k)/σ_u\|²,
+
+with ``scipy.optimize.least_squares`` (trust-region reflective, exact Jacobian from
+:func:`sioc_core.crb.lqr_prediction`) from several starts, keeping the best. It is the
+maximum-likelihood estimate under the LQR model and the offline accuracy reference for
+such data (its covariance reaches the LQR Cramér–Rao bound, :func:`sioc_core.crb.crb_lqr`).
+
+Starts (in order): the caller's ``q0`` (e.g. an online estimate), the flat start (every
+weight equal to the known element; all equal for a known norm), then ``n_random`` draws
+log-uniform in ``[0.1, 10]`` times the flat start (``default_rng(seed)``). Each run's
+``x_0`` starts at its first measured state. With diagonal features and a known element
+the free weights are kept non-negative (bounds), so the Riccati equation stays solvable.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from sioc_core.crb import (
+    CramerRaoBound,
+    chart,
+    chart_jacobian,
+    crb_lqr,
+    interior_runs,
+    lqr_prediction,
+    normalise,
+    tangent_basis,
+)
+from sioc_core.errors import NotApplicableError, SiocError
+from sioc_core.models import LinearModel
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike, NDArray
+
+    from sioc_core.estimator import Box, Normalization
+    from sioc_core.models import Model
+
+    Array = NDArray[np.float64]
+
+__all__ = ['OutputErrorFit', 'fit_output_error']
+
+#: Residual of a parameter point without a stabilising Riccati solution (per entry).
+_FAIL = 1e8
+
+
+class OutputErrorFit(NamedTuple):
+    """Result of :func:`fit_output_error`.
+
+    Attributes
+    ----------
+    q : ndarray (n_f,)
+        ``q̂``, normalised.
+    covariance : ndarray (n_f, n_f)
+        Gauss–Newton covariance of ``q̂`` with the stated noise (the LQR bound at ``q̂``;
+        zero row and column for a known element).
+    std : ndarray (n_f,)
+        ``sqrt(diag covariance)``.
+    x0 : ndarray (R, n)
+        Fitted initial state of each run.
+    cost : float
+        ``½‖r‖²`` of the whitened residuals at ``q̂``.
+    scale : float
+        ``sqrt(‖r‖² / (M − p))``: about 1 when the stated noise stds are right.
+    success : bool
+        The best start converged (``least_squares``'s status > 0, finite cost).
+    starts : list of (ndarray, float)
+        Each start's ``q`` and the cost it reached.
+    bound : CramerRaoBound
+        The LQR bound at ``q̂`` (directions, relative rms).
+    """
+
+    q: Array
+    covariance: Array
+    std: Array
+    x0: Array
+    cost: float
+    scale: float
+    success: bool
+    starts: list[tuple[Array, float]]
+    bound: CramerRaoBound
+
+
+class _Residuals:
+    """Whitened output-error residuals and their exact Jacobian, from one start's chart."""
+
+    def __init__(self, model: LinearModel, xs: Array, us: Array, sx: Array, su: Array,
+                 normalization: Normalization, box: Box | None, runs: list[tuple[int, int]],
+                 start: Array) -> None:
+        self.model, self.xs, self.us, self.sx, self.su = model, xs, us, sx, su
+        self.normalization, self.box, self.runs, self.start = normalization, box, runs, start
+        self.T = tangent_basis(normalization, start)
+        self.n_a = model.n_f - 1
+        self.size = xs.shape[0] * (model.n + model.m)
+        self.failed = False
+        self._key = b''
+        self._value = (np.zeros(0), np.zeros((0, 0)))
+
+    def q(self, p: Array) -> Array:
+        return chart(self.normalization, self.start, self.T, p[:self.n_a])
+
+    def evaluate(self, p: Array) -> tuple[Array, Array]:
+        key = p.tobytes()
+        if key == self._key:
+            return self._value
+        model, n, n_f, n_a = self.model, self.model.n, self.model.n_f, self.n_a
+        a, x0s = p[:n_a], p[n_a:].reshape(len(self.runs), n)
+        q = self.q(p)
+        dq = chart_jacobian(self.normalization, self.start, self.T, a)
+        width = n_a + len(self.runs) * n
+        res, jac = [], []
+        try:
+            for i, (lo, hi) in enumerate(self.runs):
+                px, pu, dx, du = lqr_prediction(model, q, x0s[i], hi - lo, self.box)
+                res += [((px - self.xs[lo:hi]) / self.sx).reshape(-1),
+                        ((pu - self.us[lo:hi]) / self.su).reshape(-1)]
+                for d, s in ((dx, self.sx), (du, self.su)):
+                    Jb = (d / s[None, :, None]).reshape(-1, n_f + n)
+                    block = np.zeros((Jb.shape[0], width))
+                    block[:, :n_a] = Jb[:, :n_f] @ dq
+                    block[:, n_a + i * n:n_a + (i + 1) * n] = Jb[:, n_f:]
+                    jac.append(block)
+        except NotApplicableError:  # no stabilising Riccati solution here
+            self.failed = True
+            value = (np.full(self.size, _FAIL), np.zeros((self.size, width)))
+        else:
+            self.failed = False
+            value = (np.concatenate(res), np.vstack(jac))
+        self._key, self._value = key, value
+        return value
+
+    def residuals(self, p: Array) -> Array:
+        return self.evaluate(p)[0]
+
+    def jacobian(self, p: Array) -> Array:
+        return self.evaluate(p)[1]
+
+
+def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayLike,
+                     sigma_u: ArrayLike, normalization: Normalization,
+                     box: Box | None = None, steps: ArrayLike | None = None,
+                     q0: ArrayLike | Sequence[ArrayLike] | None = None, n_random: int = 4,
+                     seed: int = 0, max_nfev: int = 200) -> OutputErrorFit:
+    """Output-error ML fit of ``q`` (and each run's ``x_0``) to noisy closed-loop pairs.
+
+    Parameters
+    ----------
+    model : LinearModel
+    xs, us : array_like (K, n), (K, m)
+        Observed pairs.
+    sigma_x, sigma_u : array_like (n,), (m,) or scalar
+        Absolute noise stds; only their ratios matter for ``q̂``, their size for the
+        covariance.
+    normalization : Normalization
+    box : Box, optional
+        The controller's clipping box.
+    steps : array_like of int (K,), optional
+        Step labels; a missing step starts a new run with its own ``x_0``.
+    q0 : array_like (n_f,) or sequence of them, optional
+        Extra starts, tried first.
+    n_random : int
+        Random starts (module docstring).
+    seed : int
+        Of the random starts.
+    max_nfev : int
+        Per start.
+
+    Raises
+    ------
+    NotApplicableError
+        For a user (nonlinear) model.
+    """
+    from scipy.optimize import least_squares  # noqa: PLC0415
+
+    if not isinstance(model, LinearModel):
+        msg = 'the output-error fit needs a linear system (system.A, system.B)'
+        raise NotApplicableError(msg)
+    xa = np.asarray(xs, dtype=float)
+    ua = np.asarray(us, dtype=float)
+    n, m, n_f = model.n, model.m, model.n_f
+    if xa.ndim != 2 or ua.ndim != 2 or xa.shape != (ua.shape[0], n) or ua.shape[1] != m:
+        msg = f'xs and us must be (K, {n}) and (K, {m}); got {xa.shape} and {ua.shape}'
+        raise SiocError(msg)
+    sx = np.broadcast_to(np.asarray(sigma_x, dtype=float), (n,)).copy()
+    su = np.broadcast_to(np.asarray(sigma_u, dtype=float), (m,)).copy()
+    if not (np.all(sx > 0) and np.all(su > 0) and np.all(np.isfinite(sx))
+            and np.all(np.isfinite(su))):
+        msg = 'sigma_x and sigma_u must be positive and finite'
+        raise SiocError(msg)
+    runs = interior_runs(xa.shape[0], None, steps)
+    lengths = [b - a for a, b in runs]
+
+    flat = (np.full(n_f, normalization.value) if normalization.index is not None
+            else np.ones(n_f))
+    starts: list[Array] = []
+    if q0 is not None:
+        starts += list(np.atleast_2d(np.asarray(q0, dtype=float)))
+    starts.append(flat)
+    rng = np.random.default_rng(seed)
+    starts += [flat * np.exp(rng.uniform(math.log(0.1), math.log(10.0), n_f))
+               for _ in range(n_random)]
+    starts = [normalise(normalization, v) for v in starts]
+
+    bounded = model.kind == 'diagonal' and normalization.index is not None
+    results: list[tuple[Array, float]] = []
+    best: tuple[float, Array, Array, bool] | None = None
+    for start in starts:
+        problem = _Residuals(model, xa, ua, sx, su, normalization, box, runs, start)
+        n_a = problem.n_a
+        p0 = np.concatenate((np.zeros(n_a), np.concatenate([xa[a] for a, _b in runs])))
+        lower = np.full(p0.shape[0], -np.inf)
+        if bounded:
+            # q_j ≥ 0 for state weights, > 0 for control weights (R must stay definite)
+            idx = [j for j in range(n_f) if j != normalization.index]
+            floor = np.where(np.arange(n_f) < n, 0.0, 1e-9 * abs(normalization.value))
+            lower[:n_a] = floor[idx] - start[idx]
+        out = least_squares(problem.residuals, p0, jac=problem.jacobian,
+                            bounds=(lower, np.full(p0.shape[0], np.inf)), method='trf',
+                            x_scale='jac', max_nfev=max_nfev, xtol=1e-12, ftol=1e-12,
+                            gtol=1e-10)
+        r = problem.residuals(out.x)
+        cost = math.inf if problem.failed else 0.5 * float(r @ r)
+        results.append((start, cost))
+        if best is None or cost < best[0]:
+            best = (cost, problem.q(out.x), out.x[n_a:].reshape(len(runs), n),
+                    bool(out.status > 0))
+    if best is None or not math.isfinite(best[0]):
+        msg = 'no start reached weights with a stabilising Riccati solution'
+        raise NotApplicableError(msg)
+    cost, q_hat, x0s, ok = best
+    bound = crb_lqr(model, q_hat, x0s, lengths, sx, su, normalization, box)
+    dof = max(xa.shape[0] * (n + m) - (n_f - 1) - len(runs) * n, 1)
+    return OutputErrorFit(q_hat, bound.covariance, bound.std, x0s, cost,
+                          math.sqrt(2.0 * cost / dof), ok, results, bound)
