@@ -67,7 +67,7 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike, NDArray
 
-    from sioc_core.estimator import Box, Normalization
+    from sioc_core.constraints import Box, Normalization
     from sioc_core.models import Model
 
     Array = NDArray[np.float64]

@@ -155,7 +155,7 @@ def paper(name: str, plot: str | None = None, method: str | None = None) -> int:
 
 # ------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
-    """The ``sioc`` argument parser (sub-commands simulate, estimate, paper, bag)."""
+    """The ``sioc`` argument parser (sub-commands simulate, estimate, paper, crb, bag)."""
     parser = argparse.ArgumentParser(prog='sioc', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
 
@@ -178,6 +178,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--plot', nargs='?', const='figures', metavar='DIR',
                    help='write PNG figures to DIR (default ./figures)')
     p.add_argument('--method', help='override estimator.method')
+
+    from sioc_ros.cli.crb_command import add_crb_parser  # noqa: PLC0415
+
+    add_crb_parser(sub)
 
     try:
         from sioc_ros.cli.bag_commands import add_bag_parser  # noqa: PLC0415
