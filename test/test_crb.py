@@ -1,8 +1,9 @@
-"""The Cramér–Rao bound (sioc_core.crb) and ``sioc crb``: the floor on sim 1, the models, exit codes."""
+"""The Cramér–Rao bound (sioc_core.crb) and ``sioc crb``: sim 1's floor, the models, exit codes."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -243,8 +244,6 @@ def test_random_system_bounds_scale_with_the_data() -> None:
 # ----------------------------------------------------------------------------- the CLI
 def run(*args: str) -> subprocess.CompletedProcess[str]:
     env = {'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1'}
-    import os
-
     return subprocess.run([*SIOC, *args], capture_output=True, text=True, timeout=300,
                           check=False, env={**os.environ, **env})
 
@@ -254,6 +253,10 @@ def _config(tmp_path: Path, extra: str, base: str = 'sim1') -> Path:
     path = tmp_path / 'problem.yaml'
     path.write_text(text, encoding='utf-8')
     return path
+
+
+def noise_section(sx: np.ndarray, su: np.ndarray) -> str:
+    return f'    noise: {{state_std: {sx.tolist()}, control_std: {su.tolist()}}}\n'
 
 
 def test_cli_sim1_reproduces_the_floor_json() -> None:
@@ -273,7 +276,7 @@ def test_cli_sim1_reproduces_the_floor_json() -> None:
 def test_cli_noise_section_table(tmp_path: Path) -> None:
     xs_all, _xs, us = sim1_clean()
     sx, su = crb.relative_noise(xs_all, us, 1e-3)
-    cfg = _config(tmp_path, f'    noise: {{state_std: {sx.tolist()}, control_std: {su.tolist()}}}\n')
+    cfg = _config(tmp_path, noise_section(sx, su))
     proc = run('crb', str(cfg), '--model', 'pmp')
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
@@ -288,7 +291,7 @@ def test_cli_data_csv_fit(tmp_path: Path) -> None:
     rng = np.random.default_rng(5)
     data = tmp_path / 'noisy.csv'
     write_csv(data, xs + rng.normal(size=xs.shape) * sx, us + rng.normal(size=us.shape) * su)
-    cfg = _config(tmp_path, f'    noise: {{state_std: {sx.tolist()}, control_std: {su.tolist()}}}\n')
+    cfg = _config(tmp_path, noise_section(sx, su))
     proc = run('crb', str(cfg), '--data', str(data), '--format', 'json')
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
