@@ -8,7 +8,11 @@ Usage::
 Methods (names as in ``--json``): ``sioc`` (``rows``), ``sioc_paper`` (``paper``),
 ``sioc_robust`` (``robust``), ``sioc_robust_svd`` (``robust`` with the singular-vector
 solver; noise section only), ``molloy2020``, ``molloy2020_pd1e-12`` (its PD threshold
-lowered from sqrt(eps) to 1e-12: sooner, less accurate), ``jin2021``, ``batch``. Every method gets
+lowered from sqrt(eps) to 1e-12: sooner, less accurate), ``jin2021``, ``batch``, and the
+offline peer ``output_error_ml`` (:func:`sioc_core.output_error.fit_output_error`: the
+LQR-model maximum likelihood, one fit on the whole run; starts: the robust estimate without
+forgetting, the flat start and one random; noise stds as the cases draw them, 1e-6 × rms
+on noise-free data; its own section, timed per fit). Every method gets
 the same pairs and the same harness: each ``update`` is timed on its own
 (``perf_counter_ns``, BLAS pinned to one thread), repetitions alternate the methods so
 load drift hits all alike;
@@ -62,6 +66,7 @@ import numpy as np  # noqa: E402
 
 from sioc_core.base import batch  # noqa: E402
 from sioc_core.errors import SiocError  # noqa: E402
+from sioc_core.output_error import fit_output_error  # noqa: E402
 from sioc_core.paper import config_path  # noqa: E402
 from sioc_core.problem import Problem, load_problem, problem_from_params  # noqa: E402
 from sioc_core.robust import RobustSIOC  # noqa: E402
@@ -299,6 +304,62 @@ def noise_runs(names: tuple[str, ...], runs: list[tuple[Problem, np.ndarray, np.
     return out
 
 
+# ----------------------------------------------------------------------------- offline ML
+OFFLINE = 'output_error_ml'
+
+
+def ml_fit(problem: Problem, xs: np.ndarray, us: np.ndarray,
+           sigma: float) -> tuple[np.ndarray, float]:
+    """The output-error ML estimate of one run and its wall time (s).
+
+    Noise stds as :func:`add_noise` draws them (``σ · rms``; ``1e-6 · rms`` when σ = 0: the
+    estimate depends only on their ratio).
+    """
+    level = sigma if sigma > 0.0 else 1e-6
+    sx = level * float(np.sqrt(np.mean(xs ** 2)))
+    su = level * float(np.sqrt(np.mean(us ** 2)))
+    t0 = time.perf_counter()
+    robust = RobustSIOC(problem.model, problem.normalization, problem.box, forgetting=1.0)
+    start = next((r.weights for r in reversed(batch(robust, xs, us))
+                  if r.weights is not None), None)
+    fit = fit_output_error(problem.model, xs, us, sx, su, problem.normalization, problem.box,
+                           q0=start, n_random=1)
+    return fit.q, time.perf_counter() - t0
+
+
+def offline_runs(runs: list[tuple[Problem, np.ndarray, np.ndarray]], sigma: float,
+                 seed: int) -> dict[str, Any]:
+    """The ML fit over noisy copies of ``runs``: the same draws as :func:`noise_runs`."""
+    rng = np.random.default_rng(seed)
+    errs, times = [], []
+    for problem, xs, us in runs:
+        xn, un = add_noise(xs, us, sigma, rng)
+        q_hat, seconds = ml_fit(problem, xn, un, sigma)
+        q = problem.demo().q_true
+        err = float(np.linalg.norm(q_hat - q) / np.linalg.norm(q))
+        if not math.isfinite(err):
+            msg = f'{OFFLINE}: non-finite estimate at sigma={sigma}'
+            raise RuntimeError(msg)
+        errs.append(err)
+        times.append(seconds)
+    return {'applicable': True, 'runs': len(runs), 'identified_fraction': 1.0,
+            'identifications': 1, 'median_rel_error': float(np.median(errs)),
+            'p90_rel_error': float(np.percentile(errs, 90)), 'max_rel_error': max(errs),
+            'ms_per_fit': 1e3 * float(np.median(times)),
+            'us_per_pair': 1e6 * float(np.median(times)) / runs[0][1].shape[0]}
+
+
+def print_offline(cases: dict[str, dict[str, Any]]) -> None:
+    print(f'\n## {OFFLINE} (LQR model, offline: one fit on the whole run; the noise cases '
+          'use the same draws as above)')
+    print(f"{'case':<20}{'runs':>6}{'med err':>11}{'p90 err':>11}{'max err':>11}"
+          f"{'ms/fit':>9}{'µs/pair':>9}")
+    for case, r in cases.items():
+        print(f"{case:<20}{r['runs']:>6}{fmt(r['median_rel_error'], 'e'):>11}"
+              f"{fmt(r['p90_rel_error'], 'e'):>11}{fmt(r['max_rel_error'], 'e'):>11}"
+              f"{r['ms_per_fit']:>9.0f}{r['us_per_pair']:>9.0f}")
+
+
 # ----------------------------------------------------------------------------- output
 def fmt(value: Any, kind: str = 'g') -> str:
     if value is None:
@@ -474,6 +535,7 @@ def main(argv: list[str] | None = None) -> int:
     scaling_steps = 40 if quick else 100
     results: dict[str, dict[str, dict[str, Any]]] = {
         name: {} for name in (*METHODS, 'sioc_robust_svd')}
+    offline: dict[str, dict[str, Any]] = {}
 
     def put(case: str, table: dict[str, dict[str, Any]]) -> None:
         for name, res in table.items():
@@ -486,6 +548,7 @@ def main(argv: list[str] | None = None) -> int:
         demo = problem.demo()
         xs, us = trajectory(problem, demo.x0, demo.steps)
         put(sim, evaluate(METHODS, problem, xs, us, reps))
+        offline[sim] = offline_runs([(problem, xs, us)], 0.0, 0)
         if sim == 'sim1':
             for name in METHODS:
                 if results[name][sim].get('applicable'):
@@ -495,6 +558,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # random stable systems
     per_method: dict[str, list[dict[str, Any]]] = {name: [] for name in METHODS}
+    random_clean: list[tuple[Problem, np.ndarray, np.ndarray]] = []
     for n in range(3, 11):
         per_n: dict[str, list[dict[str, Any]]] = {name: [] for name in METHODS}
         for seed in range(seeds):
@@ -502,12 +566,14 @@ def main(argv: list[str] | None = None) -> int:
             window = max(20, 2 * math.ceil((2 * n + m) / m))
             problem, x0 = random_problem(n, m, 1000 * n + seed, window)
             xs, us = trajectory(problem, x0, 80)
+            random_clean.append((problem, xs, us))
             res = evaluate(METHODS, problem, xs, us, max(1, reps // 3))
             for name in METHODS:
                 per_n[name].append(res[name])
                 per_method[name].append(res[name])
         put(f'random_n{n}', {name: aggregate(per_n[name]) for name in METHODS})
     put('random', {name: aggregate(per_method[name]) for name in METHODS})
+    offline['random'] = offline_runs(random_clean, 0.0, 0)
     print_table(f'random stable systems (n = 3..10, m = 2, {seeds} per n, 80 steps; '
                 'medians over systems, max err = max)', {n: results[n]['random'] for n in METHODS})
 
@@ -529,6 +595,7 @@ def main(argv: list[str] | None = None) -> int:
         for i, sigma in enumerate(SIGMAS):
             table[sigma] = noise_runs(NOISE_METHODS, runs, sigma, 100 + i)
             put(f'{family}_noise_{sigma:g}', table[sigma])
+            offline[f'{family}_noise_{sigma:g}'] = offline_runs(runs, sigma, 100 + i)
         print_noise(f'{family} with noise ({len(runs)} runs; batch and sioc_robust window W = '
                     f'{"20" if family == "sim1" else "max(20, 2(N/m))"})', table,
                     NOISE_METHODS)
@@ -562,6 +629,9 @@ def main(argv: list[str] | None = None) -> int:
                                     f"{r['us_per_update']:.0f} ({r['memory_bytes'] / 1024:.1f})")
     for name in METHODS:
         print(f'{name:<16}' + ''.join(f'{c:>18}' for c in scale_rows[name]))
+
+    print_offline(offline)
+    results[OFFLINE] = offline
 
     print('\n## goals')
     for text, ok, detail in goals(results):

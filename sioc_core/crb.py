@@ -1013,9 +1013,10 @@ def _gain_derivatives(model: LinearModel, q: Array, K: Array, P: Array) -> Array
     if n <= 12:  # one Kronecker system for every weight: vec(dP) = (I − Acᵀ⊗Acᵀ)⁻¹ vec(W)
         lhs = np.eye(n * n) - np.kron(Ac.T, Ac.T)
         cols = np.linalg.solve(lhs, np.stack([w.reshape(-1) for w in rhs], axis=1))
-        dPs = [cols[:, j].reshape(n, n) for j in range(n_f)]
+        dPs: list[Array] = [np.asarray(cols[:, j].reshape(n, n), dtype=float)
+                            for j in range(n_f)]
     else:
-        dPs = [solve_discrete_lyapunov(Ac.T, w) for w in rhs]
+        dPs = [np.asarray(solve_discrete_lyapunov(Ac.T, w), dtype=float) for w in rhs]
     out = np.empty((n_f, m, n))
     for j in range(n_f):
         dP = 0.5 * (dPs[j] + dPs[j].T)

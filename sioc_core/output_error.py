@@ -19,7 +19,8 @@ Starts (in order): the caller's ``q0`` (e.g. an online estimate), the flat start
 weight equal to the known element; all equal for a known norm), then ``n_random`` draws
 log-uniform in ``[0.1, 10]`` times the flat start (``default_rng(seed)``). Each run's
 ``x_0`` starts at its first measured state. With diagonal features and a known element
-the free weights are kept non-negative (bounds), so the Riccati equation stays solvable.
+the free weights are kept non-negative (bounds), so the Riccati equation stays solvable;
+a start below a bound is moved to ``10⁻³ · |value|`` above it.
 """
 
 from __future__ import annotations
@@ -216,6 +217,12 @@ def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayL
     starts = [normalise(normalization, v) for v in starts]
 
     bounded = model.kind == 'diagonal' and normalization.index is not None
+    # q_j ≥ 0 for state weights, > 0 for control weights (R must stay definite); a start
+    # outside (a noisy online estimate may have a negative weight) is moved inside
+    floor = np.where(np.arange(n_f) < n, 0.0, 1e-9 * abs(normalization.value))
+    if bounded:
+        lift = floor + 1e-3 * abs(normalization.value)
+        starts = [np.where(v < floor, lift, v) for v in starts]
     results: list[tuple[Array, float]] = []
     best: tuple[float, Array, Array, bool] | None = None
     for start in starts:
@@ -224,9 +231,7 @@ def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayL
         p0 = np.concatenate((np.zeros(n_a), np.concatenate([xa[a] for a, _b in runs])))
         lower = np.full(p0.shape[0], -np.inf)
         if bounded:
-            # q_j ≥ 0 for state weights, > 0 for control weights (R must stay definite)
             idx = [j for j in range(n_f) if j != normalization.index]
-            floor = np.where(np.arange(n_f) < n, 0.0, 1e-9 * abs(normalization.value))
             lower[:n_a] = floor[idx] - start[idx]
         out = least_squares(problem.residuals, p0, jac=problem.jacobian,
                             bounds=(lower, np.full(p0.shape[0], np.inf)), method='trf',
