@@ -496,15 +496,12 @@ def pmp_prediction(model: Model, q: ArrayLike, x_start: ArrayLike, lam_end: Arra
     iterations = 0
     lu: SuperLU | None = None
     jac_cache: list[tuple[Array, Array, Array, Array]] = []
-    resid_norm0 = None
     for it in range(max_iter + 1):
         blocks = z.reshape(L, b)
         xs, us, lams = blocks[:, :n], blocks[:, n:n + m], blocks[:, n + m:]
         g, jac_cache = _pmp_residual(model, qa, x0, lam_L, xs, us, lams)
         norm = float(np.linalg.norm(g))
         scale = _pmp_scale(qa, x0, lam_L, jac_cache, xs, us)
-        if resid_norm0 is None:
-            resid_norm0 = norm
         if norm <= tol * scale:
             break
         if it == max_iter:
