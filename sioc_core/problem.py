@@ -29,11 +29,11 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['Demo', 'Problem', 'load_problem', 'problem_from_params']
+__all__ = ['Demo', 'Noise', 'Problem', 'load_problem', 'problem_from_params']
 
 
 def _length(params: Mapping[str, Any], key: str, size: int, what: str) -> Array | None:
-    value = params.get(key)
+    value: Array | None = params.get(key)
     if value is None:
         return None
     if value.shape[0] != size:
@@ -53,6 +53,25 @@ class Demo:
 
 
 @dataclass(frozen=True)
+class Noise:
+    """The ``noise`` section: Gaussian measurement noise on the observed ``x`` and ``u``.
+
+    Attributes
+    ----------
+    state_std : ndarray (n,)
+        Absolute standard deviation per state coordinate.
+    control_std : ndarray (m,)
+        Absolute standard deviation per control coordinate.
+    scale : {'given', 'estimate'}
+        ``estimate``: only the ratios are known; a common factor is estimated.
+    """
+
+    state_std: Array
+    control_std: Array
+    scale: str = 'given'
+
+
+@dataclass(frozen=True)
 class Problem:
     """A validated problem file.
 
@@ -65,12 +84,15 @@ class Problem:
         Control constraints (``None``: unconstrained).
     params : dict
         Every validated key (dotted names), defaults filled in.
+    noise : Noise or None
+        The measurement noise, when the file has a ``noise`` section.
     """
 
     model: Model
     normalization: Normalization
     box: Box | None
     params: dict[str, Any] = field(repr=False)
+    noise: Noise | None = None
 
     @property
     def method(self) -> str:
@@ -107,7 +129,59 @@ class Problem:
                     int(p['demo.seed']))
 
 
+#: Keys that only a URDF model reads.
+URDF_KEYS = ('system.dt', 'system.integrator', 'features.q_ref', 'features.frame',
+             'features.target')
+
+
+def _urdf_model(p: Mapping[str, Any]) -> Model:
+    """The :class:`~sioc_core.robots.URDFModel` of ``system.urdf``; errors name their key."""
+    from sioc_core import robots  # noqa: PLC0415 - imports Pinocchio on use
+
+    others = [k for k in ('system.model', 'system.A', 'system.B') if p.get(k) is not None]
+    if others:
+        raise ConfigError(others[0], 'give either system.urdf or system.model or A, B')
+    if p.get('system.dt') is None:
+        raise ConfigError('system.dt', 'missing (required with system.urdf)')
+    kind = p.get('features.kind') or 'joint_quadratic'
+    if kind != 'joint_quadratic':
+        raise ConfigError('features.kind', f'{kind!r} is for a linear system; a URDF model '
+                                           'has joint_quadratic features')
+    urdf, dt = str(p['system.urdf']), float(p['system.dt'])
+    integrator = str(p.get('system.integrator') or 'euler')
+    try:
+        base = robots.URDFModel(urdf, dt, integrator)
+    except ModelError as exc:
+        raise ConfigError('system.urdf', str(exc)) from None
+    for key, derived, what in (('system.n', base.n, '2 nv, x = [q; v]'),
+                               ('system.m', base.m, 'nv, u = tau')):
+        given = p.get(key)
+        if given is not None and int(given) != derived:
+            raise ConfigError(key, f'{given} does not match {urdf}: {derived} ({what}, '
+                                   f'nv={base.nv})')
+    q_ref = _length(p, 'features.q_ref', base.nv, f'one per joint, nv={base.nv}')
+    frame, target = p.get('features.frame'), p.get('features.target')
+    if frame is None and target is None:
+        return base if q_ref is None else robots.URDFModel(urdf, dt, integrator, q_ref)
+    if frame is None:
+        raise ConfigError('features.frame', 'missing (features.target is given)')
+    if target is None:
+        raise ConfigError('features.target', 'missing (features.frame is given)')
+    _length(p, 'features.target', 3, 'a point x, y, z')
+    try:
+        return robots.URDFModel(urdf, dt, integrator, q_ref, str(frame), target)
+    except ModelError as exc:  # what is left to fail: the frame's name
+        raise ConfigError('features.frame', str(exc)) from None
+
+
 def _model(p: Mapping[str, Any]) -> Model:
+    if p.get('system.urdf') is not None:
+        return _urdf_model(p)
+    for key in URDF_KEYS:
+        if p.get(key) is not None:
+            raise ConfigError(key, 'only with system.urdf')
+    if p.get('features.kind') == 'joint_quadratic':
+        raise ConfigError('features.kind', 'joint_quadratic needs system.urdf')
     spec = p.get('system.model')
     linear_keys = [k for k in ('system.n', 'system.m', 'system.A', 'system.B')
                    if p.get(k) is not None]
@@ -122,12 +196,13 @@ def _model(p: Mapping[str, Any]) -> Model:
             raise ConfigError('system.model', str(exc)) from None
     for key in ('system.n', 'system.m', 'system.A', 'system.B'):
         if p.get(key) is None:
-            raise ConfigError(key, 'missing (required unless system.model is given)')
+            raise ConfigError(key, 'missing (required unless system.model or system.urdf '
+                                   'is given)')
     n, m = int(p['system.n']), int(p['system.m'])
     _length(p, 'system.A', n * n, f'row-major n*n, n={n}')
     _length(p, 'system.B', n * m, f'row-major n*m, n={n}, m={m}')
     return LinearModel(p['system.A'].reshape(n, n), p['system.B'].reshape(n, m),
-                       p['features.kind'])
+                       p['features.kind'] or 'diagonal')
 
 
 def problem_from_params(flat: Mapping[str, Any],
@@ -165,7 +240,26 @@ def problem_from_params(flat: Mapping[str, Any],
     box = None
     if u_min is not None or u_max is not None:
         box = Box(u_min, u_max, float(p['constraints.tolerance']))
-    return Problem(model, normalization, box, p)
+    return Problem(model, normalization, box, p, _noise(p, model))
+
+
+def _noise(p: Mapping[str, Any], model: Model) -> Noise | None:
+    """The ``noise`` section: both stds (one value or one per coordinate), or none."""
+    state, control = p.get('noise.state_std'), p.get('noise.control_std')
+    if state is None and control is None:
+        if 'noise.scale' in p and p.get('noise.scale') != 'given':
+            raise ConfigError('noise.state_std', 'missing (noise.scale needs both stds)')
+        return None
+    stds = []
+    for key, value, size, what in (('noise.state_std', state, model.n, 'n'),
+                                   ('noise.control_std', control, model.m, 'm')):
+        if value is None:
+            raise ConfigError(key, 'missing (a noise section needs state_std and control_std)')
+        if value.shape[0] not in (1, size):
+            raise ConfigError(key, f'expected 1 or {size} values ({what}={size}), '
+                                   f'got {value.shape[0]}')
+        stds.append(np.broadcast_to(value, (size,)).copy())
+    return Noise(stds[0], stds[1], str(p['noise.scale']))
 
 
 def load_problem(path: str | Path, node_name: str | None = None,
