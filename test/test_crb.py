@@ -342,3 +342,22 @@ def test_cli_bad_arguments_exit_2(tmp_path: Path) -> None:
         assert proc.returncode == 2 and 'Traceback' not in proc.stderr, args
     proc = run('crb', str(tmp_path / 'missing.yaml'), '--sigma', '1e-3')
     assert proc.returncode == 2 and 'missing.yaml' in proc.stderr
+
+
+def test_urdf_robot_bound_and_fitted_costate() -> None:
+    # a Pinocchio model through the Model interface; FDDP's V_x(x_K) is the last costate
+    from sioc_core.robots import URDFModel, example_urdf, plan_episode
+
+    model = URDFModel(example_urdf('double_pendulum'), 0.01)
+    q = np.array([1.5, 1.2, 0.3, 0.2, 0.05, 0.08])
+    ep = plan_episode(model, q, np.array([0.4, -0.3, 0.0, 0.0]), 40)
+    assert ep.converged
+    sx, su = crb.relative_noise(np.vstack((ep.xs, ep.x_end)), ep.us, 1e-3)
+    seg = crb._segments(ep.xs, ep.us, sx, su, None, None, None)[0]
+    z, r, _jq, _jn = crb._fit_nuisance(model, q, seg, None)
+    assert np.max(np.abs(r)) < 1e-2  # whitened: the data within 1 % of one noise std
+    assert np.allclose(z[:4], ep.xs[0], atol=1e-8)
+    assert np.allclose(z[4:], ep.Vx[-1], rtol=1e-3, atol=1e-6 * np.abs(ep.Vx[-1]).max())
+    bound = crb.crb_pmp(model, q, ep.xs, ep.us, sx, su, Normalization(index=4, value=0.05))
+    assert np.all(np.isfinite(bound.std)) and bound.std[4] == 0.0
+    assert 0.0 < bound.rms < 1.0
