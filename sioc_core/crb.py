@@ -96,6 +96,8 @@ ModelName = Literal['pmp', 'lqr']
 
 #: Relative singular value below which a direction carries no information.
 RANK_RTOL = 1e-10
+#: Evaluations allowed to ``scipy.optimize.least_squares`` in a fit.
+MAX_NFEV = 100
 
 
 # --------------------------------------------------------------------------- helpers
@@ -285,6 +287,9 @@ class CramerRaoBound:
         PMP: the runs ``[start, stop)`` of pairs used; LQR: the runs with their own ``x_0``.
     measurements : int
         Number of scalar measurements that entered.
+    nuisance : list of ndarray
+        The nuisance at which the bound is evaluated, per segment: PMP
+        ``[x_start, λ_end]`` (2n,) fitted to the pairs for this ``q``; LQR ``x_0`` (n,).
     """
 
     model: ModelName
@@ -300,6 +305,7 @@ class CramerRaoBound:
     basis: Array
     segments: list[tuple[int, int]] = field(default_factory=list)
     measurements: int = 0
+    nuisance: list[Array] = field(default_factory=list)
 
     @property
     def rel_std(self) -> Array:
@@ -331,7 +337,8 @@ class CramerRaoBound:
 
 
 def _bound(model_name: ModelName, q: Array, labels: list[str], basis: Array,
-           blocks: list[tuple[Array, Array]], segments: list[tuple[int, int]]) -> CramerRaoBound:
+           blocks: list[tuple[Array, Array]], segments: list[tuple[int, int]],
+           nuisance: list[Array]) -> CramerRaoBound:
     """The bound from whitened Jacobian blocks ``(J_a, J_n)`` (free weights, nuisance) per run.
 
     Each run's nuisance columns are projected out of its ``J_a`` (efficient information);
@@ -374,7 +381,8 @@ def _bound(model_name: ModelName, q: Array, labels: list[str], basis: Array,
     rms = (math.inf if null.shape[1] else
            float(np.sqrt(max(np.trace(C_q), 0.0)) / np.linalg.norm(q)))
     return CramerRaoBound(model_name, q.copy(), list(labels), C_q, std, rms, directions,
-                          direction_std, null, fisher, basis, list(segments), count)
+                          direction_std, null, fisher, basis, list(segments), count,
+                          [np.asarray(z, dtype=float).copy() for z in nuisance])
 
 
 # --------------------------------------------------------------------------- PMP model
@@ -476,76 +484,94 @@ def pmp_prediction(model: Model, q: ArrayLike, x_start: ArrayLike, lam_end: Arra
     qa = np.asarray(q, dtype=float)
     x0 = np.asarray(x_start, dtype=float)
     lam_L = np.asarray(lam_end, dtype=float)
-    n, m, n_f = model.n, model.m, model.n_f
+    n, m = model.n, model.m
     L = int(length)
-    b = 2 * n + m
+    QR = _linear_hessian(model, qa)
+    z = _initial_guess(model, qa, x0, lam_L, L, guess)
+    z, jac, lu, iterations = _newton(model, qa, x0, lam_L, z, QR, tol, max_iter)
+    blocks = z.reshape(L, 2 * n + m)
+    xs, us, lams = blocks[:, :n].copy(), blocks[:, n:n + m].copy(), blocks[:, n + m:].copy()
+    if not derivatives:
+        return PMPSolution(xs, us, lams, None, None, iterations)
+    if QR is None or lu is None:  # the Jacobian at the solution
+        lu = _factor(_pmp_jacobian(model, qa, xs, us, lams, jac, QR))
+    dz = _sensitivities(model, jac, lu, L)
+    return PMPSolution(xs, us, lams, dz[:, :n, :].copy(), dz[:, n:n + m, :].copy(), iterations)
+
+
+def _initial_guess(model: Model, q: Array, x0: Array, lam_L: Array, L: int,
+                   guess: tuple[Array, Array] | None) -> Array:
+    """``z = [x_k, u_k, λ_{k+1}]_k`` from a guessed trajectory, costates backwards from ``λ_L``.
+
+    Never through ``fx⁻ᵀ``: the backward recursion (eq. 6) needs no inverse.
+    """
     if guess is None:
         xs = np.tile(x0, (L, 1))
-        us = np.zeros((L, m))
+        us = np.zeros((L, model.m))
     else:
         xs, us = np.array(guess[0], dtype=float), np.array(guess[1], dtype=float)
         xs[0] = x0
-    QR = _linear_hessian(model, qa)
-    # costates along the guess, backwards from λ_L (never through fx⁻ᵀ)
-    lams = np.empty((L, n))
+    lams = np.empty((L, model.n))
     lams[L - 1] = lam_L
     for k in range(L - 1, 0, -1):
         fx, _fu, Fx, _Fu = model.jacobians(xs[k], us[k])
-        lams[k - 1] = Fx.T @ qa + fx.T @ lams[k]
-    z = np.hstack((xs, us, lams)).reshape(-1)
-    iterations = 0
+        lams[k - 1] = Fx.T @ q + fx.T @ lams[k]
+    return np.asarray(np.hstack((xs, us, lams)).reshape(-1), dtype=float)
+
+
+def _newton(model: Model, q: Array, x0: Array, lam_L: Array, z: Array, QR: Array | None,
+            tol: float, max_iter: int) -> tuple[Array, list[tuple[Array, Array, Array, Array]],
+                                                SuperLU | None, int]:
+    """Newton's method with backtracking on the residual norm of the PMP system."""
+    n, m = model.n, model.m
+    b = 2 * n + m
+    L = z.shape[0] // b
     lu: SuperLU | None = None
-    jac_cache: list[tuple[Array, Array, Array, Array]] = []
-    for it in range(max_iter + 1):
-        blocks = z.reshape(L, b)
-        xs, us, lams = blocks[:, :n], blocks[:, n:n + m], blocks[:, n + m:]
-        g, jac_cache = _pmp_residual(model, qa, x0, lam_L, xs, us, lams)
+
+    def split(v: Array) -> tuple[Array, Array, Array]:
+        blocks = v.reshape(L, b)
+        return blocks[:, :n], blocks[:, n:n + m], blocks[:, n + m:]
+
+    iterations = 0
+    while True:
+        xs, us, lams = split(z)
+        g, jac = _pmp_residual(model, q, x0, lam_L, xs, us, lams)
         norm = float(np.linalg.norm(g))
-        scale = _pmp_scale(qa, x0, lam_L, jac_cache, xs, us)
-        if norm <= tol * scale:
-            break
-        if it == max_iter:
+        if norm <= tol * _pmp_scale(q, x0, lam_L, jac, xs, us) or (
+                QR is not None and iterations >= 2):  # linear: exact after one step
+            return z, jac, lu, iterations
+        if iterations == max_iter:
             msg = (f'PMP boundary-value problem did not converge in {max_iter} Newton steps '
                    f'(residual {norm:.1e})')
             raise NotApplicableError(msg)
-        lu = _factor(_pmp_jacobian(model, qa, xs, us, lams, jac_cache, QR))
+        lu = _factor(_pmp_jacobian(model, q, xs, us, lams, jac, QR))
         step = lu.solve(-g)
-        # backtracking on the residual norm (a nonlinear model far from the solution)
-        t = 1.0
+        t = 1.0  # backtracking (a nonlinear model far from the solution)
         while True:
             trial = z + t * step
-            tb = trial.reshape(L, b)
-            g_t = _pmp_residual(model, qa, x0, lam_L, tb[:, :n], tb[:, n:n + m],
-                                tb[:, n + m:])[0]
+            g_t = _pmp_residual(model, q, x0, lam_L, *split(trial))[0]
             if float(np.linalg.norm(g_t)) < norm or t < 1e-4:
                 break
             t *= 0.5
         z = trial
         iterations += 1
-        if QR is not None and iterations >= 2:  # linear: exact after one step (+ one polish)
-            blocks = z.reshape(L, b)
-            xs, us, lams = blocks[:, :n], blocks[:, n:n + m], blocks[:, n + m:]
-            g, jac_cache = _pmp_residual(model, qa, x0, lam_L, xs, us, lams)
-            break
-    blocks = z.reshape(L, b)
-    xs, us, lams = blocks[:, :n].copy(), blocks[:, n:n + m].copy(), blocks[:, n + m:].copy()
-    if not derivatives:
-        return PMPSolution(xs, us, lams, None, None, iterations)
-    if QR is None or lu is None:  # the Jacobian at the solution
-        lu = _factor(_pmp_jacobian(model, qa, xs, us, lams, jac_cache, QR))
+
+
+def _sensitivities(model: Model, jac: list[tuple[Array, Array, Array, Array]], lu: SuperLU,
+                   L: int) -> Array:
+    """``∂z/∂θ = −G_z⁻¹ G_θ`` (L, 2n + m, n_f + 2n), ``θ = [q, x_start, λ_L]``."""
+    n, m, n_f = model.n, model.m, model.n_f
+    b = 2 * n + m
     p = n_f + 2 * n
     Gth = np.zeros((L * b, p))
     for k in range(L):
-        Fu_k = jac_cache[k][3]
         r = k * b
-        Gth[r + n:r + n + m, :n_f] = Fu_k.T
+        Gth[r + n:r + n + m, :n_f] = jac[k][3].T  # ∂(Fuᵀq)/∂q
         if k < L - 1:
-            _fx1, _fu1, Fx1, _Fu1 = jac_cache[k + 1]
-            Gth[r + n + m:r + b, :n_f] = -Fx1.T
+            Gth[r + n + m:r + b, :n_f] = -jac[k + 1][2].T  # −∂(Fxᵀq)/∂q
     Gth[:n, n_f:n_f + n] = -np.eye(n)
     Gth[(L - 1) * b + n + m:L * b, n_f + n:] = -np.eye(n)
-    dz = -lu.solve(Gth).reshape(L, b, p)
-    return PMPSolution(xs, us, lams, dz[:, :n, :].copy(), dz[:, n:n + m, :].copy(), iterations)
+    return np.asarray(-lu.solve(Gth).reshape(L, b, p), dtype=float)
 
 
 def _factor(G: sp.csc_matrix) -> SuperLU:
@@ -789,10 +815,13 @@ def crb_pmp(model: Model, q: ArrayLike, xs: ArrayLike, us: ArrayLike, sigma_x: A
         raise NotApplicableError(msg)
     T = tangent_basis(normalization, qa)
     blocks = []
+    nuisance = []
     for seg in segs:
-        _z, _r, J_q, J_n = _fit_nuisance(model, qa, seg, None)
+        z, _r, J_q, J_n = _fit_nuisance(model, qa, seg, None)
         blocks.append((J_q @ T, J_n))
-    return _bound('pmp', qa, model.labels, T, blocks, [(s.start, s.stop) for s in segs])
+        nuisance.append(z)
+    return _bound('pmp', qa, model.labels, T, blocks, [(s.start, s.stop) for s in segs],
+                  nuisance)
 
 
 class PMPFit(NamedTuple):
@@ -919,7 +948,7 @@ class _VarPro:
 def fit_pmp(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayLike,
             sigma_u: ArrayLike, normalization: Normalization, q0: ArrayLike,
             box: Box | None = None, steps: ArrayLike | None = None,
-            active: ArrayLike | None = None, max_nfev: int = 100) -> PMPFit:
+            active: ArrayLike | None = None) -> PMPFit:
     """Fit ``q`` and the PMP nuisance to noisy pairs: maximum likelihood under the PMP model.
 
     Variable projection: for each ``q`` the segments' nuisance is fitted by Gauss–Newton
@@ -953,7 +982,7 @@ def fit_pmp(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayLike,
         msg = 'the PMP conditions cannot be solved at the start q0'
         raise NotApplicableError(msg)
     res = least_squares(vp.residuals, np.zeros(vp.T.shape[1]), jac=vp.jacobian, method='trf',
-                        x_scale='jac', max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+                        x_scale='jac', max_nfev=MAX_NFEV, xtol=1e-12, ftol=1e-12, gtol=1e-12)
     q_hat = chart(normalization, start, vp.T, res.x)
     resid = vp.residuals(res.x)
     ok = not vp.failed
@@ -1128,4 +1157,4 @@ def crb_lqr(model: Model, q: ArrayLike, x0: ArrayLike, steps: int | Sequence[int
         blocks.append((J[:, :n_f] @ T, J[:, n_f:]))
         runs.append((offset, offset + length))
         offset += length
-    return _bound('lqr', qa, model.labels, T, blocks, runs)
+    return _bound('lqr', qa, model.labels, T, blocks, runs, list(x0s))

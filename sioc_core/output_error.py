@@ -17,7 +17,7 @@ such data (its covariance reaches the LQR Cramér–Rao bound, :func:`sioc_core.
 
 Starts (in order): the caller's ``q0`` (e.g. an online estimate), the flat start (every
 weight equal to the known element; all equal for a known norm), then ``n_random`` draws
-log-uniform in ``[0.1, 10]`` times the flat start (``default_rng(seed)``). Each run's
+log-uniform in ``[0.1, 10]`` times the flat start (``default_rng(SEED)``). Each run's
 ``x_0`` starts at its first measured state. With diagonal features and a known element
 the free weights are kept non-negative (bounds), so the Riccati equation stays solvable;
 a start below a bound is moved to ``10⁻³ · |value|`` above it.
@@ -53,10 +53,14 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['OutputErrorFit', 'fit_output_error']
+__all__ = ['MAX_NFEV', 'SEED', 'OutputErrorFit', 'fit_output_error', 'lower_bounds', 'starts_of']
 
 #: Residual of a parameter point without a stabilising Riccati solution (per entry).
 _FAIL = 1e8
+#: Seed of the random starts.
+SEED = 0
+#: Evaluations allowed to ``scipy.optimize.least_squares`` per start.
+MAX_NFEV = 200
 
 
 class OutputErrorFit(NamedTuple):
@@ -151,11 +155,48 @@ class _Residuals:
         return self.evaluate(p)[1]
 
 
+def starts_of(model: LinearModel, normalization: Normalization,
+              q0: ArrayLike | Sequence[ArrayLike] | None, n_random: int) -> list[Array]:
+    """The fit's starts (module docstring), normalised and inside the bounds.
+
+    With diagonal features and a known element the free weights are bounded below
+    (:func:`lower_bounds`); a start below a bound (a noisy online estimate may have a
+    negative weight) is moved to ``10⁻³ · |value|`` above it.
+    """
+    n_f = model.n_f
+    flat = (np.full(n_f, normalization.value) if normalization.index is not None
+            else np.ones(n_f))
+    starts: list[Array] = []
+    if q0 is not None:
+        starts += list(np.atleast_2d(np.asarray(q0, dtype=float)))
+    starts.append(flat)
+    rng = np.random.default_rng(SEED)
+    starts += [flat * np.exp(rng.uniform(math.log(0.1), math.log(10.0), n_f))
+               for _ in range(n_random)]
+    starts = [normalise(normalization, v) for v in starts]
+    floor = lower_bounds(model, normalization)
+    if floor is not None:
+        lift = floor + 1e-3 * abs(normalization.value)
+        starts = [np.where(v < floor, lift, v) for v in starts]
+    return starts
+
+
+def lower_bounds(model: LinearModel, normalization: Normalization) -> Array | None:
+    """Lower bounds of ``q`` (diagonal features, known element), else ``None``.
+
+    ``q_j ≥ 0`` for a state weight, ``> 0`` for a control weight (``R`` must stay definite).
+    """
+    if model.kind != 'diagonal' or normalization.index is None:
+        return None
+    return np.asarray(np.where(np.arange(model.n_f) < model.n, 0.0,
+                               1e-9 * abs(normalization.value)), dtype=float)
+
+
 def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayLike,
                      sigma_u: ArrayLike, normalization: Normalization,
                      box: Box | None = None, steps: ArrayLike | None = None,
-                     q0: ArrayLike | Sequence[ArrayLike] | None = None, n_random: int = 4,
-                     seed: int = 0, max_nfev: int = 200) -> OutputErrorFit:
+                     q0: ArrayLike | Sequence[ArrayLike] | None = None,
+                     n_random: int = 4) -> OutputErrorFit:
     """Output-error ML fit of ``q`` (and each run's ``x_0``) to noisy closed-loop pairs.
 
     Parameters
@@ -174,16 +215,13 @@ def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayL
     q0 : array_like (n_f,) or sequence of them, optional
         Extra starts, tried first.
     n_random : int
-        Random starts (module docstring).
-    seed : int
-        Of the random starts.
-    max_nfev : int
-        Per start.
+        Random starts (module docstring; ``default_rng(SEED)``).
 
     Raises
     ------
     NotApplicableError
-        For a user (nonlinear) model.
+        For a user (nonlinear) model, or when no start reaches weights with a
+        stabilising Riccati solution.
     """
     from scipy.optimize import least_squares  # noqa: PLC0415
 
@@ -203,51 +241,31 @@ def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayL
         msg = 'sigma_x and sigma_u must be positive and finite'
         raise SiocError(msg)
     runs = interior_runs(xa.shape[0], None, steps)
-    lengths = [b - a for a, b in runs]
-
-    flat = (np.full(n_f, normalization.value) if normalization.index is not None
-            else np.ones(n_f))
-    starts: list[Array] = []
-    if q0 is not None:
-        starts += list(np.atleast_2d(np.asarray(q0, dtype=float)))
-    starts.append(flat)
-    rng = np.random.default_rng(seed)
-    starts += [flat * np.exp(rng.uniform(math.log(0.1), math.log(10.0), n_f))
-               for _ in range(n_random)]
-    starts = [normalise(normalization, v) for v in starts]
-
-    bounded = model.kind == 'diagonal' and normalization.index is not None
-    # q_j ≥ 0 for state weights, > 0 for control weights (R must stay definite); a start
-    # outside (a noisy online estimate may have a negative weight) is moved inside
-    floor = np.where(np.arange(n_f) < n, 0.0, 1e-9 * abs(normalization.value))
-    if bounded:
-        lift = floor + 1e-3 * abs(normalization.value)
-        starts = [np.where(v < floor, lift, v) for v in starts]
+    floor = lower_bounds(model, normalization)
+    free = [j for j in range(n_f) if j != normalization.index]
     results: list[tuple[Array, float]] = []
     best: tuple[float, Array, Array, bool] | None = None
-    for start in starts:
+    for start in starts_of(model, normalization, q0, n_random):
         problem = _Residuals(model, xa, ua, sx, su, normalization, box, runs, start)
-        n_a = problem.n_a
-        p0 = np.concatenate((np.zeros(n_a), np.concatenate([xa[a] for a, _b in runs])))
+        p0 = np.concatenate((np.zeros(problem.n_a), np.concatenate([xa[a] for a, _b in runs])))
         lower = np.full(p0.shape[0], -np.inf)
-        if bounded:
-            idx = [j for j in range(n_f) if j != normalization.index]
-            lower[:n_a] = floor[idx] - start[idx]
+        if floor is not None:
+            lower[:problem.n_a] = floor[free] - start[free]
         out = least_squares(problem.residuals, p0, jac=problem.jacobian,
                             bounds=(lower, np.full(p0.shape[0], np.inf)), method='trf',
-                            x_scale='jac', max_nfev=max_nfev, xtol=1e-12, ftol=1e-12,
+                            x_scale='jac', max_nfev=MAX_NFEV, xtol=1e-12, ftol=1e-12,
                             gtol=1e-10)
         r = problem.residuals(out.x)
         cost = math.inf if problem.failed else 0.5 * float(r @ r)
         results.append((start, cost))
         if best is None or cost < best[0]:
-            best = (cost, problem.q(out.x), out.x[n_a:].reshape(len(runs), n),
+            best = (cost, problem.q(out.x), out.x[problem.n_a:].reshape(len(runs), n),
                     bool(out.status > 0))
     if best is None or not math.isfinite(best[0]):
         msg = 'no start reached weights with a stabilising Riccati solution'
         raise NotApplicableError(msg)
     cost, q_hat, x0s, ok = best
-    bound = crb_lqr(model, q_hat, x0s, lengths, sx, su, normalization, box)
+    bound = crb_lqr(model, q_hat, x0s, [b - a for a, b in runs], sx, su, normalization, box)
     dof = max(xa.shape[0] * (n + m) - (n_f - 1) - len(runs) * n, 1)
     return OutputErrorFit(q_hat, bound.covariance, bound.std, x0s, cost,
                           math.sqrt(2.0 * cost / dof), ok, results, bound)

@@ -160,9 +160,10 @@ def test_pmp_bound_on_the_pendulum_and_the_zero_terminal_costate() -> None:
     bound = crb.crb_pmp(model, q, xs, us, [1e-3, 2e-3], 1e-3, Normalization(index=2))
     assert 0.0 < bound.rms < 0.05 and bound.std[2] == 0.0
     # the fitted nuisance is the data's: a finite-horizon optimum ends with λ_N = 0
-    seg = crb._segments(xs, us, np.array([1e-3, 2e-3]), np.array([1e-3]), None, None, None)[0]
-    z, r, _jq, _jn = crb._fit_nuisance(model, q, seg, None)
-    assert np.max(np.abs(z[2:])) < 1e-6 and np.max(np.abs(r)) < 1e-4
+    z = bound.nuisance[0]
+    assert np.allclose(z[:2], xs[0]) and np.max(np.abs(z[2:])) < 1e-6
+    sol = crb.pmp_prediction(model, q, z[:2], z[2:], 50, guess=(xs, us))
+    assert np.max(np.abs(sol.xs - xs)) < 1e-7 and np.max(np.abs(sol.us - us)) < 1e-7
 
 
 def test_unidentifiable_directions_are_reported() -> None:
@@ -326,6 +327,7 @@ def test_cli_user_model_demo(tmp_path: Path) -> None:
     ('    noise: {state_std: [1.0e-3, 1.0e-3], control_std: 1.0e-3}\n', 'noise.state_std'),
     ('    noise: {state_std: 1.0e-3, control_std: abc}\n', 'noise.control_std'),
     ('    noise: {state_std: 1.0e-3, control_std: 1.0e-3, scale: maybe}\n', 'noise.scale'),
+    ('    noise: {state_std: 1.0e-3}\n', 'noise.control_std'),
     ('    noise: {state_stdd: 1.0e-3}\n', 'noise.state_stdd'),
 ])
 def test_cli_bad_noise_exits_2_naming_the_key(tmp_path: Path, extra: str, key: str) -> None:
@@ -353,11 +355,12 @@ def test_urdf_robot_bound_and_fitted_costate() -> None:
     ep = plan_episode(model, q, np.array([0.4, -0.3, 0.0, 0.0]), 40)
     assert ep.converged
     sx, su = crb.relative_noise(np.vstack((ep.xs, ep.x_end)), ep.us, 1e-3)
-    seg = crb._segments(ep.xs, ep.us, sx, su, None, None, None)[0]
-    z, r, _jq, _jn = crb._fit_nuisance(model, q, seg, None)
-    assert np.max(np.abs(r)) < 1e-2  # whitened: the data within 1 % of one noise std
-    assert np.allclose(z[:4], ep.xs[0], atol=1e-8)
-    assert np.allclose(z[4:], ep.Vx[-1], rtol=1e-3, atol=1e-6 * np.abs(ep.Vx[-1]).max())
     bound = crb.crb_pmp(model, q, ep.xs, ep.us, sx, su, Normalization(index=4, value=0.05))
     assert np.all(np.isfinite(bound.std)) and bound.std[4] == 0.0
     assert 0.0 < bound.rms < 1.0
+    z = bound.nuisance[0]
+    assert np.allclose(z[:4], ep.xs[0], atol=1e-8)
+    assert np.allclose(z[4:], ep.Vx[-1], rtol=1e-3, atol=1e-6 * np.abs(ep.Vx[-1]).max())
+    sol = crb.pmp_prediction(model, q, z[:4], z[4:], 40, guess=(ep.xs, ep.us))
+    assert np.max(np.abs((sol.xs - ep.xs) / sx)) < 1e-2  # within 1 % of one noise std
+    assert np.max(np.abs((sol.us - ep.us) / su)) < 1e-2

@@ -46,7 +46,6 @@ if TYPE_CHECKING:
 
 __all__ = ['add_crb_parser', 'crb']
 
-NOISE_KEYS = ('noise.state_std', 'noise.control_std', 'noise.scale')
 MODELS = ('pmp', 'lqr')
 #: Directions printed per model.
 WEAKEST = 3
@@ -65,44 +64,6 @@ def _positive(text: str) -> float:
 
 
 # ------------------------------------------------------------------------ inputs
-def load(config: str) -> tuple[Problem, dict[str, Any]]:
-    """The problem and its ``noise.*`` values (raw; ``None`` where absent).
-
-    When the schema does not know the ``noise`` keys they are taken out of the file's
-    mapping before validation, so a file with a ``noise`` section still loads.
-    """
-    from sioc_core.schema import load_params  # noqa: PLC0415
-    from sioc_ros.pipeline.params import KEYS, problem_from_params  # noqa: PLC0415
-
-    flat = load_params(config)
-    noise = {k: flat.get(k) for k in NOISE_KEYS}
-    for key in [k for k in flat if k.startswith('noise.')]:
-        if key not in KEYS:
-            if key not in NOISE_KEYS:
-                raise ConfigError(key, f"unknown key; known keys: {', '.join(NOISE_KEYS)}")
-            del flat[key]
-    problem = problem_from_params(flat)
-    for key in NOISE_KEYS:
-        if key in problem.params and problem.params[key] is not None:
-            noise[key] = problem.params[key]
-    return problem, noise
-
-
-def noise_std(value: Any, key: str, size: int) -> Array:
-    """A ``noise.*_std`` value (a number or ``size`` numbers, each > 0) as an array."""
-    raw = np.asarray(value, dtype=object).reshape(-1)
-    if raw.size not in (1, size):
-        raise ConfigError(key, f'expected one number or {size}, got {raw.size}')
-    out = np.empty(raw.size)
-    for i, v in enumerate(raw):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-            raise ConfigError(key, f'expected a number, got {v!r}')
-        out[i] = float(v)
-        if not (out[i] > 0.0 and math.isfinite(out[i])):
-            raise ConfigError(key, f'must be positive and finite, got {v!r}')
-    return np.broadcast_to(out, (size,)).copy()
-
-
 @dataclass
 class Trajectory:
     """The pairs the bound is evaluated on."""
@@ -364,25 +325,21 @@ def crb(config: str, data: str | None = None, sigma: float | None = None,
         model: str = 'both', fmt: str = 'table', target: float = 0.1) -> int:
     """Print the Cramér–Rao bound of the problem's demo trajectory or of ``data``."""
     from sioc_core.crb import relative_noise  # noqa: PLC0415
+    from sioc_ros.pipeline.params import load_problem  # noqa: PLC0415
 
-    problem, noise = load(config)
+    problem = load_problem(config)
     traj = demo_trajectory(problem) if data is None else data_trajectory(problem, data)
-    n, m = problem.model.n, problem.model.m
+    noise = problem.noise
     if sigma is not None:
         sx, su = relative_noise(traj.spread_xs, traj.us, sigma)
         noise_text = f'relative sigma = {sigma:g} (times the per-coordinate std of the pairs)'
+    elif noise is None:
+        raise ConfigError('noise.state_std', 'missing: give noise.state_std and '
+                                             'noise.control_std in the problem file, or --sigma')
     else:
-        missing = [k for k in NOISE_KEYS[:2] if noise.get(k) is None]
-        if missing:
-            raise ConfigError(missing[0], 'missing: give noise.state_std and '
-                                          'noise.control_std in the problem file, or --sigma')
-        sx = noise_std(noise['noise.state_std'], 'noise.state_std', n)
-        su = noise_std(noise['noise.control_std'], 'noise.control_std', m)
+        sx, su = noise.state_std, noise.control_std
         noise_text = 'absolute stds from the noise section'
-    scale_key = noise.get('noise.scale')
-    estimate_scale = scale_key == 'estimate'
-    if scale_key not in (None, 'estimate', 'known'):
-        raise ConfigError('noise.scale', f"expected 'estimate' or 'known', got {scale_key!r}")
+    estimate_scale = noise is not None and noise.scale == 'estimate'
     models = MODELS if model == 'both' else (model,)
     if model == 'lqr' and problem.linear is None:
         raise ConfigError('system.model', 'the LQR model (--model lqr) needs a linear '
