@@ -172,6 +172,7 @@ def make_online(name: str, system: System, sx: np.ndarray, su: np.ndarray) -> An
     if 'noise.state_std' in KEYS:  # the noise model, for an estimator that reads it
         params['noise.state_std'] = np.asarray(sx, dtype=float)
         params['noise.control_std'] = np.asarray(su, dtype=float)
+        params['noise.scale'] = 'given'
     return REGISTRY[name].from_params(p.model, p.normalization, p.box, params)
 
 
