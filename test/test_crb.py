@@ -364,3 +364,17 @@ def test_urdf_robot_bound_and_fitted_costate() -> None:
     sol = crb.pmp_prediction(model, q, z[:4], z[4:], 40, guess=(ep.xs, ep.us))
     assert np.max(np.abs((sol.xs - ep.xs) / sx)) < 1e-2  # within 1 % of one noise std
     assert np.max(np.abs((sol.us - ep.us) / su)) < 1e-2
+
+
+def test_cli_data_bag(tmp_path: Path) -> None:
+    bag = tmp_path / 'run.mcap'
+    proc = run('simulate', str(config_path('sim1')), '--out', str(bag))
+    assert proc.returncode == 0, proc.stderr
+    proc = run('crb', str(config_path('sim1')), '--data', str(bag), '--sigma', '1e-3',
+               '--model', 'lqr', '--format', 'json')
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)['models']['lqr']
+    q_hat = np.array([w['value'] for w in res['weights']])
+    assert np.linalg.norm(q_hat - Q1) / np.linalg.norm(Q1) < 1e-6  # clean data: exact
+    assert res['fit']['scale'] < 1e-6  # the residuals say: far less noise than stated
+    assert res['rms'] == pytest.approx(0.055, rel=0.02)

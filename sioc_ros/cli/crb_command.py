@@ -74,7 +74,6 @@ class Trajectory:
     spread_xs: Array  # states whose per-coordinate std defines relative noise
     source: str
     q: Array | None  # the truth (demo) or None (data)
-    x0: Array | None
 
 
 def demo_trajectory(problem: Problem) -> Trajectory:
@@ -95,7 +94,7 @@ def demo_trajectory(problem: Problem) -> Trajectory:
         xs_all = np.vstack((xs, model.f(xs[-1], us[-1])))
     where = (f'demo trajectory (q_true = {demo.q_true.tolist()}, x0 = {demo.x0.tolist()}, '
              f'{demo.steps} pairs)')
-    return Trajectory(xs_all[:demo.steps], us, None, xs_all, where, demo.q_true, demo.x0)
+    return Trajectory(xs_all[:demo.steps], us, None, xs_all, where, demo.q_true)
 
 
 def data_trajectory(problem: Problem, data: str) -> Trajectory:
@@ -119,7 +118,7 @@ def data_trajectory(problem: Problem, data: str) -> Trajectory:
                 pairs.append((np.array(x, dtype=float), np.array(u, dtype=float)))
                 return inner.update(x, u, step)
 
-        records = bag.estimate_bag(problem, Recorder(), data)  # type: ignore[arg-type]
+        records = bag.estimate_bag(problem, Recorder(), data)
         xs = np.array([p[0] for p in pairs]).reshape(-1, n)
         us = np.array([p[1] for p in pairs]).reshape(-1, m)
         steps = np.array([r.step for r in records], dtype=np.int64)
@@ -130,7 +129,7 @@ def data_trajectory(problem: Problem, data: str) -> Trajectory:
     if xs.shape[0] < 2:
         msg = f'{data}: {xs.shape[0]} pair(s); the bound needs at least 2'
         raise SiocError(msg)
-    return Trajectory(xs, us, steps, xs, f'{data} ({xs.shape[0]} pairs)', None, None)
+    return Trajectory(xs, us, steps, xs, f'{data} ({xs.shape[0]} pairs)', None)
 
 
 # ------------------------------------------------------------------------ evaluation
@@ -200,10 +199,10 @@ def _one(problem: Problem, traj: Trajectory, sigma_x: Array, sigma_u: Array, nam
     if traj.q is not None:  # the demo: at the truth
         if name == 'pmp':
             bound = bound_of.crb_pmp(model, traj.q, traj.xs, traj.us, sigma_x, sigma_u,
-                              problem.normalization, problem.box)
+                                     problem.normalization, problem.box)
         else:
-            bound = bound_of.crb_lqr(model, traj.q, traj.x0, traj.xs.shape[0], sigma_x, sigma_u,
-                              problem.normalization, problem.box)
+            bound = bound_of.crb_lqr(model, traj.q, traj.xs[0], traj.xs.shape[0], sigma_x,
+                                     sigma_u, problem.normalization, problem.box)
         return Result(name, bound)
     if name == 'lqr':
         fit = lqr_fit
@@ -268,14 +267,13 @@ def as_dict(res: Result, target: float, known: int | None) -> dict[str, Any]:
              'dominant': [[lab, share] for lab, share in b.dominant(j)]}
             for j in range(b.directions.shape[1])]
 
-    def finite(v: float) -> float | None:
-        return v if math.isfinite(v) else None
+    def finite(v: object) -> object:
+        return v if not isinstance(v, float) or math.isfinite(v) else None
 
     out: dict[str, Any] = {
         'model': res.model, 'applicable': True, 'rms': finite(b.rms),
         'efficient_median': finite(med), 'efficient_p90': finite(p90),
-        'weights': [{k: (finite(v) if isinstance(v, float) else v) for k, v in w.items()}
-                    for w in weights],
+        'weights': [{k: finite(v) for k, v in w.items()} for w in weights],
         'covariance': [[float(v) for v in row] for row in b.covariance],
         'directions': [{**d, 'std': finite(d['std'])} for d in dirs],
         'unidentified': b.unidentified.shape[1], 'segments': [list(s) for s in b.segments],
@@ -372,7 +370,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def add_crb_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``sioc crb`` to the ``sioc`` parser."""
-    p = subparsers.add_parser(
+    p: argparse.ArgumentParser = subparsers.add_parser(
         'crb', help='Cramer-Rao bound on the weights (demo trajectory or data)',
         description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument('config')
