@@ -25,7 +25,8 @@ run so the machine's drifting load skews no ratio.
 Then FDDP itself (``--fddp K``): ``plan_episode`` of 100 steps from ``K`` random starts
 per arm, with Crocoddyl's shooting problem on 1 thread (``plan_episode``'s default) and
 on 2 (Crocoddyl's own default on this machine), alternating: ms per episode and per
-iteration.
+iteration; and how often a main thread sleeping 1 ms at a time wakes while one such
+solve runs in another thread (the GIL).
 """
 
 from __future__ import annotations
@@ -190,7 +191,34 @@ def fddp_times(setups: dict, episodes_per_case: int) -> dict[str, dict[str, floa
             row = out[f'{key}_threads{threads}']
             print(f"{key:<7} {threads:>7} {row['ms_per_episode']:>11.0f} "
                   f"{row['ms_per_iteration']:>13.2f} {row['iterations']:>10.0f}")
+        out[f'{key}_gil'] = gil_held(model, q, starts[0])
+        print(f"{key:<7} a solve in a thread: {out[f'{key}_gil']['wakeups']:.0f} wakeups of a "
+              f"1 ms sleep loop in the main thread during {out[f'{key}_gil']['solve_ms']:.0f} "
+              'ms (the GIL is held while Crocoddyl solves)')
     return out
+
+
+def gil_held(model: URDFModel, q: np.ndarray, x0: np.ndarray) -> dict[str, float]:
+    """Main-thread wakeups (1 ms sleeps) while FDDP solves in another thread."""
+    import threading
+
+    done = threading.Event()
+    elapsed: list[float] = []
+
+    def solve() -> None:
+        t0 = time.perf_counter()
+        plan_episode(model, q, x0, 100)
+        elapsed.append(time.perf_counter() - t0)
+        done.set()
+
+    worker = threading.Thread(target=solve)
+    wakeups = 0
+    worker.start()
+    while not done.is_set():
+        time.sleep(0.001)
+        wakeups += 1
+    worker.join()
+    return {'wakeups': float(wakeups), 'solve_ms': 1e3 * elapsed[0]}
 
 
 if __name__ == '__main__':
