@@ -123,3 +123,32 @@ def test_ros2_run_resolves_and_runs_both_executables(install, tmp_path):
         rc_est, _, err_est = finish(est, signal.SIGINT)
     assert rc_demo == 0 and rc_est == 0, err_demo + err_est
     assert rel_err(weights[-1].data, np.array([1.0, 4.0, 2.0, 3.0, 1.0])) <= 1e-6
+
+
+def test_robot_planner_runs_the_installed_ur5_config_from_any_directory(install, tmp_path):
+    """``ros2 run sioc_ros robot_planner`` with share/sioc_ros/config/ur5.yaml (domain 208)."""
+    env = sourced_env(install, 208, tmp_path / 'log')
+    path = ros2_run(env, 'sioc_ros', 'robot_planner')
+    assert path == str(install / 'sioc_ros' / 'lib' / 'sioc_ros' / 'robot_planner')
+    config = install / 'sioc_ros' / 'share' / 'sioc_ros' / 'config' / 'ur5.yaml'
+    os.environ['ROS_LOG_DIR'] = str(tmp_path / 'log')
+    ros = RosNode('colcon_robot_check', 208, tmp_path)
+    from sensor_msgs.msg import JointState
+
+    from sioc_core.robots import URDFModel
+
+    states = []
+    ros.node.create_subscription(JointState, '/joint_states', states.append, 100)
+    proc = subprocess.Popen([path, '--ros-args', '--params-file', str(config),
+                             '-p', 'demo.max_steps:=30', '-p', 'demo.wait_for_subscribers:=1'],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            cwd=tmp_path)
+    try:
+        assert ros.spin_until(lambda: proc.poll() is not None, 60)
+        ros.spin_until(lambda: len(states) >= 30, 5)
+    finally:
+        ros.close()
+        rc, _, err = finish(proc, signal.SIGINT)
+    assert rc == 0, err
+    model = URDFModel('example-robot-data:ur5', 0.01)
+    assert len(states) == 30 and all(sorted(m.name) == sorted(model.joints) for m in states)
