@@ -1,4 +1,4 @@
-"""The ``robot_planner`` node over real DDS: what it publishes is what it planned (domains 205-208).
+"""The ``robot_planner`` node over real DDS: what it publishes is what it planned (domains 204-207).
 
 A plain rclpy subscriber in this process receives ``joint_states`` from the node (a child
 process, network rule), and the test checks the messages against Crocoddyl re-planned
@@ -165,3 +165,31 @@ def test_bad_configuration_exits_2_naming_the_key(tmp_path, args, key):
     rc, out, err = finish(proc, timeout=60, fail_on_hang=True)
     assert rc == 2, err
     assert f'bad parameter {key}:' in err and 'Traceback' not in out + err
+
+
+def test_the_demo_monitor_reads_the_planners_joint_states(tmp_path):
+    """The live demo's listener orders joint_states by the URDF's joints (domain 204)."""
+    import os
+
+    from sioc_ros.cli.rosenv import ros_env
+    from sioc_ros.nodes.monitor import DemoMonitor
+
+    problem = load_problem(UR5)
+    model, demo = problem.model, problem.demo()
+    os.environ.update({k: v for k, v in ros_env(204, str(tmp_path / 'log')).items()
+                       if k.startswith('ROS_')})
+    monitor = DemoMonitor(model.n_f, 'joint_states', '/robot', joints=model.joints)
+    proc = spawn(node_cmd('nodes.robot_planner', UR5, '-r', '__ns:=/robot',
+                          '-p', 'demo.max_steps:=20', '-p', 'demo.wait_for_subscribers:=1',
+                          '-p', 'demo.extra_joints:=[gripper]'), 204, tmp_path)
+    try:
+        assert monitor.spin_until(lambda: proc.poll() is not None, 60)
+        monitor.spin_until(lambda: len(monitor.xs) >= 20 and monitor.truth is not None, 5)
+    finally:
+        monitor.close()
+        rc, _, err = finish(proc, signal.SIGINT)
+    assert rc == 0, err
+    plan = plan_episode(model, demo.q_true, demo.x0, int(problem.params['demo.episode_steps']))
+    np.testing.assert_allclose(np.array(monitor.xs), plan.xs[:20], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array(monitor.us), plan.us[:20], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(monitor.truth, demo.q_true)

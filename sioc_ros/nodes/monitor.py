@@ -31,7 +31,13 @@ class DemoMonitor:
     Starts rclpy (``rclpy.init``) and shuts it down again in :meth:`close`.
     """
 
-    def __init__(self, n_f: int, mode: str, namespace: str) -> None:
+    def __init__(self, n_f: int, mode: str, namespace: str,
+                 joints: list[str] | None = None) -> None:
+        """``mode``: ``stamped``, ``array`` or ``joint_states`` (needs ``joints``).
+
+        In ``joint_states`` mode the states are the position then the velocity of
+        ``joints`` (in that order, found by name) and the controls their effort.
+        """
         rclpy.init()
         self.node = Node('sioc_demo_monitor', namespace=namespace)
         self.dims: list[int] = []
@@ -48,7 +54,10 @@ class DemoMonitor:
             Float64MultiArray, 'sioc_estimator/weights', self._weights, LATCHED_QOS)
         self.node.create_subscription(Float64MultiArray, 'true_weights', self._truth,
                                       LATCHED_QOS)
-        if mode == 'stamped':
+        self.joints = list(joints or [])
+        if mode == 'joint_states':
+            self.node.create_subscription(JointState, 'joint_states', self._joint_states, deep)
+        elif mode == 'stamped':
             self.node.create_subscription(JointState, 'state', self._state, deep)
             self.node.create_subscription(JointState, 'control', self._control, deep)
         else:
@@ -74,6 +83,14 @@ class DemoMonitor:
 
     def _state(self, msg: Any) -> None:
         self.xs.append(list(msg.position) + list(msg.velocity))
+
+    def _joint_states(self, msg: Any) -> None:
+        where = {name: i for i, name in enumerate(msg.name)}
+        if not all(j in where for j in self.joints):
+            return
+        idx = [where[j] for j in self.joints]
+        self.xs.append([msg.position[i] for i in idx] + [msg.velocity[i] for i in idx])
+        self.us.append([msg.effort[i] for i in idx])
 
     def _state_array(self, msg: Any) -> None:
         self.xs.append(list(msg.data))
