@@ -107,6 +107,59 @@ def publisher(rate: float, count: int, out: str, wait: float) -> int:
     return 0
 
 
+
+# ------------------------------------------------------------------ relay role
+def relay(depth: int, diag_period: float) -> int:
+    """The middleware floor: a node named like the estimator, same topics and executor.
+
+    It subscribes to ``state`` and ``control`` (JointState, the estimator's input QoS),
+    pairs them by stamp with a dict and publishes one ``~/intersection_dim`` per pair,
+    plus a ``/diagnostics`` message every ``diag_period`` s; no conversion, no
+    estimation. It is spun by the estimator's own ``run`` (events executor).
+    """
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import UInt32
+
+    from sioc_ros.nodes import common
+
+    input_qos = getattr(common, 'input_qos', common.data_qos)
+
+    class Relay(Node):
+        executor_kind = 'events'
+
+        def __init__(self) -> None:
+            super().__init__('sioc_estimator')
+            self.waiting: dict[int, int] = {}
+            self.dim = UInt32()
+            self.pairs = 0
+            self.pub = self.create_publisher(UInt32, '~/intersection_dim',
+                                             common.data_qos(depth))
+            self.diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+            self.create_subscription(JointState, 'state', self.half, input_qos(depth))
+            self.create_subscription(JointState, 'control', self.half, input_qos(depth))
+            self.create_timer(diag_period, self.report)
+
+        def half(self, msg: JointState) -> None:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if self.waiting.pop(stamp, None) is None:
+                self.waiting[stamp] = 1
+                if len(self.waiting) > depth:
+                    del self.waiting[next(iter(self.waiting))]
+                return
+            self.pairs += 1
+            self.pub.publish(self.dim)
+
+        def report(self) -> None:
+            array = DiagnosticArray()
+            array.status = [DiagnosticStatus(name='relay: input', values=[
+                KeyValue(key='pairs_processed', value=str(self.pairs))])]
+            self.diag.publish(array)
+
+    return common.run(Relay, 'sioc_estimator', sys.argv[:1])
+
+
 # ------------------------------------------------------------------ listener / driver
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process (Linux /proc)."""
@@ -124,7 +177,9 @@ def run_rate(listener, env: dict, rate: float, duration: float, tmp: str, est_pi
     pub = subprocess.Popen([sys.executable, __file__, '--role', 'publisher', '--rate', str(rate),
                             '--count', str(count), '--out', out], env=env)
     listener.spin_until(lambda: pub.poll() is not None, timeout=duration * 4 + 30)
-    listener.spin_for(1.0 + duration * 0.2)  # let the tail arrive
+    # the tail: until every dim arrived (or 1 s + 20 %); CPU is read then, before idling
+    listener.spin_until(lambda: len(listener.times) >= count, timeout=1.0 + duration * 0.2)
+    cpu = cpu_seconds(est_pid) - cpu0
     listener.spin_until(lambda: listener.diag_counts() != before, timeout=2.5)
     try:
         rc = pub.wait(timeout=10)
@@ -134,7 +189,6 @@ def run_rate(listener, env: dict, rate: float, duration: float, tmp: str, est_pi
     if rc != 0:
         msg = f'publisher failed with {rc}'
         raise RuntimeError(msg)
-    cpu = cpu_seconds(est_pid) - cpu0
     sent = np.load(out)
     achieved = float(Path(out + '.rate').read_text())
     recv = np.array(listener.times, dtype=np.int64)
@@ -145,7 +199,7 @@ def run_rate(listener, env: dict, rate: float, duration: float, tmp: str, est_pi
            'received': int(recv.size), 'dropped': int(sent.size - recv.size),
            'node_drops': node_drops,
            'pairs_processed': after.get('pairs_processed', 0) - before.get('pairs_processed', 0),
-           'node_cpu_us_per_pair': 1e6 * cpu / max(int(recv.size), 1)}
+           'cpu_us_per_pair': 1e6 * cpu / max(int(recv.size), 1)}
     if recv.size == sent.size:
         lat = (recv - sent) * 1e-6  # ms
         row.update(p50_ms=float(np.median(lat)), p99_ms=float(np.percentile(lat, 99)),
@@ -194,90 +248,143 @@ class Listener:
         while time.monotonic() < end:
             self.rclpy.spin_once(self.node, timeout_sec=0.01)
 
-    def spin_until(self, done, timeout: float) -> None:
+    def spin_until(self, done, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while not done() and time.monotonic() < end:
             self.rclpy.spin_once(self.node, timeout_sec=0.01)
+        return bool(done())
 
     def close(self) -> None:
         self.node.destroy_node()
         self.rclpy.try_shutdown()
 
 
+def start_target(target: str, env: dict, listener: Listener, depth: int) -> subprocess.Popen:
+    """Start the estimator node or the relay; return once its output is discovered."""
+    if target == 'node':
+        cmd = [sys.executable, '-m', 'sioc_ros.nodes.estimator', '--ros-args',
+               '--params-file', str(CONFIG), '-p', f'input.qos_depth:={depth}',
+               '-p', f'diagnostics.period:={DIAG_PERIOD}', '--log-level', 'warn']
+    else:
+        cmd = [sys.executable, __file__, '--role', 'relay', '--count', str(depth)]
+    proc = subprocess.Popen(cmd, env=env)
+    ok = listener.spin_until(lambda: listener.node.count_publishers(
+        '/sioc_estimator/intersection_dim') > 0, timeout=20)
+    if not ok:
+        proc.kill()
+        msg = f'{target}: no /sioc_estimator/intersection_dim publisher after 20 s'
+        raise RuntimeError(msg)
+    listener.spin_for(0.5)
+    return proc
+
+
+def stop_target(proc: subprocess.Popen, listener: Listener) -> int | str:
+    """SIGINT, wait for the exit and for its publisher to disappear from the graph."""
+    proc.send_signal(2)
+    try:
+        rc: int | str = proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        rc = 'killed (no exit 10 s after SIGINT)'
+    listener.spin_until(lambda: listener.node.count_publishers(
+        '/sioc_estimator/intersection_dim') == 0, timeout=10)
+    return rc
+
+
+#: Seconds between the node's (and the relay's) /diagnostics messages in the bench.
+DIAG_PERIOD = 0.5
+
+
+def print_rows(rows: list[dict]) -> None:
+    print(f"{'target':>6} {'kind':>10} {'rate':>7} {'achieved':>9} {'sent':>6} {'recv':>6} "
+          f"{'drop':>5} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'cpu us':>7}  node drops")
+    for r in rows:
+        def f(key, r=r):
+            return f'{r[key]:7.3f}' if key in r else f"{'-':>7}"
+        print(f"{r['target']:>6} {r['kind']:>10} {r['rate']:7.0f} {r['achieved_rate']:9.0f} "
+              f"{r['sent']:6d} {r['received']:6d} {r['dropped']:5d} {f('p50_ms')} "
+              f"{f('p99_ms')} {f('max_ms')} {r['cpu_us_per_pair']:7.0f}"
+              f"  {r['node_drops'] or ''}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--role', default='driver', choices=('driver', 'publisher'))
+    parser.add_argument('--role', default='driver', choices=('driver', 'publisher', 'relay'))
     parser.add_argument('--rate', type=float, default=1000.0)
     parser.add_argument('--count', type=int, default=1000)
     parser.add_argument('--out', default='')
     parser.add_argument('--rates', default='500,1000,2000,3000,4000',
                         help='comma-separated pair rates of the throughput sweep')
-    parser.add_argument('--latency-rate', type=float, default=500.0)
+    parser.add_argument('--latency-rate', type=float, default=1000.0)
     parser.add_argument('--duration', type=float, default=3.0, help='seconds per rate')
+    parser.add_argument('--repeats', type=int, default=1,
+                        help='alternate relay and node runs this many times (medians)')
+    parser.add_argument('--quick', action='store_true',
+                        help='only the latency run at --latency-rate, relay then node '
+                             '(under 60 s)')
+    parser.add_argument('--targets', default='relay,node')
     parser.add_argument('--domain-id', type=int, default=135)
     parser.add_argument('--json', help='write the results here')
     args = parser.parse_args()
     if args.role == 'publisher':
         return publisher(args.rate, args.count, args.out, wait=20.0)
+    if args.role == 'relay':
+        return relay(args.count, DIAG_PERIOD)
 
+    depth = 1000
+    rates = [] if args.quick else [float(r) for r in args.rates.split(',') if r]
+    targets = [t for t in args.targets.split(',') if t]
     tmp = tempfile.mkdtemp(prefix='sioc-bench-node-')
     env = ros_env(args.domain_id, os.path.join(tmp, 'log'))
     os.environ.update(env)
-    est = subprocess.Popen([sys.executable, '-m', 'sioc_ros.nodes.estimator', '--ros-args',
-                            '--params-file', str(CONFIG), '-p', 'input.qos_depth:=1000',
-                            '-p', 'diagnostics.period:=0.5', '--log-level', 'warn'], env=env)
     listener = Listener()
-    rows = []
+    rows: list[dict] = []
+    exit_codes: dict[str, list] = {t: [] for t in targets}
     try:
-        listener.spin_until(lambda: listener.node.count_publishers(
-            '/sioc_estimator/intersection_dim') > 0, timeout=20)
-        listener.spin_for(0.5)
-        lat = run_rate(listener, env, args.latency_rate, args.duration, tmp, est.pid)
-        lat['kind'] = 'latency'
-        rows.append(lat)
-        for rate in [float(r) for r in args.rates.split(',') if r]:
-            row = run_rate(listener, env, rate, args.duration, tmp, est.pid)
-            row['kind'] = 'throughput'
-            rows.append(row)
+        for repeat in range(args.repeats):
+            for target in targets:
+                proc = start_target(target, env, listener, depth)
+                try:
+                    for kind, rate in [('latency', args.latency_rate),
+                                       *[('throughput', r) for r in rates]]:
+                        row = run_rate(listener, env, rate, args.duration, tmp, proc.pid)
+                        row.update(kind=kind, target=target, repeat=repeat)
+                        rows.append(row)
+                finally:
+                    exit_codes[target].append(stop_target(proc, listener))
     finally:
         listener.close()
-        est.send_signal(2)
-        try:
-            est_rc = est.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            est.kill()
-            est.wait()
-            est_rc = 'killed (no exit 10 s after SIGINT)'
-    print(f"{'kind':>10} {'rate':>7} {'achieved':>9} {'sent':>6} {'recv':>6} {'drop':>5} "
-          f"{'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'cpu us':>7}  node drops")
-    for r in rows:
-        def f(key, r=r):
-            return f'{r[key]:7.3f}' if key in r else f"{'-':>7}"
-        print(f"{r['kind']:>10} {r['rate']:7.0f} {r['achieved_rate']:9.0f} {r['sent']:6d} "
-              f"{r['received']:6d} {r['dropped']:5d} {f('p50_ms')} {f('p99_ms')} {f('max_ms')}"
-              f" {r['node_cpu_us_per_pair']:7.0f}"
-              f"  {r['node_drops'] or ''}")
+    print_rows(rows)
+
+    def med(target: str, key: str, kind: str = 'latency') -> float:
+        vals = [r[key] for r in rows if r['target'] == target and r['kind'] == kind
+                and key in r]
+        return float(np.median(vals)) if vals else float('nan')
+
     # sustained: nothing dropped and no queue building up (median latency <= 5 ms)
-    sustained = max([r['achieved_rate'] for r in rows
-                     if r['kind'] == 'throughput' and r['dropped'] == 0
-                     and not r['node_drops'] and r.get('p50_ms', 1e9) <= 5.0], default=0.0)
-    cpu = float(np.median([r['node_cpu_us_per_pair'] for r in rows if r['dropped'] == 0]
-                          or [float('nan')]))
-    lat = rows[0]
-    verdict = {'p50_ms': lat.get('p50_ms'), 'p99_ms': lat.get('p99_ms'),
+    sustained = {t: max([r['achieved_rate'] for r in rows if r['target'] == t
+                         and r['kind'] == 'throughput' and r['dropped'] == 0
+                         and not r['node_drops'] and r.get('p50_ms', 1e9) <= 5.0],
+                        default=0.0) for t in targets}
+    node_cpu, relay_cpu = med('node', 'cpu_us_per_pair'), med('relay', 'cpu_us_per_pair')
+    summary = {'rate': args.latency_rate,
+               'node_cpu_us_per_pair': node_cpu, 'relay_cpu_us_per_pair': relay_cpu,
+               'cpu_ratio': node_cpu / relay_cpu,
+               'p50_ms': med('node', 'p50_ms'), 'p99_ms': med('node', 'p99_ms'),
+               'relay_p50_ms': med('relay', 'p50_ms'), 'relay_p99_ms': med('relay', 'p99_ms'),
                'sustained_pairs_per_s': sustained,
-               'node_cpu_us_per_pair_median': cpu,
                'load_average': os.getloadavg(),
-               'targets': {'p50_ms': 1.0, 'p99_ms': 5.0, 'pairs_per_s': 2000.0},
-               'estimator_exit_code': est_rc}
-    print(f"latency at {lat['rate']:.0f} pairs/s: p50 {lat.get('p50_ms', float('nan')):.3f} ms, "
-          f"p99 {lat.get('p99_ms', float('nan')):.3f} ms; highest rate without drops: "
-          f"{sustained:.0f} pairs/s (no drop, p50 <= 5 ms); node CPU {cpu:.0f} us/pair "
-          f"(one free core: ~{1e6 / cpu:.0f} pairs/s); estimator exit {est_rc}; "
-          f"load average {os.getloadavg()[0]:.2f}")
+               'targets': {'cpu_ratio': 1.6, 'p99_ms': 5.0},
+               'exit_codes': exit_codes}
+    print(f"at {args.latency_rate:.0f} pairs/s: node {node_cpu:.0f} us CPU/pair, relay "
+          f"{relay_cpu:.0f} us/pair (ratio {summary['cpu_ratio']:.2f}, target <= 1.6); "
+          f"node p50 {summary['p50_ms']:.3f} ms, p99 {summary['p99_ms']:.3f} ms "
+          f"(relay p99 {summary['relay_p99_ms']:.3f} ms); sustained {sustained}; "
+          f"exit codes {exit_codes}; load average {os.getloadavg()[0]:.2f}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({'rows': rows, 'summary': verdict}, indent=2))
+        Path(args.json).write_text(json.dumps({'rows': rows, 'summary': summary}, indent=2))
     return 0
 
 

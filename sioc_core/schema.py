@@ -33,7 +33,8 @@ class Key:
     """One problem-file key: its type, default and documentation.
 
     ``kind`` is one of ``int``, ``float``, ``str``, ``bool``, ``floats`` (a list of
-    numbers) or ``choice`` (a string from ``choices``). ``default`` is
+    numbers), ``strs`` (a list of non-empty strings) or ``choice`` (a string from
+    ``choices``). ``default`` is
     :data:`REQUIRED` for a key that must be given, ``None`` for an optional one.
     ``low``/``high`` bound numbers (``low_open`` makes the lower bound strict).
     """
@@ -234,6 +235,15 @@ def _convert(spec: Key, value: Any) -> Any:
         if out.size == 0:
             raise ConfigError(key, 'must not be empty')
         return out
+    elif spec.kind == 'strs':
+        if isinstance(value, (str, bytes, dict)) or not hasattr(value, '__len__'):
+            raise ConfigError(key, f'expected a list of strings, got {value!r}')
+        for i, v in enumerate(value):
+            if not isinstance(v, str) or not v:
+                raise ConfigError(f'{key}[{i}]', f'expected a non-empty string, got {v!r}')
+        if not value:
+            raise ConfigError(key, 'must not be empty')
+        return [str(v) for v in value]
     else:  # pragma: no cover - a programming error in KEYS
         raise ConfigError(key, f'unknown key kind {spec.kind!r}')
     if spec.kind in ('int', 'float'):

@@ -67,6 +67,9 @@ def bad_values(spec: Key) -> list[tuple[str, Any]]:
             out += [('too short', [0.5] * (size - 1)), ('too long', [0.5] * (size + 1))]
     elif spec.kind == 'bool':
         out += [('type str', 'yes'), ('type int', 1), ('type list', [True])]
+    elif spec.kind == 'strs':
+        out += [('type str', 'abc'), ('type scalar', 3), ('empty', []),
+                ('type items', [1, 2]), ('empty item', ['a', '']), ('type map', {'a': 'b'})]
     elif spec.kind == 'str':
         out += [('type int', 5), ('empty', ''), ('type list', ['a'])]
     elif spec.kind == 'choice':

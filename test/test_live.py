@@ -73,7 +73,7 @@ def test_rejects_and_statuses(data):
     live.start(0.0)
     (status_in, status_est) = live.statuses(1.0)
     assert (status_in.level, status_in.message) == (WARN, 'no input since last report')
-    assert status_est.level == OK and status_est.name == 'sioc_estimator: estimate'
+    assert status_est.level == OK and status_est.name == '/sioc_estimator: estimate'
     live.reject('wrong_length', 'state')
     live.state(T0, xs[0])  # never paired: the control has another stamp
     live.control(T0 + 1, us[0])

@@ -5,9 +5,13 @@ Imports rclpy (only the node modules, the demo launcher and tests import this).
 
 from __future__ import annotations
 
+import math
 import sys
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -17,18 +21,17 @@ from rclpy.qos import (
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from sioc_core.errors import ConfigError
+from sioc_core.schema import REQUIRED
 from sioc_ros.pipeline.params import KEYS, problem_from_params
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
-    import numpy as np
     from numpy.typing import NDArray
-    from rcl_interfaces.msg import SetParametersResult
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
 
     from sioc_core.problem import Problem
+    from sioc_core.schema import Key
 
 __all__ = [
     'DIAGNOSTICS_QOS',
@@ -36,10 +39,12 @@ __all__ = [
     'ROS_OWNED',
     'collect_params',
     'data_qos',
+    'declare_problem_parameters',
+    'descriptor_of',
     'explain_params_files',
+    'input_qos',
     'labels_of',
     'node_problem',
-    'refuse_changes',
     'run',
     'weights_message',
 ]
@@ -53,19 +58,42 @@ LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-#: ``/diagnostics``: reliable, depth 10, volatile (as diagnostic_updater's defaults).
+#: ``/diagnostics``: reliable, volatile, KEEP_LAST 10. diagnostic_updater (ros2-jazzy)
+#: publishes with depth 1 and takes its period from its parameter
+#: ``diagnostic_updater.period``; here the period is ``diagnostics.period`` and the depth
+#: 10, so that a subscriber that is briefly slow does not lose a status. Both are
+#: reliable and volatile, so every /diagnostics subscriber matches either.
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def data_qos(depth: int) -> QoSProfile:
-    """State, control and ``~/intersection_dim``: RELIABLE, KEEP_LAST ``depth``, volatile.
+    """Publishers of pairs and ``~/intersection_dim``: RELIABLE, KEEP_LAST ``depth``, volatile.
 
-    Reliable so that no pair is lost on a healthy link (a lost sample is a missing
-    step, which costs a whole cycle); a RELIABLE publisher also serves BEST_EFFORT
-    subscribers. Overridable per topic with ``qos_overrides.<topic>.subscription.*``.
+    A RELIABLE publisher serves both RELIABLE and BEST_EFFORT subscribers, and a
+    RELIABLE subscriber gets lost samples retransmitted.
     """
     return QoSProfile(depth=int(depth), history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+def input_qos(depth: int, reliability: str = 'best_effort') -> QoSProfile:
+    """The estimator's input subscriptions: KEEP_LAST ``depth``, volatile, ``reliability``.
+
+    ``best_effort`` (default, as ``qos_profile_sensor_data`` and robot drivers' joint
+    states) matches every publisher: a BEST_EFFORT subscription receives from RELIABLE
+    and BEST_EFFORT publishers alike, while a RELIABLE one never matches a BEST_EFFORT
+    publisher (no data at all). The price: a sample the network loses is not
+    retransmitted; the estimator then sees a missing step and starts a new cycle
+    (counted in ``missing_steps``), which on loopback or a wired link is rare.
+    ``reliable`` gets retransmissions when every publisher is reliable. rosbag2's
+    alternative, adapting to the publishers present at subscription time, misses
+    publishers that start later, which is the normal order for a node started first.
+    Volatile durability and the default deadline and liveliness match any publisher.
+    """
+    policy = (ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+              else ReliabilityPolicy.BEST_EFFORT)
+    return QoSProfile(depth=int(depth), history=HistoryPolicy.KEEP_LAST, reliability=policy,
+                      durability=DurabilityPolicy.VOLATILE)
 
 
 def collect_params(node: Node) -> dict[str, Any]:
@@ -78,34 +106,108 @@ def collect_params(node: Node) -> dict[str, Any]:
             if name not in ROS_OWNED}
 
 
+#: rclpy parameter type of each :class:`sioc_core.schema.Key` kind.
+PARAMETER_TYPES = {'int': Parameter.Type.INTEGER, 'float': Parameter.Type.DOUBLE,
+                   'str': Parameter.Type.STRING, 'choice': Parameter.Type.STRING,
+                   'bool': Parameter.Type.BOOL, 'floats': Parameter.Type.DOUBLE_ARRAY,
+                   'strs': Parameter.Type.STRING_ARRAY}
+
+
+def _constraints(key: Key) -> str:
+    """The key's rule in words, for ``ros2 param describe`` (ranges say it only closed)."""
+    parts = []
+    if key.choices:
+        parts.append(f"one of: {', '.join(key.choices)}")
+    if key.low is not None or key.high is not None:
+        low = '-inf' if key.low is None else f'{key.low:g}'
+        high = 'inf' if key.high is None else f'{key.high:g}'
+        parts.append(f"in {'(' if key.low_open else '['}{low}, {high}]")
+    if key.kind in ('float', 'floats'):
+        parts.append('finite' if not key.allow_inf else '.inf allowed')
+    if key.default is REQUIRED:
+        parts.append('required')
+    elif key.default is None:
+        parts.append('optional (unset by default)')
+    parts.append('read at start: restart the node to change it')
+    return '; '.join(parts)
+
+
+def descriptor_of(key: Key) -> ParameterDescriptor:
+    """A read-only ``ParameterDescriptor`` for a problem-file key.
+
+    Description from the key's doc, its type, and for numbers a range that rclpy
+    enforces (closed: rclpy has no open bounds, which the validation keeps checking;
+    an unbounded side is ±inf). ``additional_constraints`` states the exact rule.
+    """
+    desc = ParameterDescriptor(name=key.name, type=PARAMETER_TYPES[key.kind].value,
+                               description=key.doc, read_only=True,
+                               additional_constraints=_constraints(key))
+    if key.kind == 'int' and (key.low is not None or key.high is not None):
+        desc.integer_range = [IntegerRange(
+            from_value=-(2**63) if key.low is None else math.ceil(key.low),
+            to_value=2**63 - 1 if key.high is None else math.floor(key.high), step=1)]
+    elif key.kind == 'float' and (key.low is not None or key.high is not None):
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if key.low is None else float(key.low),
+            to_value=math.inf if key.high is None else float(key.high), step=0.0)]
+    return desc
+
+
+def _ros_value(value: Any) -> Any:
+    """A validated value as rclpy stores it (arrays become lists of floats)."""
+    if isinstance(value, np.ndarray):
+        return [float(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def declare_problem_parameters(node: Node, params: dict[str, Any]) -> None:
+    """Declare every problem-file key on ``node``, typed, described and read-only.
+
+    ``params`` is the validated mapping (:attr:`sioc_core.problem.Problem.params`):
+    every key of :data:`sioc_ros.pipeline.params.KEYS` gets its value (given or
+    default) in its canonical type (``1`` given for a float key is ``1.0``); an
+    optional key left unset is declared statically typed and unset
+    (``declare_parameter(name, Parameter.Type.DOUBLE, descriptor)``), so ``ros2 param
+    list`` and ``describe`` show it and ``ros2 param get`` says it is not set. The
+    parameters rclpy auto-declared from the overrides are replaced (same value);
+    ``system.params.*`` (a user model's factory arguments) are made read-only too.
+    rclpy then refuses every later change (``Trying to set a read-only parameter``).
+    """
+    for name, key in KEYS.items():
+        if node.has_parameter(name):
+            node.undeclare_parameter(name)
+        value = params.get(name)
+        desc = descriptor_of(key)
+        if value is None:
+            node.declare_parameter(name, PARAMETER_TYPES[key.kind], desc,
+                                   ignore_override=True)
+        else:
+            node.declare_parameter(name, _ros_value(value), desc, ignore_override=True)
+    for name, value in params.items():
+        if name.startswith('system.params.') and node.has_parameter(name):
+            node.undeclare_parameter(name)
+            node.declare_parameter(name, _ros_value(value), ParameterDescriptor(
+                name=name, description='argument of the user model factory (system.model)',
+                read_only=True), ignore_override=True)
+
+
 def node_problem(node: Node) -> Problem:
-    """Validate the node's parameters into a :class:`~sioc_core.problem.Problem`.
+    """Validate the node's parameters into a Problem, then declare every problem-file key.
+
+    The declaration is :func:`declare_problem_parameters`. Unknown keys, bad types and
+    ranges are refused by the validation first, with the same messages as the ``sioc``
+    CLI; the descriptors' ranges are rclpy's second line.
 
     Raises
     ------
     ConfigError
-        Naming the first bad parameter (the same message as the ``sioc`` CLI).
+        Naming the first bad parameter.
     """
-    return problem_from_params(collect_params(node))
-
-
-def refuse_changes(node: Node) -> None:
-    """Make every problem-file parameter read-only after start (an on-set callback).
-
-    The estimator and the demo are built once from their parameters; a later change
-    would silently do nothing, so it is refused with a reason naming the parameter.
-    """
-    from rcl_interfaces.msg import SetParametersResult  # noqa: PLC0415
-
-    def callback(params: list[Parameter]) -> SetParametersResult:
-        for param in params:
-            if param.name in KEYS:
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'{param.name}: read at start only; restart the node to change it')
-        return SetParametersResult(successful=True)
-
-    node.add_on_set_parameters_callback(callback)
+    problem = problem_from_params(collect_params(node))
+    declare_problem_parameters(node, problem.params)
+    return problem
 
 
 def weights_message(q: NDArray[np.float64] | Sequence[float],

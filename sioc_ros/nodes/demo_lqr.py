@@ -6,7 +6,12 @@ paper's eqs. 19-20), and publishes each pair at ``demo.rate``:
 
 - ``state`` and ``control``, in the estimator's ``input.mode``: ``JointState``
   (``position`` [+ ``velocity``], ``effort``; both stamped with the step's sample time
-  ``t0 + k / rate``) or ``Float64MultiArray``;
+  ``t0 + k / rate``; joints named ``input.state_joints`` / ``input.control_joints``
+  when given, else ``x1 …``, ``u1 …``) or ``Float64MultiArray``;
+- in ``joint_states`` mode one ``joint_states`` topic instead, as a robot driver
+  publishes it: one JointState per step naming every joint of both lists once
+  (``position`` [+ ``velocity``] of the state joints, ``effort`` of the control joints,
+  NaN where a joint has no such value);
 - ``true_weights`` once, transient-local, laid out as the estimator's ``~/weights``.
 
 Optional Gaussian measurement noise (``demo.noise_std``) is added to the published x and
@@ -38,10 +43,10 @@ from sioc_ros.nodes.common import (
     LATCHED_QOS,
     data_qos,
     node_problem,
-    refuse_changes,
     run,
     weights_message,
 )
+from sioc_ros.pipeline.live import InputSettings
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -90,6 +95,7 @@ class DemoLqrNode(Node):
                                               '(system.n, m, A, B), not a user model')
         demo = problem.demo()
         p = problem.params
+        InputSettings.from_params(p)  # the input.* rules the estimator applies (joint lists)
         self.model, self.box = model, problem.box
         self.K = dlqr_gain(model, demo.q_true)
         self.q_true = demo.q_true
@@ -119,26 +125,44 @@ class DemoLqrNode(Node):
         self._tick = 0
         self._t0: int | None = None
         self._done_at: float | None = None
-        refuse_changes(self)
 
-        msg_type = JointState if self.mode == 'stamped' else Float64MultiArray
         depth = int(p['input.qos_depth'])
-        self.state_pub = self.create_publisher(msg_type, 'state', data_qos(depth))
-        self.control_pub = self.create_publisher(msg_type, 'control', data_qos(depth))
+        half = model.n // 2 if self.velocity else model.n
+        self._x_names = list(p['input.state_joints'] or [f'x{i + 1}' for i in range(half)])
+        self._u_names = list(p['input.control_joints'] or [f'u{i + 1}'
+                                                          for i in range(model.m)])
+        if len(self._x_names) != half:
+            raise ConfigError('input.state_joints', f'{len(self._x_names)} joints, but the '
+                                                    f'state has {half} positions')
+        if len(self._u_names) != model.m:
+            raise ConfigError('input.control_joints', f'{len(self._u_names)} joints, but '
+                                                      f'm={model.m}')
+        self.state_pub: Any = None
+        self.control_pub: Any = None
+        self.joint_pub: Any = None
+        if self.mode == 'joint_states':
+            self._all_names = list(dict.fromkeys(self._x_names + self._u_names))
+            self._x_at = [self._all_names.index(j) for j in self._x_names]
+            self._u_at = [self._all_names.index(j) for j in self._u_names]
+            self.joint_pub = self.create_publisher(JointState, 'joint_states',
+                                                   data_qos(depth))
+        else:
+            msg_type = JointState if self.mode == 'stamped' else Float64MultiArray
+            self.state_pub = self.create_publisher(msg_type, 'state', data_qos(depth))
+            self.control_pub = self.create_publisher(msg_type, 'control', data_qos(depth))
+        self._data_pubs = [pub for pub in (self.state_pub, self.control_pub, self.joint_pub)
+                           if pub is not None]
         self.truth_pub = self.create_publisher(Float64MultiArray, 'true_weights', LATCHED_QOS)
         self.truth_pub.publish(weights_message(self.q_true, model.labels))
-        half = model.n // 2 if self.velocity else model.n
-        self._x_names = [f'x{i + 1}' for i in range(half)]
-        self._u_names = [f'u{i + 1}' for i in range(model.m)]
         self.timer = self.create_timer(1.0 / self.rate, self.timer_callback)
+        topics = ', '.join(pub.topic_name for pub in self._data_pubs)
         self.get_logger().info(
-            f'LQR demo: {self.mode} pairs at {self.rate:g} Hz on {self.state_pub.topic_name}, '
-            f'{self.control_pub.topic_name}; q_true = {self.q_true.tolist()}'
+            f'LQR demo: {self.mode} pairs at {self.rate:g} Hz on {topics}; '
+            f'q_true = {self.q_true.tolist()}'
             + (f'; {self.max_steps} steps' if self.max_steps else ''))
 
     def _subscribers_ready(self) -> bool:
-        return (self.state_pub.get_subscription_count() >= self.wait_for
-                and self.control_pub.get_subscription_count() >= self.wait_for)
+        return all(pub.get_subscription_count() >= self.wait_for for pub in self._data_pubs)
 
     def timer_callback(self) -> None:
         """One sample time: publish the pair (or stay silent in a hole), step the system."""
@@ -180,6 +204,24 @@ class DemoLqrNode(Node):
         self.episodes += 1
 
     def _publish(self, stamp: int, x: Array, u: Array) -> None:
+        if self.mode == 'joint_states':
+            msg = JointState()
+            msg.header.stamp = Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
+            msg.name = self._all_names
+            size = len(self._all_names)
+            position, velocity, effort = [math.nan] * size, [math.nan] * size, [math.nan] * size
+            half = len(self._x_names)
+            for k, at in enumerate(self._x_at):
+                position[at] = float(x[k])
+                if self.velocity:
+                    velocity[at] = float(x[half + k])
+            for k, at in enumerate(self._u_at):
+                effort[at] = float(u[k])
+            msg.position, msg.effort = position, effort
+            if self.velocity:
+                msg.velocity = velocity
+            self.joint_pub.publish(msg)
+            return
         if self.mode == 'stamped':
             t = Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
             state = JointState()
@@ -206,8 +248,7 @@ class DemoLqrNode(Node):
         Fast DDS acknowledges on its heartbeat (seconds), so the wait is bounded; on a
         healthy link the last messages were delivered long before.
         """
-        acked = all(pub.wait_for_all_acked(Duration(seconds=0))
-                    for pub in (self.state_pub, self.control_pub))
+        acked = all(pub.wait_for_all_acked(Duration(seconds=0)) for pub in self._data_pubs)
         if acked or time.monotonic() - float(self._done_at or 0.0) >= LINGER:
             self.timer.cancel()
             self.finished = True

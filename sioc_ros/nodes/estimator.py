@@ -1,24 +1,35 @@
 """The live SIOC estimator node ``sioc_estimator`` (console script ``estimator``).
 
 Subscribes (relative names: a namespace or a remap moves them)
-    ``state``, ``control``: ``sensor_msgs/JointState`` paired by ``header.stamp``
-    (``input.mode: stamped``, default; state from ``position`` [+ ``velocity`` with
-    ``input.velocity``], control from ``effort``) or ``std_msgs/Float64MultiArray``
-    paired in arrival order (``input.mode: array``).
+    ``input.mode: stamped`` (default): ``state`` and ``control``, ``sensor_msgs/JointState``
+    paired by ``header.stamp``; x from ``position`` [+ ``velocity`` with
+    ``input.velocity``], u from ``effort`` (by joint name when ``input.state_joints`` /
+    ``input.control_joints`` are given, else by position).
+    ``input.mode: joint_states``: one topic ``joint_states`` (``sensor_msgs/JointState``,
+    as robot drivers publish it); each message is a pair: x = ``position`` [then
+    ``velocity``] of ``input.state_joints``, u = ``effort`` of ``input.control_joints``,
+    matched by name in any order, other joints ignored.
+    ``input.mode: array``: ``state`` and ``control``, ``std_msgs/Float64MultiArray``
+    paired in arrival order.
+    QoS: best effort by default (matches reliable and best-effort publishers; see
+    :func:`sioc_ros.nodes.common.input_qos`), ``input.reliability: reliable`` on request;
+    an incompatible publisher is an ERROR in diagnostics, naming the policy.
 Publishes
     ``~/intersection_dim`` (``std_msgs/UInt32``) on every processed pair: the dimension
     of the intersection Ω after the pair, eqs. (10)-(16); ``N = n + n_f`` when the
     cycle holds no constraint (first pair, reinitialisation, skip; eq. 18).
     ``~/weights`` (``std_msgs/Float64MultiArray``, transient-local) on every
     identification: the normalised q̂ (eq. 17), one layout label per weight.
-    ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) every ``diagnostics.period``.
+    ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) every ``diagnostics.period``:
+    statuses ``<node FQN>: input`` and ``<node FQN>: estimate``.
 Service
     ``~/reset`` (``std_srvs/Trigger``): clear the estimator.
 
 Parameters: the problem-file keys (``--ros-args --params-file FILE``, ``-p`` overrides),
-validated at start with :func:`sioc_core.problem.problem_from_params`; a bad value logs
-the parameter's name and the node exits with code 2. All math is in ``sioc_core``;
-message handling is :class:`sioc_ros.pipeline.live.LiveEstimator`.
+validated at start with :func:`sioc_core.problem.problem_from_params` and then all
+declared read-only with descriptors (:func:`sioc_ros.nodes.common.node_problem`); a bad
+value logs the parameter's name and the node exits with code 2. All math is in
+``sioc_core``; message handling is :class:`sioc_ros.pipeline.live.LiveEstimator`.
 """
 
 from __future__ import annotations
@@ -29,37 +40,38 @@ from typing import TYPE_CHECKING, Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
 
-from sioc_core.errors import ConfigError
 from sioc_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     LATCHED_QOS,
     data_qos,
+    input_qos,
     node_problem,
-    refuse_changes,
     run,
     weights_message,
 )
-from sioc_ros.pipeline.convert import (
-    MessageError,
-    control_from_joint_state,
-    stamp_ns,
-    state_from_joint_state,
-    vector_from_multiarray,
-)
-from sioc_ros.pipeline.live import LiveEstimator, Processed, published_dim
+from sioc_ros.pipeline.convert import MessageError, vector_from_multiarray
+from sioc_ros.pipeline.live import LiveEstimator, Processed
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
-__all__ = ['NODE_NAME', 'EstimatorNode', 'main']
+    from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo
+    from rclpy.subscription import Subscription
+
+__all__ = ['LOG_EVERY', 'NODE_NAME', 'EstimatorNode', 'main']
 
 NODE_NAME = 'sioc_estimator'
+
+#: Seconds between two log lines of the same kind (identifications, dropped messages).
+LOG_EVERY = 5.0
 
 
 class EstimatorNode(Node):
@@ -75,37 +87,38 @@ class EstimatorNode(Node):
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
         problem = node_problem(self)
-        try:
-            self.live = LiveEstimator(problem)
-        except ValueError as exc:
-            raise ConfigError('input.velocity', str(exc).split(': ', 1)[-1]) from None
-        refuse_changes(self)
+        self.live = LiveEstimator(problem)
         s = self.live.settings
         # the events executor cannot deliver message info (array mode needs its stamps)
         self.executor_kind = ('events' if problem.params['node.executor'] == 'events'
-                              and s.mode == 'stamped' else 'single')
-        self.n, self.m = problem.model.n, problem.model.m
+                              and s.mode != 'array' else 'single')
+        self.n, self.m, self.N = problem.model.n, problem.model.m, self.live.N
         self.labels = list(problem.model.labels)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.live.start(time.monotonic())
-        overridable = QoSOverridingOptions.with_default_policies()
-        if s.mode == 'stamped':
-            self.state_sub = self.create_subscription(
-                JointState, 'state', self.state_callback, data_qos(s.qos_depth),
-                qos_overriding_options=overridable)
-            self.control_sub = self.create_subscription(
-                JointState, 'control', self.control_callback, data_qos(s.qos_depth),
-                qos_overriding_options=overridable)
+        self._logged: dict[str, float] = {}  # kind → monotonic time of the last log line
+        self._qos_publishers: dict[str, int] = {}  # topic → publishers when reported
+        qos = input_qos(s.qos_depth, s.reliability)
+        reader = self.live.reader
+        self.subs: list[Subscription] = []
+        self._topics: dict[str, str] = {}  # relative name → resolved (remapped) name
+        if s.mode == 'joint_states':
+            self.joint_sub = self._subscribe(JointState, 'joint_states',
+                                             self.joint_states_callback, qos)
+            self._read_pair = (reader.state, reader.control)
+        elif s.mode == 'stamped':
+            self.state_sub = self._subscribe(JointState, 'state', self.state_callback, qos)
+            self.control_sub = self._subscribe(JointState, 'control', self.control_callback,
+                                               qos)
+            self._read_state, self._read_control = reader.state, reader.control
         else:
             # No stamps: pair in arrival order; the publish (source) time of each sample
             # from the middleware is its stamp for missing-step detection.
-            self.state_sub = self.create_subscription(
-                Float64MultiArray, 'state', self.state_array_callback,
-                data_qos(s.qos_depth), qos_overriding_options=overridable)
-            self.control_sub = self.create_subscription(
-                Float64MultiArray, 'control', self.control_array_callback,
-                data_qos(s.qos_depth), qos_overriding_options=overridable)
-        # one UInt32 per pair: reliable, deep enough for bursts (volatile)
+            self.state_sub = self._subscribe(Float64MultiArray, 'state',
+                                             self.state_array_callback, qos)
+            self.control_sub = self._subscribe(Float64MultiArray, 'control',
+                                               self.control_array_callback, qos)
+        # one UInt32 per pair: reliable (serves any subscriber), deep enough for bursts
         self.dim_pub = self.create_publisher(UInt32, '~/intersection_dim',
                                              data_qos(s.qos_depth))
         # the latest estimate, latched for late subscribers
@@ -118,36 +131,78 @@ class EstimatorNode(Node):
                                                    self.diagnostics_callback,
                                                    clock=self._steady)
         self._dim = UInt32()
-        self._warned: set[str] = set()
+        self._weights = weights_message([0.0] * len(self.labels), self.labels)  # reused
+        self._fqn = self.get_fully_qualified_name()
         self.get_logger().info(
-            f'{s.mode} input on {self.state_sub.topic_name}, {self.control_sub.topic_name}; '
-            f'n={self.n}, m={self.m}, q = [{", ".join(self.labels)}], '
+            f"{s.mode} input on {', '.join(sub.topic_name for sub in self.subs)} "
+            f'({s.reliability}); n={self.n}, m={self.m}, q = [{", ".join(self.labels)}], '
             f'method {problem.method}, {self.executor_kind} executor')
 
+    def _subscribe(self, msg_type: Any, topic: str, callback: Callable[..., None],
+                   qos: Any) -> Subscription:
+        """A subscription whose incompatible-QoS events reach the diagnostics."""
+        events = SubscriptionEventCallbacks(incompatible_qos=lambda info, t=topic:
+                                            self._incompatible_qos(t, info))
+        sub = self.create_subscription(
+            msg_type, topic, callback, qos, event_callbacks=events,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        self.subs.append(sub)
+        self._topics[topic] = sub.topic_name
+        return sub
+
     # ------------------------------------------------------------------ input
+    def _log_every(self, kind: str) -> bool:
+        """True at most once per :data:`LOG_EVERY` s for ``kind``.
+
+        rclpy's ``throttle_duration_sec`` inspects the caller's frame on every call (about
+        a millisecond), even when it then prints nothing: the hot path throttles first.
+        """
+        now = time.monotonic()
+        if now - self._logged.get(kind, -LOG_EVERY) < LOG_EVERY:
+            return False
+        self._logged[kind] = now
+        return True
+
     def _rejected(self, kind: str, exc: MessageError) -> None:
         self.live.reject(exc.reason, kind)
-        topic = self.state_sub.topic_name if kind == 'state' else self.control_sub.topic_name
-        self.get_logger().warning(f'{topic}: message dropped ({exc})',
-                                  throttle_duration_sec=5.0)
+        if self._log_every(f'drop.{kind}'):  # kind is the relative topic name
+            self.get_logger().warning(f'{self._topics[kind]}: message dropped ({exc}); '
+                                      'counted in diagnostics')
 
     def state_callback(self, msg: JointState) -> None:
         """A stamped state: convert, pair, estimate."""
         try:
-            x = state_from_joint_state(msg, self.n, self.live.settings.velocity)
+            x = self._read_state(msg)
         except MessageError as exc:
             self._rejected('state', exc)
             return
-        self._publish(self.live.state(stamp_ns(msg.header), x))
+        stamp = msg.header.stamp
+        processed = self.live.state(stamp.sec * 1_000_000_000 + stamp.nanosec, x)
+        if processed:
+            self._publish(processed)
 
     def control_callback(self, msg: JointState) -> None:
         """A stamped control: convert, pair, estimate."""
         try:
-            u = control_from_joint_state(msg, self.m)
+            u = self._read_control(msg)
         except MessageError as exc:
             self._rejected('control', exc)
             return
-        self._publish(self.live.control(stamp_ns(msg.header), u))
+        stamp = msg.header.stamp
+        processed = self.live.control(stamp.sec * 1_000_000_000 + stamp.nanosec, u)
+        if processed:
+            self._publish(processed)
+
+    def joint_states_callback(self, msg: JointState) -> None:
+        """One ``joint_states`` message: x and u by joint name, a pair by itself."""
+        read_x, read_u = self._read_pair
+        try:
+            x, u = read_x(msg), read_u(msg)
+        except MessageError as exc:
+            self._rejected('joint_states', exc)
+            return
+        stamp = msg.header.stamp
+        self._publish(self.live.joint_state(stamp.sec * 1_000_000_000 + stamp.nanosec, x, u))
 
     def state_array_callback(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
         """An array-mode state (its stamp: the middleware's publish time)."""
@@ -167,29 +222,62 @@ class EstimatorNode(Node):
             return
         self._publish(self.live.control(_source_ns(info, self._steady), u))
 
+    def _incompatible_qos(self, topic: str, info: QoSRequestedIncompatibleQoSInfo) -> None:
+        """A publisher on ``topic`` offers a QoS our subscription cannot match."""
+        policy = _policy_name(info.last_policy_kind)
+        resolved = self._topics.get(topic, topic)
+        self.live.qos_incompatible[resolved] = policy
+        self._qos_publishers[resolved] = self.count_publishers(resolved)
+        self.get_logger().error(
+            f'{resolved}: a publisher offers an incompatible {policy} QoS, its messages '
+            f'never arrive (input.reliability is {self.live.settings.reliability!r}; '
+            'best_effort matches every publisher)')
+
+    def _recheck_qos(self) -> None:
+        """Forget an incompatibility once no publisher on the topic still has it."""
+        subs = {sub.topic_name: sub for sub in self.subs}
+        for topic, policy in list(self.live.qos_incompatible.items()):
+            sub = subs.get(topic)
+            pubs = self.get_publishers_info_by_topic(topic)
+            if sub is not None and policy == 'RELIABILITY':
+                still = (sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                         and any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                                 for p in pubs))
+            elif sub is not None and policy == 'DURABILITY':
+                still = (sub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                         and any(p.qos_profile.durability == DurabilityPolicy.VOLATILE
+                                 for p in pubs))
+            else:  # other policies: until the publishers that were there are gone
+                still = len(pubs) >= self._qos_publishers.get(topic, 1)
+            if not still:
+                del self.live.qos_incompatible[topic]
+
     # ------------------------------------------------------------------ output
     def _publish(self, processed: list[Processed]) -> None:
         for item in processed:
             est = item.estimate
-            self._dim.data = published_dim(est, self.live.N)
+            dim = est.dim
+            self._dim.data = self.N if dim is None else int(dim)  # as live.published_dim
             self.dim_pub.publish(self._dim)
             if est.identified and est.weights is not None:
-                self.weights_pub.publish(weights_message(est.weights, self.labels))
+                self._weights.data = est.weights.tolist()
+                self.weights_pub.publish(self._weights)
                 self.live.mark_identified(time.monotonic())
-                self.get_logger().info(
-                    f'identified q = [{", ".join(f"{w:.6g}" for w in est.weights)}] '
-                    f'(gap {est.gap:.3g}, {est.steps_in_cycle} steps in cycle)',
-                    throttle_duration_sec=5.0)
+                if self._log_every('identified'):
+                    self.get_logger().info(
+                        f'identified q = [{", ".join(f"{w:.6g}" for w in est.weights)}] '
+                        f'(gap {est.gap:.3g}, {est.steps_in_cycle} steps in cycle)')
 
     def diagnostics_callback(self) -> None:
-        """Publish the ``input`` and ``estimate`` statuses."""
+        """Publish the ``input`` and ``estimate`` statuses, named after the node's FQN."""
+        if self.live.qos_incompatible:
+            self._recheck_qos()
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        hardware_id = self.get_fully_qualified_name()
-        for status in self.live.statuses(time.monotonic(), prefix=self.get_name()):
+        for status in self.live.statuses(time.monotonic(), prefix=self._fqn):
             array.status.append(DiagnosticStatus(
                 level=bytes([status.level]), name=status.name, message=status.message,
-                hardware_id=hardware_id,
+                hardware_id=self._fqn,
                 values=[KeyValue(key=k, value=v) for k, v in status.values]))
         self.diagnostics_pub.publish(array)
 
@@ -203,6 +291,14 @@ class EstimatorNode(Node):
         response.message = f'estimator reset after {pairs} pairs'
         self.get_logger().info(response.message)
         return response
+
+
+def _policy_name(kind: Any) -> str:
+    """``QoSPolicyKind`` (or its int) as the policy's name, e.g. ``RELIABILITY``."""
+    try:
+        return QoSPolicyKind(int(getattr(kind, 'value', kind))).name
+    except ValueError:
+        return str(kind)
 
 
 def _source_ns(info: dict[str, Any] | None, steady: Clock) -> int:

@@ -41,10 +41,9 @@ import numpy as np
 
 from sioc_core.errors import SiocError
 from sioc_ros.pipeline.convert import (
+    JointStateReader,
     MessageError,
-    control_from_joint_state,
     stamp_ns,
-    state_from_joint_state,
     vector_from_multiarray,
 )
 from sioc_ros.pipeline.live import LiveEstimator
@@ -95,7 +94,9 @@ CONTROL_TOPIC = '/control'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 MULTIARRAY = 'std_msgs/msg/Float64MultiArray'
 #: Message types each ``input.mode`` reads.
-MODE_TYPES = {'stamped': JOINT_STATE, 'array': MULTIARRAY}
+MODE_TYPES = {'stamped': JOINT_STATE, 'joint_states': JOINT_STATE, 'array': MULTIARRAY}
+#: The one topic of ``input.mode: joint_states`` (``state_topic`` chooses another).
+JOINT_STATES_TOPIC = '/joint_states'
 #: rosbag2 metadata version written (Jazzy's rosbag2 0.26 writes 9).
 VERSION = 9
 #: First stamp of :func:`write_trajectory` unless given: 2023-11-14T22:13:20Z, fixed so
@@ -370,7 +371,7 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
     if not period > 0.0:
         msg = f'period must be positive, got {period}'
         raise BagError(msg)
-    if mode not in MODE_TYPES:
+    if mode not in ('stamped', 'array'):
         msg = f"unknown mode {mode!r}; expected 'stamped' or 'array'"
         raise BagError(msg)
     labels = list(range(xa.shape[0])) if steps is None else [int(k) for k in steps]
@@ -573,7 +574,8 @@ class Progress:
 def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = None,
                  control_topic: str | None = None, mode: str = 'stamped',
                  velocity: bool = False, progress: bool | None = None,
-                 stream: TextIO | None = None) -> Iterator[Sample]:
+                 stream: TextIO | None = None,
+                 reader: JointStateReader | None = None) -> Iterator[Sample]:
     """The state and control messages of a bag, in bag (receive-time) order, converted.
 
     Parameters
@@ -584,11 +586,17 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
         State and control dimensions.
     state_topic, control_topic : str, optional
         Default ``/state`` and ``/control``; a relative name is taken from the root.
-    mode : {'stamped', 'array'}
+    mode : {'stamped', 'joint_states', 'array'}
         ``stamped``: ``sensor_msgs/msg/JointState``, x from ``position`` (then
         ``velocity`` when ``velocity``), u from ``effort``, stamp ``header.stamp``.
         ``array``: ``std_msgs/msg/Float64MultiArray``, stamp = the bag's receive time
         (the node uses the publish time; on one machine they differ by microseconds).
+        ``joint_states``: one JointState topic (``state_topic``, default
+        ``/joint_states``); each message yields one ``joint_states`` sample whose value
+        is ``x`` then ``u`` (``n + m`` values).
+    reader : JointStateReader, optional
+        How JointState messages become x and u (joint names); default by position,
+        as ``velocity`` says. :func:`run_bag` passes the live estimator's.
     progress : bool, optional
         Progress bar on ``stream`` (default stderr); ``None``: only for bags of at
         least :data:`PROGRESS_MIN_MESSAGES` messages on the two topics.
@@ -606,31 +614,36 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
         topics present); wrong message type; an undecodable message.
     """
     if mode not in MODE_TYPES:
-        msg = f"input.mode: unknown mode {mode!r}; expected 'stamped' or 'array'"
+        msg = f"input.mode: unknown mode {mode!r}; expected {', '.join(MODE_TYPES)}"
         raise BagError(msg)
     msgtype = MODE_TYPES[mode]
     stream = sys.stderr if stream is None else stream
-    s_topic = _resolve(state_topic or STATE_TOPIC)
-    c_topic = _resolve(control_topic or CONTROL_TOPIC)
-    if s_topic == c_topic:
+    joint_states = mode == 'joint_states'
+    reader = reader if reader is not None else JointStateReader(n, m, velocity=velocity)
+    s_topic = _resolve(state_topic or (JOINT_STATES_TOPIC if joint_states else STATE_TOPIC))
+    c_topic = s_topic if joint_states else _resolve(control_topic or CONTROL_TOPIC)
+    if s_topic == c_topic and not joint_states:
         msg = f"state and control topics are both '{s_topic}'"
         raise BagError(msg)
     store = typestore()
-    reader = open_reader(path)
+    bag_reader = open_reader(path)
     try:
-        s_conns = _connections(reader, path, s_topic, msgtype, 'state', '--state-topic', mode)
-        c_conns = _connections(reader, path, c_topic, msgtype, 'control', '--control-topic',
+        s_conns = _connections(bag_reader, path, s_topic, msgtype,
+                               'joint_states' if joint_states else 'state', '--state-topic',
                                mode)
+        c_conns = [] if joint_states else _connections(
+            bag_reader, path, c_topic, msgtype, 'control', '--control-topic', mode)
         total = sum(c.msgcount for c in (*s_conns, *c_conns))
         show = progress if progress is not None else total >= PROGRESS_MIN_MESSAGES
         bar = Progress(total, stream) if show else None
         count = 0
-        for item in bag_messages(reader, path, [s_topic, c_topic]):
+        for item in bag_messages(bag_reader, path, list(dict.fromkeys((s_topic, c_topic)))):
             conn, timestamp, raw = item
             count += 1
             if bar is not None:
                 bar.update(count)
-            kind = 'state' if conn.topic == s_topic else 'control'
+            kind = ('joint_states' if joint_states else
+                    'state' if conn.topic == s_topic else 'control')
             if conn.msgtype != msgtype:  # a storage file disagreeing with metadata.yaml
                 msg = (f"{path}: topic '{conn.topic}' has type {conn.msgtype} in a storage "
                        f"file; input.mode '{mode}' reads {msgtype}")
@@ -642,9 +655,11 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
                        f'valid {conn.msgtype}: corrupted bag? ({exc})')
                 raise BagError(msg) from None
             try:
-                if mode == 'stamped':
-                    value = (state_from_joint_state(obj, n, velocity) if kind == 'state'
-                             else control_from_joint_state(obj, m))
+                if joint_states:
+                    value = np.concatenate((reader.state(obj), reader.control(obj)))
+                    stamp = stamp_ns(obj.header)
+                elif mode == 'stamped':
+                    value = reader.state(obj) if kind == 'state' else reader.control(obj)
                     stamp = stamp_ns(obj.header)
                 else:
                     value = vector_from_multiarray(obj, n if kind == 'state' else m,
@@ -657,7 +672,7 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
         if bar is not None:
             bar.update(count, final=True)
     finally:
-        reader.close()
+        bag_reader.close()
 
 
 def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
@@ -690,12 +705,17 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
     for sample in read_samples(path, problem.model.n, problem.model.m,
                                state_topic=state_topic, control_topic=control_topic,
                                mode=s.mode, velocity=s.velocity, progress=progress,
-                               stream=stream):
+                               stream=stream, reader=live.reader):
         if sample.error is not None:
             live.reject(sample.error.reason, sample.kind)
             continue
-        processed = (live.state(sample.stamp, sample.value) if sample.kind == 'state'
-                     else live.control(sample.stamp, sample.value))
+        if sample.kind == 'joint_states':  # one message: x then u
+            n = problem.model.n
+            processed = live.joint_state(sample.stamp, sample.value[:n], sample.value[n:])
+        elif sample.kind == 'state':
+            processed = live.state(sample.stamp, sample.value)
+        else:
+            processed = live.control(sample.stamp, sample.value)
         for item in processed:
             stamp = item.pair.stamp
             period = live.clock.period

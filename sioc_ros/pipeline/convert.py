@@ -1,20 +1,33 @@
 """Message ↔ array conversion, shared by the nodes and the bag tools.
 
 Functions are duck-typed on the message fields, so they work alike on rclpy messages
-(``sensor_msgs.msg.JointState``) and on the dataclasses ``rosbags`` deserialises. They
-never import rclpy. A bad message raises :class:`MessageError` whose ``reason`` is
-the counter name reported in diagnostics.
+(``sensor_msgs.msg.JointState``, whose ``float64[]`` fields are ``array.array``) and on
+the dataclasses ``rosbags`` deserialises (numpy arrays). They never import rclpy. A bad
+message raises :class:`MessageError` whose ``reason`` is the counter name reported in
+diagnostics.
+
+The checks run once per message, so they are written for small vectors: one pass over
+the values (``sum(abs(v))``, which is NaN, ∞ or huge exactly when a value may be bad)
+decides; only a message that fails it is looked at element by element.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import NDArray
+
+    Array = NDArray[np.float64]
 
 __all__ = [
     'MAX_MAGNITUDE',
     'REASONS',
+    'JointStateReader',
     'MessageError',
     'control_from_joint_state',
     'stamp_ns',
@@ -27,7 +40,7 @@ MAX_MAGNITUDE = 1e150
 
 #: Every reason a message can be rejected for.
 REASONS = ('wrong_length', 'non_finite', 'empty', 'absurd_magnitude',
-           'name_length_mismatch')
+           'name_length_mismatch', 'missing_joint')
 
 
 class MessageError(ValueError):
@@ -38,29 +51,41 @@ class MessageError(ValueError):
         super().__init__(f'{reason}: {detail}')
 
 
-def _vector(values: Any, size: int, what: str) -> np.ndarray:
-    vec = np.asarray(values, dtype=float).reshape(-1)
-    if vec.size == 0:
-        raise MessageError('empty', f'{what} is empty, expected {size} values')
-    if vec.size != size:
-        raise MessageError('wrong_length', f'{what} has {vec.size} values, expected {size}')
+def _check_values(values: Any, what: str) -> None:
+    """Refuse NaN, ±∞ and values above :data:`MAX_MAGNITUDE`.
+
+    ``sum(|v|)`` is at most ``MAX_MAGNITUDE`` for every good vector of reasonable size
+    and is NaN or above it whenever a value is bad, so one pass decides the common case;
+    a vector of many huge but legal values only costs the exact check.
+    """
+    if sum(map(abs, values)) <= MAX_MAGNITUDE:
+        return
+    vec = np.asarray(values, dtype=float)
     if not np.isfinite(vec).all():
         raise MessageError('non_finite', f'{what} contains NaN or Inf')
     if np.abs(vec).max() > MAX_MAGNITUDE:
         raise MessageError('absurd_magnitude', f'{what} has a value above {MAX_MAGNITUDE:g}')
-    return vec
+
+
+def _vector(values: Any, size: int, what: str) -> Array:
+    count = len(values)
+    if count != size:
+        if count == 0:
+            raise MessageError('empty', f'{what} is empty, expected {size} values')
+        raise MessageError('wrong_length', f'{what} has {count} values, expected {size}')
+    _check_values(values, what)
+    return np.array(values, dtype=float)
 
 
 def _check_names(msg: Any, field: str) -> None:
-    names = list(getattr(msg, 'name', []) or [])
-    values = getattr(msg, field)
-    if names and len(names) != len(values):
+    names = msg.name
+    if len(names) and len(names) != len(getattr(msg, field)):
         raise MessageError('name_length_mismatch',
-                           f'{len(names)} names but {len(values)} {field} values')
+                           f'{len(names)} names but {len(getattr(msg, field))} {field} values')
 
 
-def state_from_joint_state(msg: Any, n: int, with_velocity: bool = False) -> np.ndarray:
-    """State ``x`` from ``position`` (then ``velocity`` when ``with_velocity``)."""
+def state_from_joint_state(msg: Any, n: int, with_velocity: bool = False) -> Array:
+    """State ``x`` from ``position`` (then ``velocity`` when ``with_velocity``), by position."""
     _check_names(msg, 'position')
     if not with_velocity:
         return _vector(msg.position, n, 'position')
@@ -72,13 +97,13 @@ def state_from_joint_state(msg: Any, n: int, with_velocity: bool = False) -> np.
                            _vector(msg.velocity, half, 'velocity')))
 
 
-def control_from_joint_state(msg: Any, m: int) -> np.ndarray:
-    """Control ``u`` from ``effort``."""
+def control_from_joint_state(msg: Any, m: int) -> Array:
+    """Control ``u`` from ``effort``, by position."""
     _check_names(msg, 'effort')
     return _vector(msg.effort, m, 'effort')
 
 
-def vector_from_multiarray(msg: Any, size: int, what: str = 'data') -> np.ndarray:
+def vector_from_multiarray(msg: Any, size: int, what: str = 'data') -> Array:
     """Vector from a ``std_msgs/Float64MultiArray`` (its ``data``)."""
     return _vector(msg.data, size, what)
 
@@ -87,3 +112,87 @@ def stamp_ns(header: Any) -> int:
     """``builtin_interfaces/Time`` of a header as integer nanoseconds."""
     stamp = header.stamp
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class JointStateReader:
+    """``x`` and ``u`` from ``sensor_msgs/JointState`` messages, joints matched by name.
+
+    ``x`` is the ``position`` of ``state_joints`` in that order, then their ``velocity``
+    when ``velocity``; ``u`` the ``effort`` of ``control_joints``. A message may list
+    its joints in any order and hold others; only the selected values are checked
+    (robots often publish NaN for the effort of passive joints). Without joint names
+    (``None``) a vector is read by position, as :func:`state_from_joint_state` does.
+
+    The name → index lookup is made once per distinct ``name`` list and cached
+    (at most ``cache_size`` lists; a publisher keeps one order), so a message costs a
+    tuple hash and one list comprehension per field.
+
+    Parameters
+    ----------
+    n, m : int
+        State and control dimensions (checked against the joint lists).
+    state_joints, control_joints : sequence of str, optional
+    velocity : bool
+    """
+
+    def __init__(self, n: int, m: int, state_joints: Sequence[str] | None = None,
+                 control_joints: Sequence[str] | None = None, velocity: bool = False,
+                 cache_size: int = 16) -> None:
+        self.n, self.m, self.velocity = int(n), int(m), bool(velocity)
+        self.state_joints = None if state_joints is None else tuple(state_joints)
+        self.control_joints = None if control_joints is None else tuple(control_joints)
+        self.cache_size = int(cache_size)
+        self._state: dict[tuple[str, ...], list[int] | str] = {}
+        self._control: dict[tuple[str, ...], list[int] | str] = {}
+
+    @staticmethod
+    def _lookup(cache: dict[tuple[str, ...], list[int] | str], names: Sequence[str],
+                wanted: tuple[str, ...], size: int) -> list[int]:
+        key = tuple(names)
+        found = cache.get(key)
+        if found is None:
+            index: dict[str, int] = {}
+            for i, name in enumerate(key):
+                index.setdefault(name, i)  # a repeated name: its first occurrence
+            missing = [w for w in wanted if w not in index]
+            found = ([index[w] for w in wanted] if not missing else
+                     f"no joint {', '.join(map(repr, missing))} among {len(key)} names")
+            if len(cache) >= size:
+                cache.clear()
+            cache[key] = found
+        if isinstance(found, str):
+            raise MessageError('missing_joint', found)
+        return found
+
+    @staticmethod
+    def _select(msg: Any, field: str, idx: list[int]) -> list[float]:
+        values = getattr(msg, field)
+        count, names = len(values), len(msg.name)
+        if count != names:
+            if count == 0:
+                raise MessageError('empty', f'{field} is empty, expected {names} values')
+            raise MessageError('name_length_mismatch',
+                               f'{names} names but {count} {field} values')
+        return [values[i] for i in idx]
+
+    def state(self, msg: Any) -> Array:
+        """``x`` of a message (:class:`MessageError` if it cannot be read)."""
+        joints = self.state_joints
+        if joints is None:
+            return state_from_joint_state(msg, self.n, self.velocity)
+        idx = self._lookup(self._state, msg.name, joints, self.cache_size)
+        values = self._select(msg, 'position', idx)
+        if self.velocity:
+            values += self._select(msg, 'velocity', idx)
+        _check_values(values, 'state joints')
+        return np.array(values, dtype=float)
+
+    def control(self, msg: Any) -> Array:
+        """``u`` of a message (:class:`MessageError` if it cannot be read)."""
+        joints = self.control_joints
+        if joints is None:
+            return control_from_joint_state(msg, self.m)
+        idx = self._lookup(self._control, msg.name, joints, self.cache_size)
+        values = self._select(msg, 'effort', idx)
+        _check_values(values, 'control joints')
+        return np.array(values, dtype=float)

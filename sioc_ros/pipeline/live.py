@@ -9,7 +9,8 @@ Per state/control sample:
 1. conversion errors (:class:`sioc_ros.pipeline.convert.MessageError`) are counted by reason
    (:meth:`LiveEstimator.reject`) and the sample is dropped;
 2. samples are paired: ``stamped`` mode by stamp (:class:`sioc_core.pairing.StampPairer`),
-   ``array`` mode in arrival order (:class:`ArrivalPairer`);
+   ``array`` mode in arrival order (:class:`ArrivalPairer`); a ``joint_states`` message
+   is a pair by itself (:meth:`LiveEstimator.joint_state`);
 3. a pair that does not follow the previous one (a stamp gap above ``gap_factor``
    periods, :class:`sioc_core.pairing.StepClock`) calls ``estimator.break_sequence()``:
    the estimator never intersects across a hole;
@@ -24,9 +25,10 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from sioc_core.errors import ConfigError
 from sioc_core.pairing import Pair, StampPairer, StepClock
 from sioc_core.schema import validate
-from sioc_ros.pipeline.convert import REASONS
+from sioc_ros.pipeline.convert import REASONS, JointStateReader
 from sioc_ros.pipeline.params import NODE_KEYS
 
 if TYPE_CHECKING:
@@ -67,26 +69,52 @@ class InputSettings:
     """The ``input.*`` and ``diagnostics.*`` keys of a problem file (:data:`NODE_KEYS`)."""
 
     mode: str = 'stamped'
+    state_joints: tuple[str, ...] | None = None
+    control_joints: tuple[str, ...] | None = None
     velocity: bool = False
     slop: float = 0.0
     buffer: int = 10
     max_age: float = 1.0
     period: float | None = None
     gap_factor: float = 1.5
+    reliability: str = 'best_effort'
     qos_depth: int = 100
     diagnostics_period: float = 1.0
     warn_after: float = 10.0
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> InputSettings:
-        """From a parameter mapping; the node keys it lacks get their defaults."""
+        """From a parameter mapping; the node keys it lacks get their defaults.
+
+        Raises
+        ------
+        ConfigError
+            A joint list missing in ``joint_states`` mode, given in ``array`` mode, or
+            naming a joint twice.
+        """
         p = validate({k: v for k, v in params.items() if k in NODE_KEYS}, NODE_KEYS)
         period = p['input.period']
-        return cls(mode=str(p['input.mode']), velocity=bool(p['input.velocity']),
+        mode = str(p['input.mode'])
+        joints: dict[str, tuple[str, ...] | None] = {}
+        for key in ('input.state_joints', 'input.control_joints'):
+            names = p[key]
+            if names is None and mode == 'joint_states':
+                raise ConfigError(key, 'missing (required by input.mode joint_states)')
+            if names is not None and mode == 'array':
+                raise ConfigError(key, 'joints are named only in input.mode joint_states '
+                                       'or stamped, not array')
+            if names is not None and len(set(names)) != len(names):
+                twice = sorted({j for j in names if list(names).count(j) > 1})
+                raise ConfigError(key, f"names a joint twice: {', '.join(twice)}")
+            joints[key] = None if names is None else tuple(names)
+        return cls(mode=mode, state_joints=joints['input.state_joints'],
+                   control_joints=joints['input.control_joints'],
+                   velocity=bool(p['input.velocity']),
                    slop=float(p['input.slop']), buffer=int(p['input.buffer']),
                    max_age=float(p['input.max_age']),
                    period=None if period is None else float(period),
                    gap_factor=float(p['input.gap_factor']),
+                   reliability=str(p['input.reliability']),
                    qos_depth=int(p['input.qos_depth']),
                    diagnostics_period=float(p['diagnostics.period']),
                    warn_after=float(p['diagnostics.warn_after']))
@@ -179,12 +207,25 @@ class LiveEstimator:
     estimator : OnlineEstimator, optional
         Default ``problem.estimator()``.
 
+    Raises
+    ------
+    ConfigError
+        Settings that do not fit the model (``input.velocity`` with an odd ``n``, joint
+        lists of the wrong length), naming the key.
+
     Attributes
     ----------
     counts : collections.Counter
-        ``state_messages``, ``control_messages`` (every sample offered, also rejected
-        ones), ``pairs`` (reached the estimator), ``identifications``, ``certified``,
-        ``intersect``, ``reinit``, ``skip``, ``resets``.
+        ``state_messages``, ``control_messages``, ``joint_states_messages`` (every
+        message offered, also rejected ones), ``pairs`` (reached the estimator),
+        ``identifications``, ``certified``, ``intersect``, ``reinit``, ``skip``,
+        ``resets``.
+    reader : JointStateReader
+        Reads ``x`` and ``u`` from JointState messages as the settings say (joint
+        names, velocity); the node and bag estimation both use it.
+    qos_incompatible : dict
+        Input topic → the QoS policy a publisher on it offers incompatibly (kept up to
+        date by the node); reported as ERROR in the ``input`` status.
     last : Estimate or None
         The latest estimator record (``None`` before the first pair, after a reset).
     last_stamp_gap : float or None
@@ -197,9 +238,22 @@ class LiveEstimator:
                  estimator: OnlineEstimator | None = None) -> None:
         s = settings if settings is not None else InputSettings.from_params(problem.params)
         model = problem.model
+        per_joint = 2 if s.velocity else 1
         if s.velocity and model.n % 2:
-            msg = f'input.velocity: needs an even state dimension n, got n={model.n}'
-            raise ValueError(msg)
+            raise ConfigError('input.velocity',
+                              f'needs an even state dimension n, got n={model.n}')
+        if s.state_joints is not None and per_joint * len(s.state_joints) != model.n:
+            what = 'position and velocity' if s.velocity else 'position'
+            raise ConfigError('input.state_joints', (
+                f'{len(s.state_joints)} joints give {per_joint * len(s.state_joints)} '
+                f'values ({what}), but the state dimension is n={model.n}'))
+        if s.control_joints is not None and len(s.control_joints) != model.m:
+            raise ConfigError('input.control_joints', (
+                f'{len(s.control_joints)} joints, but the control dimension is '
+                f'm={model.m}'))
+        self.reader = JointStateReader(model.n, model.m, s.state_joints, s.control_joints,
+                                       s.velocity)
+        self.qos_incompatible: dict[str, str] = {}
         self.problem = problem
         self.settings = s
         self.estimator = estimator if estimator is not None else problem.estimator()
@@ -242,6 +296,19 @@ class LiveEstimator:
         """Offer a converted state with its stamp (ns); returns the pairs processed."""
         self.counts['state_messages'] += 1
         return self._process(self.pairer.add_state(stamp, x))
+
+    def joint_state(self, stamp: int, x: Array, u: Array) -> list[Processed]:
+        """Offer the state and control of one ``joint_states`` message: a pair by itself.
+
+        A stamp not after the previous pair's is dropped (``duplicate_stamp`` /
+        ``stamp_backwards``), as the stamp pairer does.
+        """
+        self.counts['joint_states_messages'] += 1
+        last = self._prev_stamp
+        if last is not None and stamp <= last:
+            self._rejected['duplicate_stamp' if stamp == last else 'stamp_backwards'] += 1
+            return []
+        return self._process([Pair(stamp, x, u)])
 
     def control(self, stamp: int, u: Array) -> list[Processed]:
         """Offer a converted control with its stamp (ns); returns the pairs processed."""
@@ -296,25 +363,36 @@ class LiveEstimator:
         """Note the time (steady seconds) of an identification, for the WARN rule."""
         self._last_identified_at = now
 
-    def statuses(self, now: float, prefix: str = 'sioc_estimator') -> list[Status]:
+    def statuses(self, now: float, prefix: str = '/sioc_estimator') -> list[Status]:
         """The ``input`` and ``estimate`` statuses at ``now`` (steady seconds).
 
-        Levels: ``input`` is ERROR when samples arrived since the previous report but
-        none became a pair, WARN when samples were dropped or none arrived, else OK.
+        Status names are ``'<prefix>: input'`` and ``'<prefix>: estimate'``; the node
+        passes its fully qualified name (as diagnostic_updater's ``use_fqn``), so two
+        estimators in different namespaces never share a status name.
+
+        Levels: ``input`` is ERROR when a publisher on an input topic offers an
+        incompatible QoS (:attr:`qos_incompatible`) or when samples arrived since the
+        previous report but none became a pair, WARN when samples were dropped or none
+        arrived, else OK.
         ``estimate`` is ERROR when the estimator refused pairs since the previous
         report, WARN when nothing was identified for ``diagnostics.warn_after`` s,
         else OK.
         """
         s, c = self.settings, self.counts
         rejected = self.rejected
-        messages = c['state_messages'] + c['control_messages']
+        messages = (c['state_messages'] + c['control_messages']
+                    + c['joint_states_messages'])
         total_rejected = sum(rejected.values())
         win = self._window
         d_msg, d_pairs = messages - win.messages, c['pairs'] - win.pairs
         d_rej, d_err = total_rejected - win.rejected, rejected['estimator_error'] - win.errors
         self._window = _Window(messages, c['pairs'], total_rejected,
                                rejected['estimator_error'])
-        if d_msg and not d_pairs:
+        if self.qos_incompatible:
+            level, summary = ERROR, '; '.join(
+                f'a publisher on {topic} offers an incompatible {policy} QoS'
+                for topic, policy in sorted(self.qos_incompatible.items()))
+        elif d_msg and not d_pairs:
             level, summary = ERROR, f'{d_msg} samples since last report, none paired'
         elif d_rej:
             level, summary = WARN, f'{d_rej} samples dropped since last report'
@@ -324,6 +402,7 @@ class LiveEstimator:
             level, summary = OK, f'{d_pairs} pairs since last report'
         inputs = [('mode', s.mode), ('state_messages', str(c['state_messages'])),
                   ('control_messages', str(c['control_messages'])),
+                  ('joint_states_messages', str(c['joint_states_messages'])),
                   ('pairs_processed', str(c['pairs'])),
                   ('rejected_total', str(total_rejected))]
         inputs += [(f'rejected.{r}', str(v)) for r, v in sorted(rejected.items())]
@@ -331,6 +410,8 @@ class LiveEstimator:
                    ('missing_steps', str(self.missing_steps)),
                    ('period', _fmt(self.clock.period)),
                    ('last_stamp_gap', _fmt(self.last_stamp_gap))]
+        inputs += [(f'incompatible_qos.{topic}', policy)
+                   for topic, policy in sorted(self.qos_incompatible.items())]
         identified = self._last_identified_at
         since = now - (self._since if identified is None else identified)
         if d_err:

@@ -20,12 +20,19 @@ if TYPE_CHECKING:
 __all__ = ['KEYS', 'NODE_KEYS', 'load_problem', 'problem_from_params']
 
 
-
 #: The node-only keys (the estimator node's input and diagnostics, its executor).
 NODE_KEYS: dict[str, Key] = {k.name: k for k in [
     Key('input.mode', 'choice', 'stamped',
-       'stamped: JointState paired by header.stamp | array: Float64MultiArray in arrival '
-       'order', choices=('stamped', 'array')),
+       'stamped: JointState on state and control, paired by header.stamp | joint_states: '
+       'one JointState topic (joint_states) holding x and u, selected by joint name | '
+       'array: Float64MultiArray in arrival order',
+       choices=('stamped', 'joint_states', 'array')),
+    Key('input.state_joints', 'strs', None,
+       'joint_states (required) and stamped modes: the joints whose position (then '
+       'velocity with input.velocity) form x, in this order; matched by name'),
+    Key('input.control_joints', 'strs', None,
+       'joint_states (required) and stamped modes: the joints whose effort forms u, in '
+       'this order; matched by name'),
     Key('input.velocity', 'bool', False,
        'state = JointState position then velocity (n/2 each) instead of position only'),
     Key('input.slop', 'float', 0.0,
@@ -41,12 +48,16 @@ NODE_KEYS: dict[str, Key] = {k.name: k for k in [
     Key('input.gap_factor', 'float', 1.5,
        'a stamp gap above gap_factor periods is a missing step (new cycle)',
        low=1.0, low_open=True),
+    Key('input.reliability', 'choice', 'best_effort',
+       'input subscriptions: best_effort matches reliable and best-effort publishers; '
+       'reliable gets retransmissions but never matches a best-effort publisher',
+       choices=('best_effort', 'reliable')),
     Key('input.qos_depth', 'int', 100,
-       'depth of the reliable state/control subscriptions (KEEP_LAST)', low=1),
+       'depth (KEEP_LAST) of the input subscriptions and of ~/intersection_dim', low=1),
     Key('node.executor', 'choice', 'events',
        'estimator node executor: events (rclpy.experimental.EventsExecutor, less overhead '
-       'per message; stamped mode) | single (SingleThreadedExecutor; array mode always)',
-       choices=('events', 'single')),
+       'per message; stamped and joint_states modes) | single (SingleThreadedExecutor; '
+       'array mode always)', choices=('events', 'single')),
     Key('diagnostics.period', 'float', 1.0, 'seconds between /diagnostics messages',
        low=0.0, low_open=True),
     Key('diagnostics.warn_after', 'float', 10.0,
