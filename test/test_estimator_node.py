@@ -304,11 +304,16 @@ def test_reset_service_namespace_remap_and_slop(sim1, tmp_path):
         ros.close()
         rc, _, err = finish(est, signal.SIGINT)
     assert rc == 0, err
-    assert not refused.successful and refused.reason.startswith('input.slop: read at start')
+    # read-only by its descriptor, refused by rclpy itself, naming the parameter
+    assert not refused.successful
+    assert refused.reason == 'Trying to set a read-only parameter: input.slop.'
     assert cap.dims[7:] == [8, 5, 4]
     assert estimate['resets'] == '1'
     assert estimate['pairs_processed'] == '10' and estimate['pairs_since_reset'] == '3'
-    assert cap.diags[-1].status[0].name == 'sioc_estimator: input'
+    # statuses named after the node's fully qualified name (as diagnostic_updater's use_fqn)
+    assert [st.name for st in cap.diags[-1].status] == ['/robot1/sioc_estimator: input',
+                                                        '/robot1/sioc_estimator: estimate']
+    assert cap.diags[-1].status[0].hardware_id == '/robot1/sioc_estimator'
 
 
 def test_use_sim_time_stamps_diagnostics_with_the_clock(sim1, tmp_path):
