@@ -167,10 +167,27 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds per thread name of a process (the main thread is the process name)."""
+    out: dict[str, float] = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            text = (task / 'stat').read_text()
+        except OSError:
+            continue
+        name = text[text.index('(') + 1:text.rindex(')')]
+        fields = text.rsplit(')', 1)[1].split()
+        key = 'main' if task.name == str(pid) else name
+        out[key] = out.get(key, 0.0) + (int(fields[11]) + int(fields[12])) / os.sysconf(
+            'SC_CLK_TCK')
+    return out
+
+
 def run_rate(listener, env: dict, rate: float, duration: float, tmp: str, est_pid: int) -> dict:
     """One run at ``rate``: start the publisher, collect dims, match by order."""
     count = max(int(rate * duration), 50)
     cpu0 = cpu_seconds(est_pid)
+    threads0 = thread_cpu(est_pid)
     out = os.path.join(tmp, f'sent_{int(rate)}.npy')
     listener.clear()
     before = listener.diag_counts()
@@ -180,6 +197,7 @@ def run_rate(listener, env: dict, rate: float, duration: float, tmp: str, est_pi
     # the tail: until every dim arrived (or 1 s + 20 %); CPU is read then, before idling
     listener.spin_until(lambda: len(listener.times) >= count, timeout=1.0 + duration * 0.2)
     cpu = cpu_seconds(est_pid) - cpu0
+    threads = {k: v - threads0.get(k, 0.0) for k, v in thread_cpu(est_pid).items()}
     listener.spin_until(lambda: listener.diag_counts() != before, timeout=2.5)
     try:
         rc = pub.wait(timeout=10)
@@ -199,7 +217,9 @@ def run_rate(listener, env: dict, rate: float, duration: float, tmp: str, est_pi
            'received': int(recv.size), 'dropped': int(sent.size - recv.size),
            'node_drops': node_drops,
            'pairs_processed': after.get('pairs_processed', 0) - before.get('pairs_processed', 0),
-           'cpu_us_per_pair': 1e6 * cpu / max(int(recv.size), 1)}
+           'cpu_us_per_pair': 1e6 * cpu / max(int(recv.size), 1),
+           'thread_cpu_us_per_pair': {k: round(1e6 * v / max(int(recv.size), 1), 1)
+                                      for k, v in sorted(threads.items()) if v > 0}}
     if recv.size == sent.size:
         lat = (recv - sent) * 1e-6  # ms
         row.update(p50_ms=float(np.median(lat)), p99_ms=float(np.percentile(lat, 99)),

@@ -44,6 +44,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
@@ -57,7 +58,13 @@ from sioc_ros.nodes.common import (
     run,
     weights_message,
 )
-from sioc_ros.pipeline.convert import MessageError, vector_from_multiarray
+from sioc_ros.pipeline.convert import (
+    JointStateView,
+    MessageError,
+    parse_joint_state,
+    stamp_ns,
+    vector_from_multiarray,
+)
 from sioc_ros.pipeline.live import LiveEstimator, Processed
 
 if TYPE_CHECKING:
@@ -102,14 +109,18 @@ class EstimatorNode(Node):
         reader = self.live.reader
         self.subs: list[Subscription] = []
         self._topics: dict[str, str] = {}  # relative name → resolved (remapped) name
+        # JointState subscriptions are raw: the bytes are read by parse_joint_state, which
+        # costs a fifth of building the rclpy message (the node's largest cost after the
+        # middleware's own)
         if s.mode == 'joint_states':
             self.joint_sub = self._subscribe(JointState, 'joint_states',
-                                             self.joint_states_callback, qos)
+                                             self.joint_states_callback, qos, raw=True)
             self._read_pair = (reader.state, reader.control)
         elif s.mode == 'stamped':
-            self.state_sub = self._subscribe(JointState, 'state', self.state_callback, qos)
+            self.state_sub = self._subscribe(JointState, 'state', self.state_callback, qos,
+                                             raw=True)
             self.control_sub = self._subscribe(JointState, 'control', self.control_callback,
-                                               qos)
+                                               qos, raw=True)
             self._read_state, self._read_control = reader.state, reader.control
         else:
             # No stamps: pair in arrival order; the publish (source) time of each sample
@@ -139,12 +150,12 @@ class EstimatorNode(Node):
             f'method {problem.method}, {self.executor_kind} executor')
 
     def _subscribe(self, msg_type: Any, topic: str, callback: Callable[..., None],
-                   qos: Any) -> Subscription:
+                   qos: Any, raw: bool = False) -> Subscription:
         """A subscription whose incompatible-QoS events reach the diagnostics."""
         events = SubscriptionEventCallbacks(incompatible_qos=lambda info, t=topic:
                                             self._incompatible_qos(t, info))
         sub = self.create_subscription(
-            msg_type, topic, callback, qos, event_callbacks=events,
+            msg_type, topic, callback, qos, event_callbacks=events, raw=raw,
             qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.subs.append(sub)
         self._topics[topic] = sub.topic_name
@@ -169,40 +180,40 @@ class EstimatorNode(Node):
             self.get_logger().warning(f'{self._topics[kind]}: message dropped ({exc}); '
                                       'counted in diagnostics')
 
-    def state_callback(self, msg: JointState) -> None:
-        """A stamped state: convert, pair, estimate."""
+    def state_callback(self, data: bytes) -> None:
+        """A stamped state (serialised JointState): convert, pair, estimate."""
+        msg = parse_joint_state(data) or _joint_state_view(data)
         try:
             x = self._read_state(msg)
         except MessageError as exc:
             self._rejected('state', exc)
             return
-        stamp = msg.header.stamp
-        processed = self.live.state(stamp.sec * 1_000_000_000 + stamp.nanosec, x)
+        processed = self.live.state(msg.stamp_ns, x)
         if processed:
             self._publish(processed)
 
-    def control_callback(self, msg: JointState) -> None:
-        """A stamped control: convert, pair, estimate."""
+    def control_callback(self, data: bytes) -> None:
+        """A stamped control (serialised JointState): convert, pair, estimate."""
+        msg = parse_joint_state(data) or _joint_state_view(data)
         try:
             u = self._read_control(msg)
         except MessageError as exc:
             self._rejected('control', exc)
             return
-        stamp = msg.header.stamp
-        processed = self.live.control(stamp.sec * 1_000_000_000 + stamp.nanosec, u)
+        processed = self.live.control(msg.stamp_ns, u)
         if processed:
             self._publish(processed)
 
-    def joint_states_callback(self, msg: JointState) -> None:
+    def joint_states_callback(self, data: bytes) -> None:
         """One ``joint_states`` message: x and u by joint name, a pair by itself."""
+        msg = parse_joint_state(data) or _joint_state_view(data)
         read_x, read_u = self._read_pair
         try:
             x, u = read_x(msg), read_u(msg)
         except MessageError as exc:
             self._rejected('joint_states', exc)
             return
-        stamp = msg.header.stamp
-        self._publish(self.live.joint_state(stamp.sec * 1_000_000_000 + stamp.nanosec, x, u))
+        self._publish(self.live.joint_state(msg.stamp_ns, x, u))
 
     def state_array_callback(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
         """An array-mode state (its stamp: the middleware's publish time)."""
@@ -291,6 +302,13 @@ class EstimatorNode(Node):
         response.message = f'estimator reset after {pairs} pairs'
         self.get_logger().info(response.message)
         return response
+
+
+def _joint_state_view(data: bytes) -> JointStateView:
+    """The slow path of :func:`parse_joint_state`: rclpy deserialises the bytes."""
+    msg = deserialize_message(data, JointState)
+    return JointStateView(stamp_ns(msg.header), list(msg.name), msg.position, msg.velocity,
+                          msg.effort)
 
 
 def _policy_name(kind: Any) -> str:

@@ -13,6 +13,7 @@ decides; only a message that fails it is looked at element by element.
 
 from __future__ import annotations
 
+import struct
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -28,8 +29,10 @@ __all__ = [
     'MAX_MAGNITUDE',
     'REASONS',
     'JointStateReader',
+    'JointStateView',
     'MessageError',
     'control_from_joint_state',
+    'parse_joint_state',
     'stamp_ns',
     'state_from_joint_state',
     'vector_from_multiarray',
@@ -196,3 +199,78 @@ class JointStateReader:
         values = self._select(msg, 'effort', idx)
         _check_values(values, 'control joints')
         return np.array(values, dtype=float)
+
+
+class JointStateView:
+    """The fields of a ``sensor_msgs/JointState`` that the estimator reads, from raw CDR.
+
+    ``stamp_ns`` is ``header.stamp`` in nanoseconds; ``name`` a list of str; ``position``,
+    ``velocity``, ``effort`` tuples of float. :class:`JointStateReader` reads it as it
+    reads a message (duck typing).
+    """
+
+    __slots__ = ('effort', 'name', 'position', 'stamp_ns', 'velocity')
+
+    def __init__(self, stamp_ns: int, name: list[str], position: Sequence[float],
+                 velocity: Sequence[float], effort: Sequence[float]) -> None:
+        self.stamp_ns = stamp_ns
+        self.name = name
+        self.position = position
+        self.velocity = velocity
+        self.effort = effort
+
+
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+_DOUBLES: dict[int, struct.Struct] = {}
+
+
+def parse_joint_state(data: bytes) -> JointStateView | None:
+    """A serialised JointState (little-endian plain CDR, what Fast DDS sends) as a view.
+
+    Building the rclpy message (three Python objects and their fields) costs more than
+    the estimator's own work on a pair; the node subscribes raw and reads the bytes
+    here instead. Layout (XCDR1; alignment counted from the end of the 4-byte
+    encapsulation header): ``header.stamp`` (int32 sec, uint32 nanosec),
+    ``frame_id`` (uint32 length with NUL, bytes), ``name`` (uint32 count, then per
+    string: align 4, uint32 length, bytes), then ``position``, ``velocity``, ``effort``
+    (align 4, uint32 count, and for a non-empty array align 8 and the doubles).
+
+    Returns ``None`` for any other encapsulation (big-endian, XCDR2) or bytes that do
+    not parse; the caller then deserialises the message the usual way.
+    """
+    if len(data) < 16 or data[0] != 0 or data[1] != 1:
+        return None
+    try:
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        size = _U32.unpack_from(data, 12)[0]
+        o = 16 + size  # after frame_id
+        o += -(o - 4) % 4
+        count = _U32.unpack_from(data, o)[0]
+        o += 4
+        names = []
+        for _ in range(count):
+            o += -(o - 4) % 4
+            size = _U32.unpack_from(data, o)[0]
+            o += 4
+            if size < 1:
+                return None
+            names.append(data[o:o + size - 1].decode())
+            o += size
+        arrays: list[tuple[float, ...]] = []
+        for _ in range(3):
+            o += -(o - 4) % 4
+            count = _U32.unpack_from(data, o)[0]
+            o += 4
+            if not count:
+                arrays.append(())
+                continue
+            o += -(o - 4) % 8
+            doubles = _DOUBLES.get(count)
+            if doubles is None:
+                doubles = _DOUBLES.setdefault(count, struct.Struct(f'<{count}d'))
+            arrays.append(doubles.unpack_from(data, o))
+            o += 8 * count
+    except (struct.error, UnicodeDecodeError, MemoryError):
+        return None
+    return JointStateView(sec * 1_000_000_000 + nanosec, names, *arrays)
