@@ -57,6 +57,7 @@ TYPES = {'int': ParameterType.PARAMETER_INTEGER, 'float': ParameterType.PARAMETE
          'str': ParameterType.PARAMETER_STRING, 'choice': ParameterType.PARAMETER_STRING,
          'bool': ParameterType.PARAMETER_BOOL,
          'floats': ParameterType.PARAMETER_DOUBLE_ARRAY,
+         'vector': ParameterType.PARAMETER_DOUBLE_ARRAY,
          'strs': ParameterType.PARAMETER_STRING_ARRAY}
 
 

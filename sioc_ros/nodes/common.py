@@ -110,7 +110,7 @@ def collect_params(node: Node) -> dict[str, Any]:
 PARAMETER_TYPES = {'int': Parameter.Type.INTEGER, 'float': Parameter.Type.DOUBLE,
                    'str': Parameter.Type.STRING, 'choice': Parameter.Type.STRING,
                    'bool': Parameter.Type.BOOL, 'floats': Parameter.Type.DOUBLE_ARRAY,
-                   'strs': Parameter.Type.STRING_ARRAY}
+                   'vector': Parameter.Type.DOUBLE_ARRAY, 'strs': Parameter.Type.STRING_ARRAY}
 
 
 def _constraints(key: Key) -> str:
@@ -121,8 +121,11 @@ def _constraints(key: Key) -> str:
     if key.low is not None or key.high is not None:
         low = '-inf' if key.low is None else f'{key.low:g}'
         high = 'inf' if key.high is None else f'{key.high:g}'
-        parts.append(f"in {'(' if key.low_open else '['}{low}, {high}]")
-    if key.kind in ('float', 'floats'):
+        each = 'each element ' if key.kind in ('floats', 'vector') else ''
+        parts.append(f"{each}in {'(' if key.low_open else '['}{low}, {high}]")
+    if key.kind == 'vector':
+        parts.append('a number or a list of numbers (stored as a list)')
+    if key.kind in ('float', 'floats', 'vector'):
         parts.append('finite' if not key.allow_inf else '.inf allowed')
     if key.default is REQUIRED:
         parts.append('required')

@@ -38,7 +38,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from sioc_core.errors import ConfigError
-from sioc_core.simulate import clip, dlqr_gain
+from sioc_core.simulate import dlqr_gain, lqr_step
 from sioc_ros.nodes.common import (
     LATCHED_QOS,
     data_qos,
@@ -126,17 +126,29 @@ class DemoLqrNode(Node):
         self._t0: int | None = None
         self._done_at: float | None = None
 
+        self._data_pubs = self._create_publishers(p, model.n, model.m)
+        self.truth_pub = self.create_publisher(Float64MultiArray, 'true_weights', LATCHED_QOS)
+        self.truth_pub.publish(weights_message(self.q_true, model.labels))
+        self.timer = self.create_timer(1.0 / self.rate, self.timer_callback)
+        topics = ', '.join(pub.topic_name for pub in self._data_pubs)
+        self.get_logger().info(
+            f'LQR demo: {self.mode} pairs at {self.rate:g} Hz on {topics}; '
+            f'q_true = {self.q_true.tolist()}'
+            + (f'; {self.max_steps} steps' if self.max_steps else ''))
+
+    def _create_publishers(self, p: dict[str, Any], n: int, m: int) -> list[Any]:
+        """The data publishers of ``input.mode``, joints named as the estimator reads them."""
         depth = int(p['input.qos_depth'])
-        half = model.n // 2 if self.velocity else model.n
+        half = n // 2 if self.velocity else n
         self._x_names = list(p['input.state_joints'] or [f'x{i + 1}' for i in range(half)])
         self._u_names = list(p['input.control_joints'] or [f'u{i + 1}'
-                                                          for i in range(model.m)])
+                                                          for i in range(m)])
         if len(self._x_names) != half:
             raise ConfigError('input.state_joints', f'{len(self._x_names)} joints, but the '
                                                     f'state has {half} positions')
-        if len(self._u_names) != model.m:
+        if len(self._u_names) != m:
             raise ConfigError('input.control_joints', f'{len(self._u_names)} joints, but '
-                                                      f'm={model.m}')
+                                                      f'm={m}')
         self.state_pub: Any = None
         self.control_pub: Any = None
         self.joint_pub: Any = None
@@ -150,16 +162,8 @@ class DemoLqrNode(Node):
             msg_type = JointState if self.mode == 'stamped' else Float64MultiArray
             self.state_pub = self.create_publisher(msg_type, 'state', data_qos(depth))
             self.control_pub = self.create_publisher(msg_type, 'control', data_qos(depth))
-        self._data_pubs = [pub for pub in (self.state_pub, self.control_pub, self.joint_pub)
-                           if pub is not None]
-        self.truth_pub = self.create_publisher(Float64MultiArray, 'true_weights', LATCHED_QOS)
-        self.truth_pub.publish(weights_message(self.q_true, model.labels))
-        self.timer = self.create_timer(1.0 / self.rate, self.timer_callback)
-        topics = ', '.join(pub.topic_name for pub in self._data_pubs)
-        self.get_logger().info(
-            f'LQR demo: {self.mode} pairs at {self.rate:g} Hz on {topics}; '
-            f'q_true = {self.q_true.tolist()}'
-            + (f'; {self.max_steps} steps' if self.max_steps else ''))
+        return [pub for pub in (self.state_pub, self.control_pub, self.joint_pub)
+                if pub is not None]
 
     def _subscribers_ready(self) -> bool:
         return all(pub.get_subscription_count() >= self.wait_for for pub in self._data_pubs)
@@ -179,7 +183,7 @@ class DemoLqrNode(Node):
             self._silent -= 1
             return
         x = self.x
-        u = clip(-self.K @ x, self.box)  # u = clip(−K x): the optimal control in the box
+        u, self.x = lqr_step(self.model, self.K, x, self.box)  # u = clip(−K x), x⁺ = Ax + Bu
         x_obs, u_obs = x, u
         if self.noise_std > 0.0:
             x_obs = x + self.noise_rng.normal(0.0, self.noise_std, x.shape)
@@ -187,7 +191,6 @@ class DemoLqrNode(Node):
         self._publish(stamp, x_obs, u_obs)
         self.published += 1
         self._in_episode += 1
-        self.x = self.model.A @ x + self.model.B @ u  # x⁺ = A x + B u
         if self.max_steps and self.published >= self.max_steps:
             self._done_at = time.monotonic()
             self._finish()

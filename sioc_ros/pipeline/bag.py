@@ -654,25 +654,27 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
                 msg = (f"{path}: message {count} on '{conn.topic}' (t={timestamp} ns) is not a "
                        f'valid {conn.msgtype}: corrupted bag? ({exc})')
                 raise BagError(msg) from None
-            try:
-                if joint_states:
-                    value = np.concatenate((reader.state(obj), reader.control(obj)))
-                    stamp = stamp_ns(obj.header)
-                elif mode == 'stamped':
-                    value = reader.state(obj) if kind == 'state' else reader.control(obj)
-                    stamp = stamp_ns(obj.header)
-                else:
-                    value = vector_from_multiarray(obj, n if kind == 'state' else m,
-                                                   f'{kind} data')
-                    stamp = int(timestamp)
-            except MessageError as exc:
-                yield Sample(kind, int(timestamp), None, exc)
-                continue
-            yield Sample(kind, stamp, value, None)
+            yield _sample(obj, kind, int(timestamp), reader, mode == 'array')
         if bar is not None:
             bar.update(count, final=True)
     finally:
         bag_reader.close()
+
+
+def _sample(obj: Any, kind: str, timestamp: int, reader: JointStateReader,
+            array: bool) -> Sample:
+    """One deserialised message as a :class:`Sample` (``error`` set if refused)."""
+    try:
+        if kind == 'joint_states':  # x then u of one message
+            value = np.concatenate((reader.state(obj), reader.control(obj)))
+        elif not array:
+            value = reader.state(obj) if kind == 'state' else reader.control(obj)
+        else:
+            value = vector_from_multiarray(obj, reader.n if kind == 'state' else reader.m,
+                                           f'{kind} data')
+    except MessageError as exc:
+        return Sample(kind, timestamp, None, exc)
+    return Sample(kind, timestamp if array else stamp_ns(obj.header), value, None)
 
 
 def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
