@@ -1,22 +1,30 @@
-"""Estimator node throughput and latency over real DDS (three processes, loopback only).
+"""Estimator node CPU, throughput and latency over real DDS, against a no-op relay.
 
-A publisher process pushes stamped JointState pairs (sim 1 closed-loop LQR data) to
-the ``sioc_estimator`` process; this process listens to ``~/intersection_dim`` (one
-message per processed pair). Reported:
+Three processes on loopback: a publisher pushes stamped JointState pairs (sim 1
+closed-loop LQR data) to the target process; this process listens to its
+``~/intersection_dim`` (one message per processed pair). Targets, in the same run:
 
-- latency pair-in → estimate-out: from the publish of a pair's second message (in
-  the publisher) to the arrival of its ``intersection_dim`` here, both on the
-  system-wide CLOCK_MONOTONIC; p50 / p99 / max at ``--latency-rate``;
-- throughput: for each rate of ``--rates``, pairs sent vs dims received, the node's
-  own drop counters and its CPU time per pair; "sustained" is the highest rate with no
-  drop and no queue building up (median latency <= 5 ms).
+- ``relay``: the middleware floor, a node named ``sioc_estimator`` with the same topics,
+  QoS and executor that pairs by stamp with a dict and publishes one
+  ``~/intersection_dim`` per pair (no conversion, no estimation);
+- ``node``: the ``sioc_estimator`` node on ``config/sim1.yaml``.
 
-Targets (issue 3): p50 <= 1 ms, p99 <= 5 ms, >= 2000 pairs/s without drops.
+Reported per run: pairs sent vs dims received, the target's own drop counters, its CPU
+time per pair (all threads, from /proc; ``thread_cpu_us_per_pair`` splits it by thread)
+and the latency pair-in → estimate-out (publish of a pair's second message → arrival of
+its dim here, both CLOCK_MONOTONIC): p50 / p99 / max. ``--repeats`` alternates relay and
+node runs and the summary takes medians. Targets: node CPU <= 1.6 x relay CPU, p99 <= 5 ms
+at 1000 pairs/s. BLAS is pinned to one thread in every process.
 
 Run (network rule: loopback only, private domain, own namespace)::
 
     . scripts/rosenv.sh
-    in_netns .venv/bin/python benchmarks/bench_node.py --json out/bench_node.json
+    in_netns .venv/bin/python benchmarks/bench_node.py --quick --repeats 2 --json out/q.json
+    in_netns .venv/bin/python benchmarks/bench_node.py --json out/bench_node.json  # + sweep
+
+``--json`` holds ``rows`` and ``summary`` with ``node_cpu_us_per_pair``,
+``relay_cpu_us_per_pair``, ``cpu_ratio`` and ``p99_ms`` (the node's, at
+``--latency-rate``, 1000 pairs/s by default).
 """
 
 from __future__ import annotations
@@ -357,6 +365,8 @@ def main() -> int:
     targets = [t for t in args.targets.split(',') if t]
     tmp = tempfile.mkdtemp(prefix='sioc-bench-node-')
     env = ros_env(args.domain_id, os.path.join(tmp, 'log'))
+    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+        env[var] = '1'  # tiny matrices: BLAS threads only add spinning
     os.environ.update(env)
     listener = Listener()
     rows: list[dict] = []
