@@ -122,7 +122,8 @@ def _constraints(key: Key) -> str:
         low = '-inf' if key.low is None else f'{key.low:g}'
         high = 'inf' if key.high is None else f'{key.high:g}'
         each = 'each element ' if key.kind in ('floats', 'vector') else ''
-        parts.append(f"{each}in {'(' if key.low_open else '['}{low}, {high}]")
+        parts.append(f"{each}in {'(' if key.low_open else '['}{low}, {high}"
+                     f"{']' if key.high is not None else ')'}")
     if key.kind == 'vector':
         parts.append('a number or a list of numbers (stored as a list)')
     if key.kind in ('float', 'floats', 'vector'):
