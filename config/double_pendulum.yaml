@@ -7,6 +7,7 @@
       dt: 0.01
     features: {kind: joint_quadratic}
     normalization: {index: 4, value: 0.05}     # tau:joint1^2
+    input: {mode: joint_states, velocity: true}  # joints: the URDF's
     demo:
       q_true: [1.5, 1.2, 0.3, 0.2, 0.05, 0.02]
       x0: [0.6, -0.4, 0.0, 0.0]

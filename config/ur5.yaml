@@ -17,6 +17,10 @@
     # the known weight: tau:shoulder_pan_joint^2
     normalization: {index: 12, value: 0.05}
     estimator: {method: rows, max_cycle_steps: 200}
+    # the estimator reads joint_states as a robot driver publishes it: x = position then
+    # velocity, u = effort of the URDF's joints (input.state_joints / control_joints
+    # default to them), found by name in any order, other joints ignored
+    input: {mode: joint_states, velocity: true, gap_factor: 1.5}
     demo:
       #        q: shoulder_pan shoulder_lift elbow wrist_1 wrist_2 wrist_3
       q_true: [1.5, 1.2, 1.0, 1.8, 1.4, 1.6,

@@ -1,4 +1,4 @@
-"""The ``robot_planner`` node over real DDS: what it publishes is what it planned (domains 204-207).
+"""The ``robot_planner`` node over real DDS: what it publishes is what it planned (domains 201, 204-207).
 
 A plain rclpy subscriber in this process receives ``joint_states`` from the node (a child
 process, network rule), and the test checks the messages against Crocoddyl re-planned
@@ -193,3 +193,65 @@ def test_the_demo_monitor_reads_the_planners_joint_states(tmp_path):
     np.testing.assert_allclose(np.array(monitor.xs), plan.xs[:20], rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.array(monitor.us), plan.us[:20], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(monitor.truth, demo.q_true)
+
+
+# ---------------------------------------------------------------------------- the estimator side
+def test_joint_states_input_defaults_to_the_urdf_joints():
+    """input.state_joints / control_joints default to the URDF's joints in joint_states mode."""
+    from sioc_core.errors import ConfigError
+    from sioc_ros.pipeline.live import InputSettings, LiveEstimator
+    from sioc_ros.pipeline.params import load_problem as load_node_problem
+
+    problem = load_node_problem(UR5)
+    model = problem.model
+    live = LiveEstimator(problem)
+    assert live.settings.state_joints == live.settings.control_joints == tuple(model.joints)
+    # a message in any order with an extra joint gives x = [q; v], u = tau in URDF order
+    x = np.arange(12.0)
+    u = np.arange(6.0) + 100.0
+    order = [3, 0, 5, 1, 4, 2]
+    msg = JointState()
+    msg.name = ['gripper', *[model.joints[i] for i in order]]
+    msg.position = [9.0, *[x[i] for i in order]]
+    msg.velocity = [9.0, *[x[6 + i] for i in order]]
+    msg.effort = [9.0, *[u[i] for i in order]]
+    got_x, got_u = live.reader.state(msg), live.reader.control(msg)
+    np.testing.assert_array_equal(got_x, x)
+    np.testing.assert_array_equal(got_u, u)
+    # given lists win; stamped mode keeps reading by position; a linear model needs them
+    given = InputSettings.from_params({**problem.params, 'input.state_joints': ['a', 'b']},
+                                      model)
+    assert given.state_joints == ('a', 'b') and given.control_joints == tuple(model.joints)
+    stamped = InputSettings.from_params({**problem.params, 'input.mode': 'stamped'}, model)
+    assert stamped.state_joints is None and stamped.control_joints is None
+    with pytest.raises(ConfigError, match='unless system.urdf names the joints') as info:
+        InputSettings.from_params({'input.mode': 'joint_states'})
+    assert info.value.key == 'input.state_joints'
+    with pytest.raises(ConfigError, match=r'must be true for a URDF model') as info:
+        LiveEstimator(load_node_problem(UR5), InputSettings.from_params(
+            {**problem.params, 'input.velocity': False}, model))
+    assert info.value.key == 'input.velocity'
+
+
+def test_the_robot_demo_recovers_the_ur5_weights_live(tmp_path):
+    """``bash scripts/demo.sh --robot ur5``'s launcher: planner → estimator over DDS."""
+    import re
+    import subprocess
+    import sys
+
+    from sioc_ros.cli.rosenv import ros_env
+
+    proc = subprocess.run([sys.executable, '-m', 'sioc_ros.cli.demo', '--robot', 'ur5',
+                           '--domain-id', '201', '--figures', str(tmp_path / 'fig')],
+                          env=ros_env(201, str(tmp_path / 'log')), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=240, check=False)
+    out = proc.stdout
+    assert proc.returncode == 0, out[-3000:] + proc.stderr[-3000:]
+    assert 'pairs processed: 300 of 300' in out
+    assert 'exit codes: robot_planner 0, estimator 0' in out
+    ids = int(re.search(r'identifications: (\d+)', out).group(1))
+    final, worst = map(float, re.search(r'relative error: final (\S+), max (\S+) ',
+                                        out).groups())
+    # measured: 64 identifications in 300 pairs, final 7.9e-10, max 1.8e-8
+    assert ids >= 20 and final <= 1e-6 and worst <= 1e-6, (ids, final, worst)
+    assert (tmp_path / 'fig' / 'demo_ur5.png').stat().st_size > 10_000

@@ -1,7 +1,9 @@
 """The main job: the live demo, demo LQR publisher → estimator over real DDS.
 
 ``python -m sioc_ros.cli.demo`` (what ``bash scripts/demo.sh`` runs) starts the
-``demo_lqr`` publisher and the ``sioc_estimator`` node as two separate processes in
+``demo_lqr`` publisher (with ``--robot NAME``: the ``robot_planner`` node on
+``config/NAME.yaml``, a URDF arm on ``joint_states``) and the ``sioc_estimator`` node
+as two separate processes in
 the namespace ``/sioc_demo`` with the network rule (loopback-only discovery, a
 private ``ROS_DOMAIN_ID``, logs in a temporary ``ROS_LOG_DIR``), listens to the
 estimator from this process, prints each step's intersection dimension and the
@@ -30,6 +32,8 @@ from sioc_ros.pipeline.params import load_problem
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
+
+    from sioc_core.problem import Problem
 
 
 __all__ = ['main', 'run_demo']
@@ -62,17 +66,36 @@ class _DemoError(Exception):
     """The demo cannot go on (reported where raised)."""
 
 
-def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
+#: The topics each input mode publishes (recorded with ``--record``).
+INPUT_TOPICS = {'stamped': ('state', 'control'), 'array': ('state', 'control'),
+                'joint_states': ('joint_states',)}
+
+
+def _rate(problem: Problem, publisher: str, rate: float | None) -> float:
+    """Pairs per second: ``rate``, else the robot's ``1/dt`` or ``demo.rate``."""
+    if rate is not None:
+        return rate
+    dt = problem.params.get('system.dt')
+    if publisher == 'robot_planner' and dt:
+        return 1.0 / float(dt)
+    return float(problem.params['demo.rate'])
+
+
+def run_demo(config: Path, steps: int, rate: float | None, mode: str, figures: Path,
              domain_id: int | None, timeout: float, tolerance: float,
-             record: Path | None = None) -> int:
+             record: Path | None = None, publisher: str = 'demo_lqr') -> int:
     """Run the live demo; returns the exit code (0: recovered, both nodes clean).
 
     ``record``: also record the run (inputs and the estimator's outputs) into this bag
     with ``sioc bag record``; the publisher then waits for the recorder too.
+    ``publisher``: ``demo_lqr`` or ``robot_planner`` (a URDF problem, ``joint_states``
+    input); ``rate`` ``None`` keeps the file's (the robot planner's: ``1/dt``).
     """
     problem = load_problem(config)  # refuse a bad file before starting anything
     truth_file = problem.demo().q_true
     labels = problem.model.labels
+    joints = getattr(problem.model, 'joints', None) if mode == 'joint_states' else None
+    rate = _rate(problem, publisher, rate)
     log_dir = tempfile.mkdtemp(prefix='sioc-demo-')
     env = ros_env(domain_id, os.path.join(log_dir, 'ros'))
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
@@ -83,9 +106,9 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
 
     from sioc_ros.nodes.monitor import INTERRUPTS, DemoMonitor  # noqa: PLC0415
 
-    monitor = DemoMonitor(problem.model.n_f, mode, NAMESPACE)
+    monitor = DemoMonitor(problem.model.n_f, mode, NAMESPACE, joints=joints)
     mode_arg = ['-p', f'input.mode:={mode}']
-    names = ('estimator', 'demo_lqr', *(('record',) if record is not None else ()))
+    names = ('estimator', publisher, *(('record',) if record is not None else ()))
     logs = {name: open(os.path.join(log_dir, f'{name}.log'), 'wb') for name in names}
     procs: dict[str, subprocess.Popen[bytes]] = {}
     codes: dict[str, int] = {}
@@ -95,7 +118,7 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
             stdout=logs['estimator'], stderr=subprocess.STDOUT)
         if record is not None:  # bag recorder (issue 4): inputs and estimator outputs
             topics = [f'{NAMESPACE}/{t}' for t in (
-                'state', 'control', 'true_weights', 'sioc_estimator/intersection_dim',
+                *INPUT_TOPICS[mode], 'true_weights', 'sioc_estimator/intersection_dim',
                 'sioc_estimator/weights')]
             procs['record'] = subprocess.Popen(
                 [sys.executable, '-m', 'sioc_ros.cli', 'bag', 'record', str(record),
@@ -110,18 +133,18 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
         # wait for the estimator and this monitor (and the recorder): no pair is published
         # before all of them listen
         listeners = 2 if record is None else 3
-        procs['demo_lqr'] = subprocess.Popen(
-            _child('sioc_ros.nodes.demo_lqr', config,
+        procs[publisher] = subprocess.Popen(
+            _child(f'sioc_ros.nodes.{publisher}', config,
                    [*mode_arg, '-p', f'demo.max_steps:={steps}', '-p', f'demo.rate:={rate}',
                     '-p', f'demo.wait_for_subscribers:={listeners}']),
-            env=env, stdout=logs['demo_lqr'], stderr=subprocess.STDOUT)
+            env=env, stdout=logs[publisher], stderr=subprocess.STDOUT)
         finished = monitor.spin_until(
-            lambda: procs['demo_lqr'].poll() is not None
+            lambda: procs[publisher].poll() is not None
             or procs['estimator'].poll() is not None, timeout)
         # the tail: every published pair's dim (bounded wait)
         monitor.spin_until(lambda: len(monitor.dims) >= steps, 3.0)
         monitor.spin_until(lambda: False, 0.2)
-        codes['demo_lqr'] = _stop(procs['demo_lqr'])
+        codes[publisher] = _stop(procs[publisher])
         codes['estimator'] = _stop(procs['estimator'])
         if 'record' in procs:
             codes['record'] = _stop(procs['record'], timeout=30.0)
@@ -138,13 +161,15 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
         monitor.close()
 
     truth = monitor.truth if monitor.truth is not None else truth_file
-    figure = plot_live(figures / 'demo_live.png', monitor, labels)
+    robot = publisher == 'robot_planner'
+    figure = plot_live(figures / (f'demo_{config.stem}.png' if robot else 'demo_live.png'),
+                       monitor, labels, f'sioc live demo: {publisher} → sioc_estimator over DDS')
     ok = (finished and all(code == 0 for code in codes.values())
           and len(monitor.dims) == steps)
     print('processes ended: ' + ', '.join(f'{name} pid {proc.pid}'
                                          for name, proc in procs.items()))
     print(f'pairs processed: {len(monitor.dims)} of {steps}; identifications: '
-          f'{len(monitor.identified)}; exit codes: demo_lqr {codes.get("demo_lqr")}, '
+          f'{len(monitor.identified)}; exit codes: {publisher} {codes.get(publisher)}, '
           f'estimator {codes.get("estimator")}')
     if monitor.identified:
         q = monitor.identified[-1][1]
@@ -160,9 +185,10 @@ def run_demo(config: Path, steps: int, rate: float, mode: str, figures: Path,
     print(f'plot: {figure}')
     if record is not None:
         ok = ok and codes.get('record') == 0 and record.exists()
+        topics = (f'--state-topic {NAMESPACE}/joint_states' if mode == 'joint_states' else
+                  f'--state-topic {NAMESPACE}/state --control-topic {NAMESPACE}/control')
         print(f'recorded: {record} (estimate it offline: sioc estimate {config} --data '
-              f'{record} --state-topic {NAMESPACE}/state --control-topic '
-              f'{NAMESPACE}/control)')
+              f'{record} {topics})')
     if not ok:
         print(f'demo FAILED; node logs in {log_dir}', file=sys.stderr)
         for name in logs:
@@ -178,9 +204,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='python -m sioc_ros.cli.demo',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('--config', type=Path, help='problem file (default config/demo.yaml)')
-    parser.add_argument('--steps', type=int, default=120, help='pairs to publish')
-    parser.add_argument('--rate', type=float, default=50.0, help='pairs per second')
-    parser.add_argument('--mode', choices=('stamped', 'array'), default='stamped')
+    parser.add_argument('--robot', metavar='NAME',
+                        help='the robot demo: robot_planner on config/NAME.yaml (a URDF '
+                             'problem, e.g. ur5), the estimator on joint_states')
+    parser.add_argument('--steps', type=int,
+                        help='pairs to publish (default 120; with --robot 300)')
+    parser.add_argument('--rate', type=float,
+                        help="pairs per second (default 50; with --robot the file's 1/dt)")
+    parser.add_argument('--mode', choices=('stamped', 'array'), default='stamped',
+                        help='input of the LQR demo (the robot demo uses joint_states)')
     parser.add_argument('--figures', type=Path, default=Path('figures'))
     parser.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: inherited)')
     parser.add_argument('--timeout', type=float, default=60.0, help='seconds')
@@ -191,12 +223,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.record is not None and args.record.exists():
         parser.error(f'--record: {args.record} exists already; bags are never overwritten')
-    if args.steps < 1 or args.rate <= 0.0:
+    robot = args.robot is not None
+    steps = args.steps if args.steps is not None else (300 if robot else 120)
+    rate = args.rate if args.rate is not None or robot else 50.0
+    if steps < 1 or (rate is not None and rate <= 0.0):
         parser.error('--steps and --rate must be positive')
     try:
-        config = args.config if args.config is not None else config_path('demo')
-        return run_demo(config, args.steps, args.rate, args.mode, args.figures,
-                        args.domain_id, args.timeout, args.tolerance, args.record)
+        config = args.config or config_path(args.robot if robot else 'demo')
+        return run_demo(config, steps, rate, 'joint_states' if robot else args.mode,
+                        args.figures, args.domain_id, args.timeout, args.tolerance,
+                        args.record, 'robot_planner' if robot else 'demo_lqr')
     except (SiocError, FileNotFoundError) as exc:
         print(f'sioc demo: error: {exc}', file=sys.stderr)
         return 2

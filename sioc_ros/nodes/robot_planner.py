@@ -45,7 +45,6 @@ from sioc_ros.nodes.common import (
     collect_params,
     data_qos,
     node_problem,
-    refuse_changes,
     run,
     weights_message,
 )
@@ -134,7 +133,6 @@ class RobotPlannerNode(Node):
         self._t0: int | None = None
         self._started_ns = self._last_ns = 0
         self._done_at: float | None = None
-        refuse_changes(self)
 
         self.pub = self.create_publisher(JointState, 'joint_states',
                                          data_qos(int(p['input.qos_depth'])))
