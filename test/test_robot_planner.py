@@ -1,4 +1,4 @@
-"""The ``robot_planner`` node over real DDS: what it publishes is what it planned (domains 201, 204-207).
+"""The ``robot_planner`` node over DDS: it publishes what it planned (domains 201, 204-207).
 
 A plain rclpy subscriber in this process receives ``joint_states`` from the node (a child
 process, network rule), and the test checks the messages against Crocoddyl re-planned
