@@ -11,22 +11,53 @@
   <maintainer email="sioc@example.com">sioc developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every module the package and its tests import has a dependency here
+       (test/test_package_xml.py checks it). Keys verified against ros/rosdistro
+       (rosdep/python.yaml, rosdep/base.yaml, jazzy/distribution.yaml) at commit 8468e88
+       (2026-08-22). With pip (scripts/setup.sh, constraints.txt) the same packages come
+       from PyPI: ROS 2 as ros-jazzy-* wheels. -->
+
+  <!-- ROS 2 Jazzy packages -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>         <!-- SetParametersResult (imported) -->
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>           <!-- /clock of sioc bag play -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
+  <!-- launch/demo.launch.xml: `ros2 launch` (ros2launch), <node> and find-pkg-share
+       (launch_ros), the XML frontend (launch_xml; ros2launch depends on it too) -->
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>launch_xml</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
+
+  <!-- Python packages (rosdep keys) -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- python-control and rosbags: no rosdep key verified here; installed with pip
-       (see README). -->
+  <exec_depend>python3-tqdm</exec_depend>            <!-- progress bars of the bag commands (tqdm) -->
+  <!-- python-control: the key is python-control-pip (pip package `control`; debian and
+       ubuntu only); no python3-control key exists. -->
+  <exec_depend>python-control-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>     <!-- pip package `rosbags` -->
+
+  <!-- The optional `robots` extra (setup.py): pinocchio and crocoddyl are released ROS 2
+       Jazzy packages (pinocchio 4.1.0, crocoddyl 3.2.1; PyPI: pin, crocoddyl).
+       example-robot-data (PyPI: example-robot-data, example-robot-data-loaders, module
+       example_robot_data) has no rosdep key and no Jazzy release: install it with pip
+       (scripts/setup.sh). No robotpkg keys exist in rosdistro. -->
+  <exec_depend>pinocchio</exec_depend>
+  <exec_depend>crocoddyl</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>     <!-- test/test_properties.py -->
+  <test_depend>python3-mypy</test_depend>           <!-- type check of sioc_core (strict) -->
+  <!-- test/test_colcon.py builds a workspace and resolves `ros2 run` through the ament
+       index (ament_index_python, in a child process). -->
+  <test_depend>python3-colcon-common-extensions</test_depend>
+  <test_depend>ament_index_python</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
