@@ -1,21 +1,17 @@
 #!/usr/bin/env bash
 # Refresh constraints.txt, the lock scripts/setup.sh installs through.
 #   bash scripts/lock.sh                      # Pythons 3.11 and 3.12 (LOCK_PYTHONS="3.11 3.12")
-# For each Python, in order, a fresh venv under .lock/: the first resolves unpinned (the
-# newest releases), each later one installs the first one's versions; only where no
-# common release installs does that Python resolve on its own (its pins then carry a
-# python_version marker). Then the extra packages below, `pip check`, the whole test
-# suite (network rule: scripts/test.sh), and a freeze. constraints.txt is written only
-# when every Python passed. ≈ 4 min per Python here; network needed for the installs.
+# For each Python, in order, a fresh venv under .lock/ made by scripts/setup.sh (robots
+# extra included): the first resolves unpinned (the newest releases), each later one
+# installs the first one's versions; only where no common release installs does that
+# Python resolve on its own (its pins then carry a python_version marker). Then the whole
+# test suite (scripts/test.sh, network rule) and a freeze. constraints.txt is written only
+# when every Python passed. About 10 min per Python here (2 shared cores); network needed
+# for the installs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VERSIONS=${LOCK_PYTHONS:-3.11 3.12}
-# Locked too although scripts/setup.sh does not install them (yet): the optional `robots`
-# extra (pinocchio, crocoddyl and their robot models; crocoddyl 3.2 needs
-# example-robot-data-loaders, whose newest, 5.0.0, wants example-robot-data 5.0.0, so
-# example-robot-data 6.0 cannot be installed with it), and the typing stubs that
-# `mypy --strict sioc_core` needs for scipy and PyYAML.
-ALSO=(pin~=4.1.0 crocoddyl~=3.2.0 example-robot-data scipy-stubs types-PyYAML)
+unset SIOC_NO_ROBOTS  # the lock covers the robots extra too
 WORK=.lock
 
 find_python() {  # an interpreter of version $1 (X.Y): pythonX.Y on PATH, else pyenv's
@@ -43,22 +39,14 @@ for v in $VERSIONS; do
   if [ -z "$first" ]; then
     how="resolved unpinned"
     SIOC_CONSTRAINTS='' bash scripts/setup.sh
-    pin=()
-  elif SIOC_CONSTRAINTS=$WORK/freeze-$first.txt bash scripts/setup.sh >"$log" 2>&1 \
-       && "$venv/bin/python" -m pip install -q -c "$WORK/freeze-$first.txt" "${ALSO[@]}" \
-            >>"$log" 2>&1; then
+  elif SIOC_CONSTRAINTS=$WORK/freeze-$first.txt bash scripts/setup.sh >"$log" 2>&1; then
     how="the versions of Python $first"
-    pin=(-c "$WORK/freeze-$first.txt")
   else
     echo "note: Python $v cannot install the versions of Python $first ($log); resolving" >&2
     how="resolved unpinned (no common release with Python $first)"
     rm -rf "$venv"
     SIOC_CONSTRAINTS='' bash scripts/setup.sh
-    pin=()
   fi
-  "$venv/bin/python" -m pip install -q "${pin[@]}" "${ALSO[@]}" 2>&1 \
-    | { grep -v '^WARNING: Location' || true; }
-  "$venv/bin/python" -m pip check
   # the suite, as scripts/test.sh runs it (the stamp of setup.sh is fresh: no reinstall)
   start=$(date +%s)
   SIOC_CONSTRAINTS='' bash scripts/test.sh -q -p no:cacheprovider 2>&1 | tee "$WORK/test-$v.log"
@@ -73,8 +61,8 @@ done
 
 python3 scripts/lockfile.py merge constraints.txt "$WORK"/freeze-*.txt \
   --note 'constraints.txt, the lock: every package scripts/setup.sh installs (the ROS 2 Jazzy' \
-  --note 'wheels and all their dependencies), the `robots` extra (pin, crocoddyl,' \
-  --note 'example-robot-data) and the typing stubs of mypy. Installed with `bash scripts/setup.sh`' \
+  --note 'wheels and all their dependencies) with the robots extra (pin, crocoddyl,' \
+  --note 'example-robot-data). Installed with `bash scripts/setup.sh`' \
   --note '(pip install -c constraints.txt ...); refreshed with `bash scripts/lock.sh` (never by' \
   --note 'hand). One file for every Python below: a version that differs between them would' \
   --note 'carry a python_version marker.' \

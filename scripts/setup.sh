@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Create the venv (default .venv at the repo root) and install sioc_ros with everything it
 # needs, every package pinned by constraints.txt (idempotent: reinstalls only when
-# setup.py, this script or constraints.txt changed).
+# setup.py, this script or constraints.txt changed, or the robots extra is newly wanted).
 #   PYTHON=python3.12           interpreter of a new venv (default python3)
 #   SIOC_VENV=.venv312          venv directory, relative to the repo root (default .venv)
+#   SIOC_NO_ROBOTS=1            skip the robots extra (below)
 #   SIOC_CONSTRAINTS=FILE       constraints file (default constraints.txt); empty: unpinned
 #                               (scripts/lock.sh uses that to resolve a new lock)
 set -euo pipefail
@@ -11,6 +12,17 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 VENV=${SIOC_VENV:-.venv}
 CONSTRAINTS=${SIOC_CONSTRAINTS-constraints.txt}
+# The robots extra (setup.py extras_require['robots']): Pinocchio, Crocoddyl and the
+# example-robot-data URDFs, about 0.9 GB, for URDF models (sioc_core.robots). Installed by
+# default; SIOC_NO_ROBOTS=1 skips it: sioc_core works without it, and a URDF problem then
+# says what to install.
+if [ "${SIOC_NO_ROBOTS:-0}" = 1 ]; then
+  extras=core
+  project=.
+else
+  extras=robots
+  project='.[robots]'
+fi
 
 if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
@@ -35,9 +47,11 @@ quiet() {  # run "$@", hiding pip's notes about this machine's local index locat
   fi
   return "$rc"
 }
+# the stamp holds what was installed: core, or robots (core and the robots extra)
 stamp=$VENV/.sioc-installed
 if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ] || [ scripts/setup.sh -nt "$stamp" ] \
-   || { [ -n "$CONSTRAINTS" ] && [ "$CONSTRAINTS" -nt "$stamp" ]; }; then
+   || { [ -n "$CONSTRAINTS" ] && [ "$CONSTRAINTS" -nt "$stamp" ]; } \
+   || { [ "$extras" = robots ] && [ "$(cat "$stamp")" != robots ]; }; then
   rm -f "$stamp"
   quiet "$VENV/bin/python" -m pip install -q "${pin[@]}" --upgrade pip
   # ROS 2 Jazzy from pip wheels (see README): rclpy, the message packages, Fast DDS; the
@@ -47,10 +61,13 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ] || [ scripts/setup.sh -nt "$st
       ros-jazzy-rclpy ros-jazzy-common-interfaces ros-jazzy-rmw-fastrtps-cpp \
       numpy scipy control PyYAML matplotlib rosbags tqdm \
       pytest hypothesis ruff mypy colcon-common-extensions
-  # the package itself, editable, built with the venv's pinned setuptools
+  # the package itself (editable, built with the venv's pinned setuptools) and its extra
   PYTHONWARNINGS=ignore quiet "$VENV/bin/python" -m pip install -q "${pin[@]}" \
-      --no-build-isolation -e .
+      --no-build-isolation -e "$project"
   "$VENV/bin/python" -m pip check
   "$VENV/bin/python" -c 'import rclpy, sioc_core, sioc_ros, control, rosbags, matplotlib'
-  touch "$stamp"
+  if [ "$extras" = robots ]; then
+    "$VENV/bin/python" -c 'import pinocchio, crocoddyl, example_robot_data.robots_loader'
+  fi
+  echo "$extras" >"$stamp"
 fi

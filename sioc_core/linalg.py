@@ -9,17 +9,19 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     Array = NDArray[np.float64]
 
-__all__ = ['EPS', 'null_dimension', 'qr_r', 'singular_values', 'svd']
+__all__ = ['EPS', 'TINY', 'complement', 'inverse_column_norms', 'matlab_rank', 'null_basis',
+           'null_dimension', 'qr_r',
+           'singular_values', 'svd', 'unit']
 
 EPS = float(np.finfo(float).eps)
-_TINY = float(np.finfo(float).tiny)
+TINY = float(np.finfo(float).tiny)
 
 
 def qr_r(a: Array, mask: Array | None = None) -> Array:
@@ -33,9 +35,8 @@ def qr_r(a: Array, mask: Array | None = None) -> Array:
         msg = f'dgeqrf failed (info={info})'
         raise np.linalg.LinAlgError(msg)
     rows = min(a.shape)
-    if mask is None:
-        return np.triu(qr[:rows])
-    return qr[:rows] * mask[:rows]
+    out: Array = np.triu(qr[:rows]) if mask is None else qr[:rows] * mask[:rows]
+    return out
 
 
 def singular_values(a: Array, size: int) -> Array:
@@ -51,9 +52,8 @@ def singular_values(a: Array, size: int) -> Array:
     if info != 0:
         msg = f'dgesvd did not converge (info={info})'
         raise np.linalg.LinAlgError(msg)
-    if s.shape[0] < size:
-        s = np.concatenate((s, np.zeros(size - s.shape[0])))
-    return s
+    out: Array = s if s.shape[0] >= size else np.concatenate((s, np.zeros(size - s.shape[0])))
+    return out
 
 
 def svd(a: Array) -> tuple[Array, Array, Array]:
@@ -103,3 +103,37 @@ def null_dimension(s: Array, gap_min: float, floor: float) -> tuple[int, float]:
         return dim, 1.0
     r = size - dim
     return dim, t[r - 1] / t[r] if t[r] > 0.0 else float('inf')
+
+
+def inverse_column_norms(a: Array) -> Array:
+    """``1/‖a_j‖`` per column (1 for a zero column): the column equilibration ``D``."""
+    d = np.sqrt(np.einsum('ij,ij->j', a, a))
+    out: Array = 1.0 / np.where(d > 0.0, d, 1.0)
+    return out
+
+
+def unit(a: Array) -> Array:
+    """``a / ‖a‖_F`` (``a`` itself if zero); BLAS ``nrm2`` is cheap at these sizes."""
+    norm = blas.dnrm2(a.ravel())
+    return a / norm if norm > 0.0 else a
+
+
+def matlab_rank(s: Array, shape: tuple[int, int]) -> int:
+    """MATLAB's ``rank`` tolerance, ``max(size) · eps(σ_1)`` (the paper used MATLAB)."""
+    if s.size == 0:
+        return 0
+    return int(np.count_nonzero(s > max(shape) * EPS * s[0]))
+
+
+def null_basis(a: Array) -> Array:
+    """Orthonormal basis of ``null(a)``, as columns (MATLAB's rank tolerance)."""
+    _u, s, vt = svd(a)
+    return vt[matlab_rank(s, a.shape):].T
+
+
+def complement(a: Array) -> Array:
+    """Orthonormal basis of the orthogonal complement of ``span(a)`` (the paper's ``null``)."""
+    if a.shape[1] == 0:
+        return np.eye(a.shape[0])
+    u, s, _vt = svd(a)
+    return u[:, matlab_rank(s, a.shape):]

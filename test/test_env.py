@@ -70,8 +70,8 @@ def test_readme_commands_from_a_fresh_shell(tmp_path):
     script = (f'. scripts/rosenv.sh && cd {tmp_path}\n'
               f'sioc simulate {CONFIG / "sim1.yaml"} --out traj.csv\n'
               f'sioc estimate {CONFIG / "sim1.yaml"} --data traj.csv --format jsonl | tail -1\n'
-              'for c in estimator "python -m sioc_ros.estimator_node" '
-              '"python -m sioc_ros.demo_lqr_node"; do\n'
+              'for c in estimator "python -m sioc_ros.nodes.estimator" '
+              '"python -m sioc_ros.nodes.demo_lqr"; do\n'
               '  $c --ros-args --params-file missing.yaml 2>/dev/null; echo "rc $?"\n'
               'done\n')
     rc, out, err = run_shell(script, tmp_path)

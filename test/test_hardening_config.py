@@ -1,6 +1,6 @@
 """Bad configuration (issue 6): every problem-file key, wrong in every way, CLI and node.
 
-For every key of :data:`sioc_core.problem.KEYS` the sweep writes a problem file with the
+For every key of :data:`sioc_ros.pipeline.params.KEYS` the sweep writes a problem file with the
 key set to a value of the wrong type, the wrong length (lists), out of range, and
 non-finite; ``sioc`` must exit 2 with a one-line message naming the key and no
 traceback. Unreadable and malformed files likewise. The node part checks that the
@@ -21,15 +21,16 @@ import pytest
 import yaml
 
 from sioc_core.paper import config_path
-from sioc_core.problem import KEYS, Key, load_params, load_problem
-from sioc_ros.cli import main as sioc_main
+from sioc_core.schema import Key, load_params
+from sioc_ros.cli.main import main as sioc_main
+from sioc_ros.pipeline.params import KEYS, load_problem
 
 SIM1 = config_path('sim1')
 NAN, INF = float('nan'), float('inf')
 
 #: keys whose value is a list of a fixed length in the sim 1 problem
 LENGTHS = {'system.A': 9, 'system.B': 6, 'constraints.u_min': 2, 'constraints.u_max': 2,
-           'demo.q_true': 5, 'demo.x0': 3}
+           'demo.q_true': 5, 'demo.x0': 3, 'noise.state_std': 3, 'noise.control_std': 2}
 #: keys that only make sense without n, m, A, B (tested on a user-model file)
 MODEL_KEYS = ('system.model',)
 #: an error on this key may legitimately be reported on a related key
@@ -64,6 +65,18 @@ def bad_values(spec: Key) -> list[tuple[str, Any]]:
         size = LENGTHS.get(spec.name)
         if size is not None:
             out += [('too short', [0.5] * (size - 1)), ('too long', [0.5] * (size + 1))]
+    elif spec.kind == 'vector':  # a number or a list of numbers (noise stds)
+        out += [('type str', 'abc'), ('empty', []), ('type items', ['a']),
+                ('non-finite nan', NAN), ('non-finite inf', [INF]), ('type map', {'a': 1.0}),
+                ('type bool', True)]
+        if spec.low is not None:
+            out += [('below range', spec.low if spec.low_open else spec.low - 1.0),
+                    ('below range item', [1.0, spec.low - 1.0])]
+        size = LENGTHS.get(spec.name)
+        if size is not None:
+            out.append(('wrong length', [0.5] * (size + 1)))
+    elif spec.kind == 'strs':
+        out += [('type str', 'abc'), ('empty', []), ('type items', [1, 2]), ('empty item', [''])]
     elif spec.kind == 'bool':
         out += [('type str', 'yes'), ('type int', 1), ('type list', [True])]
     elif spec.kind == 'str':
@@ -117,6 +130,9 @@ def base_params(key: str) -> dict[str, Any]:
     if key.startswith('constraints.'):
         flat['constraints.u_min'] = [-5.0, -5.0]
         flat['constraints.u_max'] = [5.0, 5.0]
+    if key.startswith('noise.'):
+        flat['noise.state_std'] = 1e-3
+        flat['noise.control_std'] = [1e-3, 2e-3]
     return flat
 
 
