@@ -43,11 +43,12 @@
   <exec_depend>python-control-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>     <!-- pip package `rosbags` -->
 
-  <!-- The optional `robots` extra (setup.py): pinocchio and crocoddyl are released ROS 2
-       Jazzy packages (pinocchio 4.1.0, crocoddyl 3.2.1; PyPI: pin, crocoddyl).
-       example-robot-data (PyPI: example-robot-data, example-robot-data-loaders, module
-       example_robot_data) has no rosdep key and no Jazzy release: install it with pip
-       (scripts/setup.sh). No robotpkg keys exist in rosdistro. -->
+  <!-- URDF models (sioc_core.robots; the `robots` extra of setup.py): pinocchio and
+       crocoddyl are released ROS 2 Jazzy packages (pinocchio 4.1.0, crocoddyl 3.2.1, built
+       together). From PyPI the extra takes pin 4.0, which crocoddyl 3.2.1's wheels need.
+       example-robot-data (module example_robot_data; PyPI: example-robot-data-loaders)
+       has no rosdep key and no Jazzy release: install it with pip (scripts/setup.sh).
+       rosdistro has no robotpkg keys. -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>crocoddyl</exec_depend>
 

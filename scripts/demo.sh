@@ -12,11 +12,14 @@ cd "$(dirname "$0")/.."
 netns=1
 args=()
 for arg in "$@"; do
-  if [ "$arg" = --no-netns ]; then
-    netns=0
-  else
-    args+=("$arg")
-  fi
+  case $arg in
+    --no-netns) netns=0 ;;
+    -h|--help)
+      echo "scripts/demo.sh [--no-netns] [demo options]: --no-netns runs the demo outside"
+      echo "the private network namespace (loopback-only discovery), to watch it."
+      args+=("$arg") ;;
+    *) args+=("$arg") ;;
+  esac
 done
 bash scripts/setup.sh
 . scripts/rosenv.sh

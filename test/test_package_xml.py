@@ -1,11 +1,12 @@
 """package.xml declares every third-party module that sioc_core, sioc_ros and the tests import.
 
-The imports are read from the sources (``ast``: top-level and function-level imports, not
-code inside strings). A module is a ROS package when the installed ROS knows it (its
-ament index: this venv's ``share/``, ``AMENT_PREFIX_PATH``); its dependency is then the
-package of that name. Any other module needs its rosdep key in ``MODULE_KEY`` (checked in
-ros/rosdistro, see package.xml's header) or, where rosdistro has no key, ``None`` and a
-comment in package.xml that names it.
+The imports are read from the sources with ``ast``: top-level and function-level imports,
+and ``import_module('name')``-style calls with a literal name (not code inside strings).
+A module is a ROS package when the installed ROS knows it (its ament index: this venv's
+``share/``, ``AMENT_PREFIX_PATH``); its dependency is then the package of that name. Any
+other module needs its rosdep key in ``MODULE_KEY`` (checked in ros/rosdistro, see
+package.xml's header) or, where rosdistro has no key, ``None`` and a comment in
+package.xml that names it.
 """
 
 from __future__ import annotations
@@ -68,6 +69,19 @@ def local_modules() -> set[str]:
     return names
 
 
+def dynamic_import(node: ast.AST) -> str | None:
+    """The module of ``import_module('m')``, ``__import__('m')`` or a helper ``_import('m')``."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return None
+    func = node.func
+    name = func.id if isinstance(func, ast.Name) else getattr(func, 'attr', '')
+    arg = node.args[0]
+    if (name in ('import_module', '__import__') or name.endswith('_import')) and isinstance(
+            arg, ast.Constant) and isinstance(arg.value, str):
+        return arg.value
+    return None
+
+
 def imports(paths) -> dict[str, set[str]]:
     """``{top-level module: files importing it}`` for the third-party imports of paths."""
     found: dict[str, set[str]] = {}
@@ -79,6 +93,8 @@ def imports(paths) -> dict[str, set[str]]:
                 names = [alias.name for alias in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module]
+            elif (dynamic := dynamic_import(node)) is not None:
+                names = [dynamic]
             else:
                 continue
             for name in names:
@@ -118,6 +134,7 @@ def test_the_scan_sees_the_imports():
     """The scan finds what the code is known to import (also imports inside functions)."""
     assert {'numpy', 'scipy', 'yaml', 'rclpy', 'rosbags', 'control', 'std_msgs',
             'rcl_interfaces'} <= set(RUNTIME_IMPORTS)
+    assert {'pinocchio', 'crocoddyl', 'example_robot_data'} <= set(RUNTIME_IMPORTS)  # lazy
     assert {'pytest', 'hypothesis'} <= set(ALL_IMPORTS) - set(RUNTIME_IMPORTS)
     assert not {'os', 'sys', 'sioc_core', 'helpers_nodes', '__future__'} & set(ALL_IMPORTS)
     assert {'rclpy', 'std_msgs', 'rcl_interfaces'} <= ROS_PACKAGES  # the index is found
