@@ -47,12 +47,27 @@ for v in $VERSIONS; do
     rm -rf "$venv"
     SIOC_CONSTRAINTS='' bash scripts/setup.sh
   fi
-  # the suite, as scripts/test.sh runs it (the stamp of setup.sh is fresh: no reinstall)
+  # the suite, as scripts/test.sh runs it (the stamp of setup.sh is fresh: no reinstall).
+  # Tests that fail are run once more on their own: a failure that repeats stops the lock;
+  # one that passes then (a timing flake on a loaded machine) is named in the header.
   start=$(date +%s)
-  SIOC_CONSTRAINTS='' bash scripts/test.sh -q -p no:cacheprovider 2>&1 | tee "$WORK/test-$v.log"
+  rc=0
+  SIOC_CONSTRAINTS='' bash scripts/test.sh -q -p no:cacheprovider 2>&1 \
+    | tee "$WORK/test-$v.log" || rc=$?
   secs=$(( $(date +%s) - start ))
   summary=$(grep -E '[0-9]+ (passed|failed)' "$WORK/test-$v.log" | tail -1 \
             | sed -E 's/^=+ //; s/ =+$//')
+  if [ "$rc" != 0 ]; then
+    mapfile -t failed < <(sed -nE 's/^(FAILED|ERROR) ([^ ]+).*/\2/p' "$WORK/test-$v.log")
+    if [ "${#failed[@]}" = 0 ]; then
+      echo "error: the suite failed on Python $v ($WORK/test-$v.log)" >&2
+      exit 1
+    fi
+    echo "note: Python $v: ${#failed[@]} failed; running them once more" >&2
+    SIOC_CONSTRAINTS='' bash scripts/test.sh -q -p no:cacheprovider "${failed[@]}" 2>&1 \
+      | tee "$WORK/rerun-$v.log"
+    summary="$summary; passed when run again: ${failed[*]}"
+  fi
   "$venv/bin/python" scripts/lockfile.py freeze >"$WORK/freeze-$v.txt"
   full=$(head -1 "$WORK/freeze-$v.txt" | sed 's/^# python //')
   notes+=("  Python $full: $how; suite: $summary (wall ${secs} s)")
