@@ -6,6 +6,7 @@
 #   --no-netns   run outside the private namespace (still loopback-only discovery), so
 #                your own ROS tools on this machine, with the printed ROS_DOMAIN_ID and
 #                ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, can watch /sioc_demo/*.
+#   --robot ur5  the robot demo (robot_planner: Crocoddyl FDDP on a UR5, on joint_states).
 # Other arguments go to `python -m sioc_ros.cli.demo` (--steps, --rate, --mode array, ...).
 set -euo pipefail
 cd "$(dirname "$0")/.."

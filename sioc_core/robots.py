@@ -56,6 +56,7 @@ __all__ = [
     'URDFModel',
     'example_urdf',
     'plan_episode',
+    'resolve_urdf',
     'urdf_model',
 ]
 
@@ -64,6 +65,9 @@ INSTALL_HINT = ("install the robots extra: pip install 'sioc_ros[robots]' (Pinoc
                 "Crocoddyl, example-robot-data), or run bash scripts/setup.sh")
 
 INTEGRATORS = ('euler',)
+
+#: A URDF named ``example-robot-data:NAME`` is example-robot-data's robot ``NAME``.
+EXAMPLE_PREFIX = 'example-robot-data:'
 
 
 def _import(name: str, what: str) -> Any:
@@ -86,8 +90,10 @@ class URDFModel(Model):
     Parameters
     ----------
     urdf : str or Path
-        The URDF file. Joints must have as many configuration as velocity coordinates
-        (revolute, prismatic; see below); fixed joints are merged by Pinocchio.
+        The URDF file, or ``'example-robot-data:NAME'`` for a robot shipped by
+        example-robot-data (:func:`resolve_urdf`). Joints must have as many
+        configuration as velocity coordinates (revolute, prismatic; see below); fixed
+        joints are merged by Pinocchio.
     dt : float
         Time step (s), positive.
     integrator : {'euler'}
@@ -141,7 +147,7 @@ class URDFModel(Model):
                  q_ref: ArrayLike | None = None, frame: str | None = None,
                  target: ArrayLike | None = None) -> None:
         pin = pinocchio()
-        self.urdf = Path(urdf)
+        self.urdf = resolve_urdf(urdf)
         model = _load_urdf(pin, self.urdf)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             msg = f'dt must be a positive number, got {dt!r}'
@@ -153,6 +159,8 @@ class URDFModel(Model):
         self.pin_model: Any = model
         self._data: Any = model.createData()  # dynamics
         self._kin: Any = model.createData()  # kinematics of the end-effector term
+        self._mass: Any = model.createData()  # CRBA of condition_bounds
+        self._eye: Array = np.eye(int(model.nv))
         self._pin = pin
         self._lwa: Any = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self.nv = nv
@@ -349,6 +357,39 @@ class URDFModel(Model):
         S.put(self._iu, u)
         return Mt, S
 
+    def condition_bounds(self, x: Array, Mt: Array, S: Array) -> tuple[float, float]:
+        """Upper bounds on ``cond₂ fx`` and ``cond₂ fu`` at ``x``, from its stage rows.
+
+        Cheap (a few norms and one CRBA) where an SVD would be needed otherwise; the
+        certificate uses them to skip the per-pair rank checks of Theorem 1.
+
+        - ``fx = E G`` with ``E = [[I, dt I], [0, I]]``, ``G = [[I, 0], [B, C]]``,
+          ``B = dt a_q``, ``C = I + dt a_v`` (semi-implicit Euler). With
+          ``δ = ‖C − I‖_F < 1``, ``‖C⁻¹‖ ≤ 1/(1 − δ)``, ``‖G⁻¹‖ ≤ 1 + ‖C⁻¹‖(‖B‖ + 1)`` and
+          ``‖E⁻¹‖ ≤ 1 + dt``, so
+          ``cond fx ≤ ‖fx‖_F (1 + dt) (1 + (‖B‖_F + 1)/(1 − δ))`` (``inf`` if ``δ ≥ 1``).
+        - ``fu = [dt²; dt] ⊗ M⁻¹`` has the singular values ``dt √(1 + dt²) λ(M⁻¹)``
+          (``M`` symmetric positive definite), so
+          ``cond fu = cond M ≤ tr(M) tr(M⁻¹)``, ``M`` from CRBA and ``M⁻¹ = S[:, nv:n]/dt``.
+
+        Parameters
+        ----------
+        x : ndarray (n,)
+        Mt, S : ndarray
+            :meth:`stage_rows` at ``x`` (``Mt[:, :n] = fxᵀ``, ``S[:, :n] = fuᵀ``).
+        """
+        nv, n, dt = self.nv, self.n, self.dt
+        sq = np.square(Mt[:, :n])  # fxᵀ squared
+        fro = math.sqrt(float(sq.sum()))
+        b = math.sqrt(float(sq[:nv, nv:].sum()))  # ‖Bᵀ‖_F = ‖B‖_F
+        d = Mt[nv:, nv:n] - self._eye  # Cᵀ − I
+        delta = math.sqrt(float(np.vdot(d, d)))
+        cond_fx = (fro * (1.0 + dt) * (1.0 + (b + 1.0) / (1.0 - delta)) if delta < 1.0
+                   else math.inf)
+        mass = self._pin.crba(self.pin_model, self._mass, x[:nv])  # upper triangle; diagonal
+        cond_fu = float(mass.trace()) * float(S[:, nv:n].trace()) / dt
+        return cond_fx, cond_fu
+
     def state(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
         """``x = [q; v]`` (``v`` default 0), checked for length."""
         qa = _vector(q, self.nv, 'q', f'one per joint, nv={self.nv}')
@@ -416,6 +457,19 @@ def urdf_model(urdf: str | Path, dt: float, integrator: str = 'euler',
     return model
 
 
+def resolve_urdf(urdf: str | Path) -> Path:
+    """The file of ``urdf``: ``'example-robot-data:NAME'`` via :func:`example_urdf`, else a path.
+
+    The example name keeps a problem file portable (no absolute path to a venv); a
+    plain path is returned unchanged (relative to the working directory; the problem
+    file loader makes it relative to the file's directory first).
+    """
+    text = str(urdf)
+    if text.startswith(EXAMPLE_PREFIX):
+        return example_urdf(text[len(EXAMPLE_PREFIX):])
+    return Path(urdf)
+
+
 def example_urdf(name: str) -> Path:
     """Path of a URDF shipped by example-robot-data (``'ur5'``, ``'xarm7'``, ...).
 
@@ -465,7 +519,7 @@ class Episode(NamedTuple):
 
 def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int, *,
                  terminal_weight: float = 1.0, maxiter: int = 1000, tol: float = 1e-22,
-                 us_init: Sequence[ArrayLike] | None = None) -> Episode:
+                 us_init: Sequence[ArrayLike] | None = None, nthreads: int = 1) -> Episode:
     """Optimal pairs of ``min Σ_{k<K} q_trueᵀF(x_k, u_k) + w_T·q_trueᵀF(x_K, 0)`` by FDDP.
 
     The problem is built in Crocoddyl on the model's own Pinocchio model, with
@@ -498,6 +552,10 @@ def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int,
         FDDP's iteration limit and ``th_stop``.
     us_init : sequence of array_like, optional
         Initial torques (default: quasi-static, gravity compensation at ``x0``).
+    nthreads : int
+        Crocoddyl's threads for the nodes' ``calc``/``calcDiff`` (its default is every
+        core). One by default: its OpenMP threads spin, and on a machine shared with
+        other work that made FDDP several times slower (benchmarks/RESULTS.md).
 
     Returns
     -------
@@ -542,6 +600,7 @@ def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int,
         croc.DifferentialActionModelFreeFwdDynamics(
             state, actuation, costs(float(terminal_weight), False)), 0.0)
     problem = croc.ShootingProblem(x_start, [running] * steps, terminal)
+    problem.nthreads = max(1, int(nthreads))
     solver = croc.SolverFDDP(problem)
     solver.th_stop = float(tol)
     xs_init = [x_start.copy() for _ in range(steps + 1)]

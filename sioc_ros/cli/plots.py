@@ -98,7 +98,8 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
     return paths
 
 
-def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str]) -> Path:
+def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
+              title: str = 'sioc live demo: demo_lqr → sioc_estimator over DDS') -> Path:
     """One PNG: states and controls, dimension per step, weights at identifications, error."""
     import matplotlib as mpl  # noqa: PLC0415
 
@@ -131,7 +132,7 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str]) -> Path:
     axes[3].set_xlabel('step k')
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.suptitle('sioc live demo: demo_lqr → sioc_estimator over DDS')
+    fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)

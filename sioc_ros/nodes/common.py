@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -197,21 +198,49 @@ def declare_problem_parameters(node: Node, params: dict[str, Any]) -> None:
                 read_only=True), ignore_override=True)
 
 
-def node_problem(node: Node) -> Problem:
+def node_problem(node: Node, argv: Sequence[str] | None = None) -> Problem:
     """Validate the node's parameters into a Problem, then declare every problem-file key.
 
     The declaration is :func:`declare_problem_parameters`. Unknown keys, bad types and
     ranges are refused by the validation first, with the same messages as the ``sioc``
     CLI; the descriptors' ranges are rclpy's second line.
 
+    A relative path (``system.urdf``) is relative to the directory of the
+    ``--params-file`` of ``argv`` (default ``sys.argv``) that set it, as the ``sioc``
+    CLI reads it; given with ``-p``, to the working directory.
+
     Raises
     ------
     ConfigError
         Naming the first bad parameter.
     """
-    problem = problem_from_params(collect_params(node))
+    params = collect_params(node)
+    argv = list(sys.argv if argv is None else argv)
+    files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
+    params = _paths_from_files(params, files, node.get_name())
+    problem = problem_from_params(params)
     declare_problem_parameters(node, problem.params)
     return problem
+
+
+def _paths_from_files(params: dict[str, Any], files: Sequence[str],
+                      name: str) -> dict[str, Any]:
+    """Resolve each relative path key against the last params file that gave its value."""
+    from sioc_core.schema import PATH_KEYS, load_params, relative_to  # noqa: PLC0415
+
+    out = dict(params)
+    for key in PATH_KEYS:
+        value = out.get(key)
+        for path in reversed(files):
+            try:
+                raw = load_params(path, name, resolve=False).get(key)
+            except ConfigError:
+                continue  # rcl read it; a file that only rcl understands sets no path here
+            if raw is not None:
+                if raw == value:
+                    out[key] = relative_to({key: value}, Path(path).parent)[key]
+                break
+    return out
 
 
 def weights_message(q: NDArray[np.float64] | Sequence[float],

@@ -27,6 +27,7 @@ import numpy as np
 
 from sioc_core.errors import ConfigError
 from sioc_core.pairing import Pair, StampPairer, StepClock
+from sioc_core.robots import URDFModel
 from sioc_core.schema import validate
 from sioc_ros.pipeline.convert import REASONS, JointStateReader
 from sioc_ros.pipeline.params import NODE_KEYS
@@ -37,6 +38,7 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     from sioc_core.base import OnlineEstimator
+    from sioc_core.models import Model
     from sioc_core.problem import Problem
     from sioc_core.records import Estimate
 
@@ -83,23 +85,32 @@ class InputSettings:
     warn_after: float = 10.0
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> InputSettings:
+    def from_params(cls, params: Mapping[str, Any],
+                    model: Model | None = None) -> InputSettings:
         """From a parameter mapping; the node keys it lacks get their defaults.
+
+        In ``joint_states`` mode with a URDF ``model`` (:class:`~sioc_core.robots.URDFModel`),
+        unset joint lists are its joints in the model's order (``model.joints``): the
+        state is their position and velocity, the control their effort, as the URDF
+        defines x and u.
 
         Raises
         ------
         ConfigError
-            A joint list missing in ``joint_states`` mode, given in ``array`` mode, or
-            naming a joint twice.
+            A joint list missing in ``joint_states`` mode (and no URDF to take it from),
+            given in ``array`` mode, or naming a joint twice.
         """
         p = validate({k: v for k, v in params.items() if k in NODE_KEYS}, NODE_KEYS)
         period = p['input.period']
         mode = str(p['input.mode'])
+        urdf_joints = (list(model.joints)
+                       if isinstance(model, URDFModel) and mode == 'joint_states' else None)
         joints: dict[str, tuple[str, ...] | None] = {}
         for key in ('input.state_joints', 'input.control_joints'):
-            names = p[key]
+            names = p[key] if p[key] is not None else urdf_joints
             if names is None and mode == 'joint_states':
-                raise ConfigError(key, 'missing (required by input.mode joint_states)')
+                raise ConfigError(key, 'missing (required by input.mode joint_states unless '
+                                       'system.urdf names the joints)')
             if names is not None and mode == 'array':
                 raise ConfigError(key, 'joints are named only in input.mode joint_states '
                                        'or stamped, not array')
@@ -236,9 +247,13 @@ class LiveEstimator:
 
     def __init__(self, problem: Problem, settings: InputSettings | None = None,
                  estimator: OnlineEstimator | None = None) -> None:
-        s = settings if settings is not None else InputSettings.from_params(problem.params)
         model = problem.model
+        s = (settings if settings is not None
+             else InputSettings.from_params(problem.params, model))
         per_joint = 2 if s.velocity else 1
+        if isinstance(model, URDFModel) and not s.velocity and s.mode == 'joint_states':
+            raise ConfigError('input.velocity', 'must be true for a URDF model: its state '
+                                                'is x = [q; v] (position, then velocity)')
         if s.velocity and model.n % 2:
             raise ConfigError('input.velocity',
                               f'needs an even state dimension n, got n={model.n}')

@@ -29,10 +29,12 @@ NODE_KEYS: dict[str, Key] = {k.name: k for k in [
        choices=('stamped', 'joint_states', 'array')),
     Key('input.state_joints', 'strs', None,
        'joint_states (required) and stamped modes: the joints whose position (then '
-       'velocity with input.velocity) form x, in this order; matched by name'),
+       'velocity with input.velocity) form x, in this order; matched by name (joint_states '
+       'with system.urdf: default the URDF joints)'),
     Key('input.control_joints', 'strs', None,
        'joint_states (required) and stamped modes: the joints whose effort forms u, in '
-       'this order; matched by name'),
+       'this order; matched by name (joint_states with system.urdf: default the URDF '
+       'joints)'),
     Key('input.velocity', 'bool', False,
        'state = JointState position then velocity (n/2 each) instead of position only'),
     Key('input.slop', 'float', 0.0,
