@@ -298,16 +298,17 @@ def print_table(res: Result, target: float, known: int | None) -> None:
           f'noise stds are right), converged {"yes" if res.fit_success else "no"}\n')
     if len(b.segments) > 1:
         w(f'  {len(b.segments)} runs: ' + ', '.join(f'{a}-{c - 1}' for a, c in b.segments) + '\n')
-    w(f"  {'weight':<10}{'value':>11}{'std':>11}{'rel.std':>10}"
+    wide = max(10, *(len(lab) + 1 for lab in b.labels))
+    w(f"  {'weight':<{wide}}{'value':>11}{'std':>11}{'rel.std':>10}"
       f"   data x for rel.std {target:g}\n")
     factor = b.data_factor(target)
     for i, lab in enumerate(b.labels):
         if i == known:
-            w(f'  {lab:<10}{b.q[i]:>11.4g}{0:>11}{0:>10}   (known)\n')
+            w(f'  {lab:<{wide}}{b.q[i]:>11.4g}{0:>11}{0:>10}   (known)\n')
             continue
         f = factor[i]
         need = _g(f) + (' (has enough)' if f <= 1.0 else '')
-        w(f'  {lab:<10}{b.q[i]:>11.4g}{_g(b.std[i]):>11}{_g(b.rel_std[i]):>10}   {need}\n')
+        w(f'  {lab:<{wide}}{b.q[i]:>11.4g}{_g(b.std[i]):>11}{_g(b.rel_std[i]):>10}   {need}\n')
     w(f'  relative rms sqrt(tr C_q)/|q| = {_g(b.rms)}; an efficient estimator: median '
       f'|e|/|q| {_g(med)}, p90 {_g(p90)}\n')
     if b.unidentified.shape[1]:
