@@ -8,7 +8,7 @@ Each update is timed on its own (``perf_counter_ns``); the table gives the media
 the 90th percentile over a stream of LQR episodes (new random x0 every 40 steps, as a
 re-exciting robot would give). ``rows`` and ``paper`` are timed in the same run,
 alternating blocks, so their ratio is not skewed by the machine's load drifting.
-Targets (issue 2): rows ≤ 15 µs, ≥ 7× faster than paper; ≤ 1 ms at n=50, m=10.
+Targets: rows ≤ 15 µs, ≥ 7× faster than paper; ≤ 1 ms at n=50, m=10.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Bad configuration (issue 6): every problem-file key, wrong in every way, CLI and node.
+"""Bad configuration: every problem-file key, wrong in every way, CLI and node.
 
 For every key of :data:`sioc_ros.pipeline.params.KEYS` the sweep writes a problem file with the
 key set to a value of the wrong type, the wrong length (lists), out of range, and

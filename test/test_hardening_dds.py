@@ -1,4 +1,4 @@
-"""Hardening over real DDS (issue 6): bad messages, a killed publisher, loss, reset under load.
+"""Hardening over real DDS: bad messages, a killed publisher, loss, reset under load.
 
 The estimator node runs in its own process; this process publishes (or runs the demo
 publisher) and listens. Domains 170-173; the network rule of ``scripts/test.sh``.

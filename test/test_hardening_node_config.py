@@ -1,4 +1,4 @@
-"""Bad configuration at the nodes (issue 6): refused at start, the parameter named.
+"""Bad configuration at the nodes: refused at start, the parameter named.
 
 The same sweep as ``test_hardening_config.py`` (every key of ``KEYS``, wrong type,
 length, range, non-finite), applied to the estimator node and the demo publisher as

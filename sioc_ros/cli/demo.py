@@ -116,7 +116,7 @@ def run_demo(config: Path, steps: int, rate: float | None, mode: str, figures: P
         procs['estimator'] = subprocess.Popen(
             _child('sioc_ros.nodes.estimator', config, mode_arg), env=env,
             stdout=logs['estimator'], stderr=subprocess.STDOUT)
-        if record is not None:  # bag recorder (issue 4): inputs and estimator outputs
+        if record is not None:  # bag recorder: inputs and estimator outputs
             topics = [f'{NAMESPACE}/{t}' for t in (
                 *INPUT_TOPICS[mode], 'true_weights', 'sioc_estimator/intersection_dim',
                 'sioc_estimator/weights')]
