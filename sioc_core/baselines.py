@@ -14,8 +14,7 @@ paper does (valid for trajectories that are optimal *with* the constraint).
 ``jin2021`` and ``batch`` end their segment / window at an active time and start afresh
 at the next inactive one, as SIOC's eq. (18) does: on data from a clipped controller
 (the paper's simulation 2) the costate equation does not hold at clipped steps, so no
-constraint may be carried across them (measured: carrying rows across sim 2's active
-window gives errors of 1e4).
+constraint may be carried across them.
 
 - :class:`Molloy2020`: Molloy, Ford, Perez, "Online inverse optimal control for
   control-constrained discrete-time systems on finite and infinite horizons",
@@ -165,9 +164,7 @@ class Molloy2020(CycleEstimator):
         Relative eigenvalue threshold of the positive-definiteness test; default
         ``sqrt(eps) ≈ 1.5e-8``. The Gram matrix squares the conditioning of the rows: the
         error of ``z`` grows like ``eps / (λ_min/λ_max)``, so a smaller threshold
-        identifies sooner but less accurately (measured on sim 1, shipped x0 and 4
-        random ones, 50 steps: ``1e-12`` → first identification at step 7-11, errors up
-        to 1.5e-2; ``1e-10`` → 11-20, 7e-5; ``1.5e-8`` → 20-38, 3e-8; SIOC: step 5).
+        identifies sooner but less accurately (``docs/comparison.md``).
     inv_tol : float
         ``∂f/∂x`` counts as singular when ``σ_min/σ_max < inv_tol``.
 
@@ -184,12 +181,10 @@ class Molloy2020(CycleEstimator):
     of the test, ``λ_min / (pd_tol · λ_max)`` (≥ 1: identified).
 
     The forward map multiplies by ``fx⁻ᵀ`` at every pair: for a stable ``A`` it grows like
-    ``|λ_min(A)|^{-k}`` and the new rows align with the fastest-decaying mode, so the
-    Gram matrix loses rank numerically after a few pairs (``dim`` rises again). Measured
-    on 24 random stable systems (n = 3..10, m = 2, 80 steps): identified on 2 of 24 with
-    the default threshold, 6 of 24 with ``1e-12``; sim 1 (``A`` has eigenvalues near 1)
-    is not affected. Active controls: the costate map is propagated through them (the
-    method assumes the trajectory is optimal *with* the constraint).
+    ``|λ_min(A)|^{-k}`` and the new rows align with the fastest-decaying mode, so on
+    stable systems the Gram matrix loses rank numerically after a few pairs (``dim`` rises
+    again). Active controls: the costate map is propagated through them (the method
+    assumes the trajectory is optimal *with* the constraint).
     """
 
     method = 'molloy2020'
@@ -355,10 +350,9 @@ class Jin2021(CycleEstimator):
     costate equation at ``k``). Identified when ``H`` has at least ``N`` rows,
     ``κ = σ_{N-1}/σ_N ≥ γ`` (``γ = 45`` in the authors' code) and ``σ_{N-1} ≥ floor·σ_1``
     (their noise-free rank condition ``rank H = N-1``: without it, on exact data, the
-    ratio of two rounding-level values passes ``γ`` by chance — measured on sim 1: 9 of
-    12 identifications wrong, errors up to 9e2), singular values taken of the
-    column-equilibrated ``H`` (unit-invariant, as for every method here; on raw ``H`` the
-    test never passes on sim 2); the weights minimise
+    ratio of two rounding-level values passes ``γ`` by chance), singular values taken of
+    the column-equilibrated ``H`` (unit-invariant, as for every method here); the weights
+    minimise
     ``‖H s‖`` under the normalisation (their ``SolveH``, with our normalisation in place
     of their sum-to-one constraint). ``H`` is kept whole (``m·l × N``), as in the method.
 

@@ -1,33 +1,14 @@
 """Noise-robust SIOC: the row form with a forgetting factor, accepted by the gap.
 
-With noisy pairs the constraints of SIOC's eqs. (8)-(16) have no exact common solution:
-the intersection ``Ω`` becomes empty (``dim 0``) and the exact estimator never
-identifies. The paper (Cao, Luo, Quan 2023, Sec. III) names a selection strategy without
-detail beyond "the singular vector of the smallest singular value"; this module makes it
-concrete:
-
-- keep the row form ``R_k = [β R_{k-1} M_k; S_k]`` (eqs. 8-9), QR-compressed to at most
-  ``N × N`` (``R_kᵀR_k`` is the weighted Gram matrix of every row so far), with a
-  forgetting factor ``β ∈ (0, 1]``: a row ``j`` steps old weighs ``β^j``, so the
-  constraints are the recent ones (effective window ``1/(1-β)`` pairs) and no cycle ever
-  needs restarting. Rows are not rescaled: under additive noise of fixed size a pair of
-  large ``(x, u)`` carries the better signal-to-noise ratio (measured on sim 1, σ = 1e-4:
-  unit-norm rows give a median error 4× larger);
-- at every inactive pair decide by the gap of the column-equilibrated ``R_k``: publish
-  when ``σ_{N-1}/σ_N ≥ gap_min`` (default 10: the weakest identified direction stands a
-  decade above the misfit) with ``σ_{N-1}/σ_1 ≥ floor``;
-- the estimate minimises ``‖R_k s‖`` under the normalisation (eq. 17): for a known norm
-  the right singular vector of the smallest singular value; for a known element the
-  constrained least-squares solution (``solver='ls'``, default) — the smallest singular
-  vector normalised by the known element (``solver='svd'``) has heavy tails when that
-  element is small in it (measured on sim 1, σ = 1e-3, 24 runs: max error 1.4e5 against
-  7.0e2), although its medians on random systems are better (1.9e-2 against 4.5e-2).
-
-Control constraints follow eq. (18): a pair whose control is on a bound drops the rows
-(on data from a clipped controller the costate equation fails at clipped steps; measured
-on sim 2: carrying the rows across its active window gives errors of 1e4), the next
-inactive pair starts afresh, as does a missing step (:meth:`break_sequence`). On exact
-data the estimate is SIOC's (the same constraints, a one-dimensional null space).
+With noisy pairs the exact intersection of eqs. (8)-(16) is empty, so SIOC never
+identifies; the paper names "the singular vector of the smallest singular value" as its
+selection strategy. This estimator keeps the row form ``R_k = [β R_{k-1} M_k; S_k]``
+(QR-compressed, a row ``j`` steps old weighs ``β^j``, so no cycle needs restarting), and
+at every inactive pair publishes the minimiser of ``‖R_k s‖`` under the normalisation
+(eq. 17) when the column-equilibrated gap ``σ_{N-1}/σ_N`` reaches ``gap_min``. Rows are
+not rescaled, since a pair of large ``(x, u)`` has the better signal-to-noise ratio. An
+active control drops the rows (eq. 18): on clipped-controller data the costate equation
+fails at clipped steps. Comparisons with the other methods: ``docs/comparison.md``.
 """
 
 from __future__ import annotations
