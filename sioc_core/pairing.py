@@ -6,8 +6,9 @@ Shared by the live node and offline bag estimation, so both see the same pairs:
   within ``slop``); an unpaired sample waits in a small bounded buffer and is dropped,
   counted, when it ages out.
 - :class:`StepClock` decides whether a pair follows the previous one: a stamp gap
-  above ``gap_factor`` periods (``period`` given, or learned from the stream) is a
-  missing step, and the estimator must start a new sequence.
+  above ``gap_factor`` periods (``period`` given, or learned from the stream and
+  trusted only once confirmed) is a missing step, and the estimator must start a new
+  sequence.
 
 Stamps are integer nanoseconds. Nothing here knows about ROS.
 """
@@ -21,6 +22,8 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 if TYPE_CHECKING:
+    from collections.abc import Iterable
+
     from numpy.typing import NDArray
 
     Array = NDArray[np.float64]
@@ -138,71 +141,204 @@ class StepClock:
     Parameters
     ----------
     period : float, optional
-        Sampling period (s). When not given it is learned from the recent stamp
-        differences: the median of those within ``gap_factor`` of the smallest one, so
-        holes (which only make differences larger) never inflate it, whatever the loss
-        rate, and jitter does not shrink it to the fastest sample.
+        Sampling period (s). When not given it is learned from the stream (below).
     gap_factor : float
         A stamp difference above ``gap_factor * period`` is a missing step.
     window : int
-        Number of recent differences the learned period is made from.
-    warmup : int
-        With a learned period, the first ``warmup`` differences of a stream only teach
-        the period (their pairs start new sequences). The default 0 trusts the first
-        difference as the period until a smaller one arrives: a hole right at the start
-        of a stream is then taken for a step once. Give ``period`` to rule that out.
+        Number of recent stamp differences the learned period is made from.
+    confirm : int
+        Differences that must agree before a learned period is trusted.
+
+    Notes
+    -----
+    A learned period is never trusted before it is confirmed. Stamp differences of a
+    stream sampled every ``P`` are multiples ``k P`` (a hole only lengthens them), so
+    the candidate is the median of the recent differences within ``gap_factor`` of the
+    smallest one, and it is *confirmed* once ``confirm`` of them agree with it: a
+    stream whose first differences all span holes would need that many of them in a
+    row, with no single-step difference among them.
+
+    :meth:`push` holds the pairs of a stream until its period is confirmed, then
+    decides them all, so that without loss every pair gets the decision it would get
+    with the period given (no pair is held longer than ``window`` pairs; one that has
+    to go undecided starts a new sequence). :meth:`follows` decides at once (``False``
+    while the period is unconfirmed).
+
+    Once confirmed, a learned period is revised only on evidence: a difference below
+    ``period / gap_factor`` breaks the sequence (shorter than one step: the period was
+    a multiple of the true one, or the stream got faster) and ``confirm`` such
+    differences make their cluster the period; ``window`` consecutive differences
+    above ``gap_factor * period`` (the stream got slower) make the clock learn anew.
+
+    Attributes
+    ----------
+    gaps : int
+        Missing steps found (differences above ``gap_factor`` periods).
+    irregular : int
+        Differences below ``period / gap_factor`` (learned period only) or not positive.
+    unconfirmed : int
+        Pairs that started a new sequence because no period was confirmed in time.
     """
 
     def __init__(self, period: float | None = None, gap_factor: float = 1.5,
-                 window: int = 15, warmup: int = 0) -> None:
-        if period is not None and period <= 0.0:
+                 window: int = 30, confirm: int = 6) -> None:
+        if period is not None and not period > 0.0:
             msg = f'period must be positive, got {period}'
             raise ValueError(msg)
-        if gap_factor <= 1.0:
+        if not gap_factor > 1.0:
             msg = f'gap_factor must exceed 1, got {gap_factor}'
+            raise ValueError(msg)
+        if confirm < 1 or window < confirm:
+            msg = f'need 1 <= confirm <= window, got confirm={confirm}, window={window}'
             raise ValueError(msg)
         self.period_ns = None if period is None else round(period * 1e9)
         self.gap_factor = float(gap_factor)
-        self.warmup = int(warmup)
-        self._diffs: deque[int] = deque(maxlen=max(int(window), self.warmup, 1))
-        self._learned: float | None = None  # cache of the learned period (ns)
+        self.window = int(window)
+        self.confirm = int(confirm)
+        self._diffs: deque[int] = deque(maxlen=self.window)
+        self._learned: float | None = None  # the confirmed learned period (ns)
+        self._over = 0  # consecutive differences above gap_factor learned periods
+        self._stale = False  # one-step differences arrived since the period was computed
+        self._held: deque[tuple[Pair, int | None]] = deque()
         self._last: int | None = None
         self.gaps = 0
+        self.irregular = 0
+        self.unconfirmed = 0
 
     def reset(self) -> None:
-        """Forget the last stamp (the next pair starts a sequence); the period is kept."""
-        self._last = None
+        """Forget the last stamp and the held pairs (the next pair starts a sequence).
 
-    def _learn(self) -> float | None:
-        if self._learned is None and self._diffs:
-            limit = self.gap_factor * min(self._diffs)
-            self._learned = float(statistics.median(d for d in self._diffs if d <= limit))
-        return self._learned
+        The period (given or confirmed) is kept.
+        """
+        self._last = None
+        self._held.clear()
 
     @property
     def period(self) -> float | None:
-        """The period in use (s): given, learned, or ``None`` while unknown."""
-        if self.period_ns is not None:
-            return self.period_ns * 1e-9
-        learned = self._learn()
-        return None if learned is None else learned * 1e-9
+        """The period in use (s): given, confirmed, or ``None`` while unconfirmed."""
+        if self._stale and self._learned is not None:
+            self._refine(self._learned)
+        ns = self.period_ns if self.period_ns is not None else self._learned
+        return None if ns is None else ns * 1e-9
 
-    def follows(self, stamp: int) -> bool:
-        """Record ``stamp``; ``True`` if it is the step right after the previous one."""
+    @property
+    def held(self) -> int:
+        """Pairs :meth:`push` holds until the period is confirmed."""
+        return len(self._held)
+
+    def _cluster(self, diffs: Iterable[int]) -> tuple[float, int] | None:
+        """Median and size of the differences within ``gap_factor`` of the smallest."""
+        values = list(diffs)
+        if not values:
+            return None
+        limit = self.gap_factor * min(values)
+        members = [d for d in values if d <= limit]
+        return float(statistics.median(members)), len(members)
+
+    def _diff(self, stamp: int) -> int | None:
         last, self._last = self._last, stamp
         if last is None:
-            return False
+            return None
         diff = stamp - last
-        if self.period_ns is not None:
-            period: float | None = float(self.period_ns)
-        else:
-            if diff > 0:
-                self._diffs.append(diff)
-                self._learned = None
-            if len(self._diffs) <= self.warmup:
-                return False  # still learning the period
-            period = self._learn()
-        if period is not None and diff > self.gap_factor * period:
-            self.gaps += 1
+        if self.period_ns is None and diff > 0:
+            self._diffs.append(diff)
+        return diff
+
+    def _try_confirm(self) -> bool:
+        found = self._cluster(self._diffs)
+        if found is None or found[1] < self.confirm:
             return False
+        self._learned = found[0]
+        self._over = 0
+        self._stale = False
         return True
+
+    def _judge(self, diff: int | None) -> bool:
+        """Decision for a difference once a period is known (counts what it finds)."""
+        if diff is None:
+            return False
+        if diff <= 0:
+            self.irregular += 1
+            return False
+        if self.period_ns is not None:
+            if diff > self.gap_factor * self.period_ns:
+                self.gaps += 1
+                return False
+            return True
+        period = self._learned
+        if period is None:  # (push and follows judge only with a confirmed period)
+            return False
+        g = self.gap_factor
+        if self._stale and not period / g <= diff <= g * period:
+            period = self._refine(period)  # only a decision against a step needs it exact
+        if diff < period / self.gap_factor:
+            # shorter than one step: the period was a multiple of the true one, or the
+            # stream got faster; `confirm` such differences make their cluster the period
+            self.irregular += 1
+            self._over = 0
+            found = self._cluster(d for d in self._diffs if d < period / self.gap_factor)
+            if found is not None and found[1] >= self.confirm:
+                self._learned = found[0]
+            return False
+        if diff > self.gap_factor * period:
+            self.gaps += 1
+            self._over += 1
+            if self._over >= self.window:  # a window of holes only: the stream got slower
+                self._learned = None
+                self._try_confirm()
+            return False
+        self._over = 0
+        self._stale = True
+        return True
+
+    def _refine(self, period: float) -> float:
+        """The confirmed period follows the recent one-step differences (jitter, drift)."""
+        g = self.gap_factor
+        members = [d for d in self._diffs if period / g <= d <= g * period]
+        if members:
+            self._learned = period = float(statistics.median(members))
+        self._stale = False
+        return period
+
+    def follows(self, stamp: int) -> bool:
+        """Record ``stamp``; ``True`` if it is the step right after the previous one.
+
+        Decides at once: ``False`` while a learned period is unconfirmed.
+        """
+        diff = self._diff(stamp)
+        if self.period_ns is None and self._learned is None and not self._try_confirm():
+            return False
+        return self._judge(diff)
+
+    def push(self, pair: Pair) -> list[tuple[Pair, bool]]:
+        """Offer the next pair; returns the pairs now decided, in order, with ``follows``.
+
+        While a learned period is unconfirmed the pair is held; the pair that confirms
+        it releases every held pair, each decided with the confirmed period.
+        """
+        diff = self._diff(pair.stamp)
+        if self.period_ns is not None or self._learned is not None:
+            return [(pair, self._judge(diff))]
+        self._held.append((pair, diff))
+        if self._try_confirm():
+            out = [(p, self._judge(d)) for p, d in self._held]
+            self._held.clear()
+            return out
+        if len(self._held) > self.window:
+            oldest, _ = self._held.popleft()
+            self.unconfirmed += 1
+            return [(oldest, False)]
+        return []
+
+    def flush(self) -> list[tuple[Pair, bool]]:
+        """Release the held pairs at the end of a stream, as far as they can be decided.
+
+        With no confirmed period each starts a new sequence (counted in
+        ``unconfirmed``).
+        """
+        out = []
+        while self._held:
+            pair, _ = self._held.popleft()
+            self.unconfirmed += 1
+            out.append((pair, False))
+        return out

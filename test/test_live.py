@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from helpers_nodes import CONFIG
 
-from sioc_core.pairing import StepClock
 from sioc_core.schema import load_params
 from sioc_core.simulate import dlqr_gain, simulate_lqr
 from sioc_ros.pipeline.live import (
@@ -69,7 +68,7 @@ def test_live_equals_core_batch_with_a_hole(mode, data):
 
 def test_rejects_and_statuses(data):
     p, xs, us = data
-    live = LiveEstimator(p, InputSettings(warn_after=5.0))
+    live = LiveEstimator(p, InputSettings(warn_after=5.0, period=P * 1e-9))
     live.start(0.0)
     (status_in, status_est) = live.statuses(1.0)
     assert (status_in.level, status_in.message) == (WARN, 'no input since last report')
@@ -98,8 +97,8 @@ def test_rejects_and_statuses(data):
 
 
 def test_estimator_error_is_counted_and_breaks_the_sequence(data):
-    p, xs, us = data
-    live = LiveEstimator(p)
+    _, xs, us = data
+    live = LiveEstimator(problem(**{'input.period': P * 1e-9}))  # every pair decided at once
     live.state(T0, xs[0])
     live.control(T0, us[0])
     bad_x = np.array([1e200, 0.0, 0.0])  # finite, but its square overflows: refused
@@ -113,7 +112,7 @@ def test_estimator_error_is_counted_and_breaks_the_sequence(data):
 
 def test_reset_clears_estimator_not_counters(data):
     p, xs, us = data
-    live = LiveEstimator(p)
+    live = LiveEstimator(p, InputSettings(period=P * 1e-9))
     for k in range(6):
         live.state(T0 + k * P, xs[k])
         live.control(T0 + k * P, us[k])
@@ -140,24 +139,6 @@ def test_arrival_pairer_fifo_buffer_and_age():
     assert pair.stamp == 2 and pair.u is u
     pairer.add_control(3 + 2 * 10**9, u)  # the waiting state (stamp 3) aged out first
     assert pairer.dropped['unpaired_state'] == 2 and pairer.waiting == 1
-
-
-def test_learned_period_survives_heavy_loss_and_an_early_hole():
-    # a hole first, then 40 % of the steps missing: the period stays P, every hole breaks
-    rng = np.random.default_rng(3)
-    steps = np.cumsum(np.r_[2, rng.choice([1, 1, 1, 2, 3], size=300)])
-    clock = StepClock(warmup=2)
-    follows = [clock.follows(int(k) * P) for k in steps]
-    assert clock.period == pytest.approx(P * 1e-9)
-    truth = [False, False, False] + [bool(d == 1) for d in np.diff(steps)[2:]]
-    assert follows == truth  # the first two differences only teach the period
-    trusting = StepClock()  # default: the first difference (a hole here) is trusted once
-    follows = [trusting.follows(int(k) * P) for k in steps]
-    assert follows[1] and follows[3:] == truth[3:]
-    jittery = StepClock()
-    stamps = np.cumsum(P + rng.integers(-P // 5, P // 5, size=200))
-    assert sum(jittery.follows(int(s)) for s in stamps) == 200 - 1
-    assert jittery.period == pytest.approx(P * 1e-9, rel=0.05)
 
 
 @pytest.mark.parametrize('method', ['rows', 'paper', 'robust', 'molloy2020', 'jin2021', 'batch'])

@@ -47,7 +47,7 @@ from sioc_ros.pipeline.convert import (
     state_from_joint_state,
     vector_from_multiarray,
 )
-from sioc_ros.pipeline.live import LiveEstimator
+from sioc_ros.pipeline.live import LiveEstimator, Processed
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
@@ -687,15 +687,9 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
     s = live.settings
     records: list[Estimate] = []
     step, last = -1, None
-    for sample in read_samples(path, problem.model.n, problem.model.m,
-                               state_topic=state_topic, control_topic=control_topic,
-                               mode=s.mode, velocity=s.velocity, progress=progress,
-                               stream=stream):
-        if sample.error is not None:
-            live.reject(sample.error.reason, sample.kind)
-            continue
-        processed = (live.state(sample.stamp, sample.value) if sample.kind == 'state'
-                     else live.control(sample.stamp, sample.value))
+
+    def add(processed: list[Processed]) -> None:
+        nonlocal step, last
         for item in processed:
             stamp = item.pair.stamp
             period = live.clock.period
@@ -707,6 +701,17 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                 step += max(2, round((stamp - last) / (period * 1e9)))
             last = stamp
             records.append(item.estimate._replace(step=step))
+
+    for sample in read_samples(path, problem.model.n, problem.model.m,
+                               state_topic=state_topic, control_topic=control_topic,
+                               mode=s.mode, velocity=s.velocity, progress=progress,
+                               stream=stream):
+        if sample.error is not None:
+            live.reject(sample.error.reason, sample.kind)
+            continue
+        add(live.state(sample.stamp, sample.value) if sample.kind == 'state'
+            else live.control(sample.stamp, sample.value))
+    add(live.flush())  # pairs still held by the step clock at the end
     return records, live
 
 

@@ -12,7 +12,9 @@ Per state/control sample:
    ``array`` mode in arrival order (:class:`ArrivalPairer`);
 3. a pair that does not follow the previous one (a stamp gap above ``gap_factor``
    periods, :class:`sioc_core.pairing.StepClock`) calls ``estimator.break_sequence()``:
-   the estimator never intersects across a hole;
+   the estimator never intersects across a hole. A learned period is trusted only once
+   confirmed; until then the clock holds the pairs (``held_pairs``) and then releases
+   them, decided, so that a loss-free stream gets the decisions of a given period;
 4. one ``estimator.update`` per pair (the eq. (18) intersect / reinit / skip included).
 """
 
@@ -248,10 +250,17 @@ class LiveEstimator:
         self.counts['control_messages'] += 1
         return self._process(self.pairer.add_control(stamp, u))
 
+    def flush(self) -> list[Processed]:
+        """End of the input (a bag's end): process the pairs the step clock still holds."""
+        return self._estimate(self.clock.flush())
+
     def _process(self, pairs: list[Pair]) -> list[Processed]:
+        # the step clock holds pairs until a learned period is confirmed
+        return self._estimate([d for pair in pairs for d in self.clock.push(pair)])
+
+    def _estimate(self, decided: list[tuple[Pair, bool]]) -> list[Processed]:
         out = []
-        for pair in pairs:
-            follows = self.clock.follows(pair.stamp)
+        for pair, follows in decided:
             if self._prev_stamp is not None:
                 self.last_stamp_gap = (pair.stamp - self._prev_stamp) * 1e-9
             self._prev_stamp = pair.stamp
@@ -310,9 +319,10 @@ class LiveEstimator:
         messages = c['state_messages'] + c['control_messages']
         total_rejected = sum(rejected.values())
         win = self._window
-        d_msg, d_pairs = messages - win.messages, c['pairs'] - win.pairs
+        paired = c['pairs'] + self.clock.held  # held pairs wait for a confirmed period
+        d_msg, d_pairs = messages - win.messages, paired - win.pairs
         d_rej, d_err = total_rejected - win.rejected, rejected['estimator_error'] - win.errors
-        self._window = _Window(messages, c['pairs'], total_rejected,
+        self._window = _Window(messages, paired, total_rejected,
                                rejected['estimator_error'])
         if d_msg and not d_pairs:
             level, summary = ERROR, f'{d_msg} samples since last report, none paired'
@@ -328,6 +338,7 @@ class LiveEstimator:
                   ('rejected_total', str(total_rejected))]
         inputs += [(f'rejected.{r}', str(v)) for r, v in sorted(rejected.items())]
         inputs += [('waiting', str(self.pairer.waiting)),
+                   ('held_pairs', str(self.clock.held)),
                    ('missing_steps', str(self.missing_steps)),
                    ('period', _fmt(self.clock.period)),
                    ('last_stamp_gap', _fmt(self.last_stamp_gap))]
