@@ -1,10 +1,17 @@
-"""Trajectory CSV files: ``step,x1,…,xn,u1,…,um``, one row per time step."""
+"""Trajectory CSV files: ``step,x1,…,xn,u1,…,um``, one row per time step.
+
+A row whose values are not all finite, or hold a magnitude above :data:`MAX_MAGNITUDE`,
+is a bad sample, as the live node sees a bad message: :func:`read_csv` skips it and
+reports it (its step is then missing, so the estimator breaks the sequence there), or
+refuses the file naming the line. A row that is not numbers, or has the wrong number of
+columns, means the file is not a trajectory of this problem: always refused.
+"""
 
 from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -15,7 +22,12 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['DataError', 'csv_header', 'read_csv', 'write_csv']
+__all__ = ['MAX_MAGNITUDE', 'DataError', 'SkippedRow', 'csv_header', 'read_csv',
+           'value_fault', 'write_csv']
+
+#: Values beyond this magnitude are refused as absurd (their squares would overflow);
+#: the node's limit for messages (``sioc_ros.pipeline.convert.MAX_MAGNITUDE``).
+MAX_MAGNITUDE = 1e150
 
 
 class DataError(SiocError):
@@ -39,8 +51,35 @@ def write_csv(path: str | Path, xs: Array, us: Array, steps: NDArray[np.int64] |
             writer.writerow([int(k), *(repr(float(v)) for v in x), *(repr(float(v)) for v in u)])
 
 
-def read_csv(path: str | Path, n: int, m: int) -> tuple[NDArray[np.int64], Array, Array]:
+class SkippedRow(NamedTuple):
+    """A row :func:`read_csv` skipped: its line number, step label and why."""
+
+    line: int
+    step: int
+    reason: str  # 'non_finite' | 'absurd_magnitude' (the node's rejection reasons)
+
+
+def value_fault(values: Array) -> str | None:
+    """Why ``values`` cannot be a sample (``'non_finite'``, ``'absurd_magnitude'``), or None."""
+    if not np.isfinite(values).all():
+        return 'non_finite'
+    if values.size and float(np.abs(values).max()) > MAX_MAGNITUDE:
+        return 'absurd_magnitude'
+    return None
+
+
+def read_csv(path: str | Path, n: int, m: int, skipped: list[SkippedRow] | None = None,
+             ) -> tuple[NDArray[np.int64], Array, Array]:
     """Read a trajectory CSV written by :func:`write_csv` (or by hand, same header).
+
+    Parameters
+    ----------
+    path : str or Path
+    n, m : int
+        State and control dimensions.
+    skipped : list, optional
+        Rows with bad values (NaN, Inf, magnitude above :data:`MAX_MAGNITUDE`) are left
+        out and appended here as :class:`SkippedRow`; without it they are refused.
 
     Returns
     -------
@@ -51,7 +90,8 @@ def read_csv(path: str | Path, n: int, m: int) -> tuple[NDArray[np.int64], Array
     Raises
     ------
     DataError
-        Unreadable file, wrong header for (n, m), or a row that is not numbers.
+        Unreadable file, wrong header for (n, m), a row that is not numbers, or (without
+        ``skipped``) a row with bad values; the message names the file and line.
     """
     where = str(path)
     try:
@@ -73,10 +113,21 @@ def read_csv(path: str | Path, n: int, m: int) -> tuple[NDArray[np.int64], Array
             msg = f'{where}:{line}: expected {len(expected)} columns, got {len(row)}'
             raise DataError(msg)
         try:
-            steps.append(int(row[0]))
-            values.append([float(c) for c in row[1:]])
+            step = int(row[0])
+            vals = [float(c) for c in row[1:]]
         except ValueError:
             msg = f'{where}:{line}: not a number in {row!r}'
             raise DataError(msg) from None
+        fault = value_fault(np.array(vals, dtype=float))
+        if fault is not None:
+            if skipped is None:
+                what = ('NaN or Inf' if fault == 'non_finite'
+                        else f'a magnitude above {MAX_MAGNITUDE:g}')
+                msg = f'{where}:{line}: step {step} has {what} ({fault})'
+                raise DataError(msg)
+            skipped.append(SkippedRow(line, step, fault))
+            continue
+        steps.append(step)
+        values.append(vals)
     arr = np.array(values, dtype=float).reshape(-1, n + m)
     return np.array(steps, dtype=np.int64), arr[:, :n], arr[:, n:]

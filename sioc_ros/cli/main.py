@@ -20,6 +20,7 @@ from sioc_ros.pipeline.params import load_problem
 if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
 
+    from sioc_core.base import OnlineEstimator
     from sioc_core.problem import Problem
     from sioc_core.records import Estimate
 
@@ -107,20 +108,84 @@ def _print_records(records: Iterable[Estimate], fmt: str, labels: Sequence[str])
         out.write(f"labels: {' '.join(labels)}\n")
 
 
-def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = None,
-             bag_options: dict[str, Any] | None = None) -> int:
-    """Run the estimator over a CSV (or bag) and print one record per pair."""
-    from sioc_core.data import read_csv  # noqa: PLC0415
+def estimate_rows(estimator: OnlineEstimator, steps: Sequence[int], xs: np.ndarray,
+                  us: np.ndarray) -> tuple[list[Estimate], list[int]]:
+    """:func:`sioc_core.base.batch`, but a pair the estimator refuses is dropped as the node does.
 
+    A refused pair (``ValueError``, e.g. values whose squares overflow) is left out and
+    the sequence broken after it; returns the records and the refused steps.
+    """
+    records: list[Estimate] = []
+    refused: list[int] = []
+    last: int | None = None
+    for k, x, u in zip(steps, xs, us, strict=True):
+        if last is not None and int(k) != last + 1:
+            estimator.break_sequence()
+        last = int(k)
+        try:
+            records.append(estimator.update(x, u, step=int(k)))
+        except ValueError:
+            refused.append(int(k))
+            estimator.break_sequence()
+    return records, refused
+
+
+def _lines(items: Sequence[int], word: str) -> str:
+    shown = ', '.join(str(i) for i in items[:5]) + (', ...' if len(items) > 5 else '')
+    return f"{word}{'s' if len(items) > 1 else ''} {shown}"
+
+
+def estimate_csv(problem: Problem, estimator: OnlineEstimator, path: str,
+                 strict: bool = False) -> list[Estimate]:
+    """The records of a trajectory CSV; bad rows are skipped and counted on stderr.
+
+    A row with NaN/Inf or a magnitude above ``MAX_MAGNITUDE`` is skipped (its step is
+    then missing: the sequence breaks there), as is a pair the estimator refuses; one
+    ``sioc: warning:`` line counts them by reason with their line numbers (or step).
+    With ``strict`` the first such row is a :class:`~sioc_core.data.DataError`.
+    """
+    from sioc_core.data import DataError, SkippedRow, read_csv  # noqa: PLC0415
+
+    skipped: list[SkippedRow] | None = None if strict else []
+    steps, xs, us = read_csv(path, problem.model.n, problem.model.m, skipped)
+    records, refused = estimate_rows(estimator, [int(k) for k in steps], xs, us)
+    if refused and strict:
+        msg = f'{path}: the estimator refused the pair of step {refused[0]} (estimator_error)'
+        raise DataError(msg)
+    parts = []
+    for reason in ('non_finite', 'absurd_magnitude'):
+        lines = [row.line for row in skipped or [] if row.reason == reason]
+        if lines:
+            parts.append(f'{reason} {len(lines)} ({_lines(lines, "line")})')
+    if refused:
+        parts.append(f'estimator_error {len(refused)} ({_lines(refused, "step")})')
+    if not records:
+        msg = f'{path}: no usable row' + (f" (dropped: {', '.join(parts)})" if parts else '')
+        raise DataError(msg)
+    if parts:
+        print(f"sioc: warning: {path}: {len(records)} pairs; dropped: {', '.join(parts)}; "
+              'the sequence breaks at each', file=sys.stderr)
+    return records
+
+
+def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = None,
+             bag_options: dict[str, Any] | None = None, strict: bool = False) -> int:
+    """Run the estimator over a CSV (or bag) and print one record per pair.
+
+    Bad samples (NaN, Inf, absurd magnitudes; in a bag also every message the node
+    would reject) are skipped and counted in one ``sioc: warning:`` line on stderr and
+    the exit code stays 0, as the live node drops, counts and goes on. ``strict``
+    refuses them instead (exit 2, naming the file and line or message).
+    """
     problem = load_problem(config)
     estimator = problem.estimator(method)
     if is_bag(data):
         from sioc_ros.pipeline import bag  # noqa: PLC0415
 
-        records = bag.estimate_bag(problem, estimator, data, **(bag_options or {}))
+        records = bag.estimate_bag(problem, estimator, data, strict=strict,
+                                   **(bag_options or {}))
     else:
-        steps, xs, us = read_csv(data, problem.model.n, problem.model.m)
-        records = estimator.batch(xs, us, steps)
+        records = estimate_csv(problem, estimator, data, strict)
     _print_records(records, fmt, problem.model.labels)
     return 0
 
@@ -172,6 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--method', help='override estimator.method')
     p.add_argument('--state-topic', help='bag: topic of the states')
     p.add_argument('--control-topic', help='bag: topic of the controls')
+    p.add_argument('--strict', action='store_true',
+                   help='refuse bad rows/messages (exit 2) instead of skipping and counting '
+                        'them')
 
     p = sub.add_parser('paper', help="reproduce the paper's simulations")
     p.add_argument('name', choices=('sim1', 'sim2'))
@@ -197,7 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == 'estimate':
             bag_options = {k: v for k, v in (('state_topic', args.state_topic),
                                              ('control_topic', args.control_topic)) if v}
-            return estimate(args.config, args.data, args.format, args.method, bag_options)
+            return estimate(args.config, args.data, args.format, args.method, bag_options,
+                            args.strict)
         if args.command == 'paper':
             return paper(args.name, args.plot, args.method)
         return int(args.run(args))

@@ -663,7 +663,7 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
 def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
             state_topic: str | None = None, control_topic: str | None = None,
             progress: bool | None = None, stream: TextIO | None = None,
-            ) -> tuple[list[Estimate], LiveEstimator]:
+            strict: bool = False) -> tuple[list[Estimate], LiveEstimator]:
     """Feed a bag to :class:`sioc_ros.pipeline.live.LiveEstimator`, the live node's message logic.
 
     Same settings (the problem's ``input.*`` keys), same pairing
@@ -679,6 +679,11 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
         included) gives the CSV's step labels.
     live : LiveEstimator
         Its ``counts``, ``rejected`` and ``missing_steps`` say what was dropped and why.
+
+    Raises
+    ------
+    BagError
+        With ``strict``, at the first message the node would reject (naming it).
     """
     try:
         live = LiveEstimator(problem, estimator=estimator)
@@ -707,6 +712,10 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                                mode=s.mode, velocity=s.velocity, progress=progress,
                                stream=stream):
         if sample.error is not None:
+            if strict:
+                msg = (f'{path}: {sample.kind} message received at t={sample.stamp} ns: '
+                       f'{sample.error}')
+                raise BagError(msg)
             live.reject(sample.error.reason, sample.kind)
             continue
         add(live.state(sample.stamp, sample.value) if sample.kind == 'state'
@@ -725,20 +734,25 @@ def _drop_summary(live: LiveEstimator) -> str:
 def estimate_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                  state_topic: str | None = None, control_topic: str | None = None,
                  progress: bool | None = None, stream: TextIO | None = None,
-                 ) -> list[Estimate]:
+                 strict: bool = False) -> list[Estimate]:
     """Run ``estimator`` over the pairs of a bag, as the live node would (see :func:`run_bag`).
 
-    What was dropped (by reason) is summarised in one line on ``stream`` (stderr).
+    What was dropped (by reason) and the missing steps are counted in one
+    ``sioc: warning:`` line on ``stream`` (stderr).
 
     Raises
     ------
     BagError
-        Bad bag, topic or type (see :func:`read_samples`), or a bag whose messages
-        gave no pair at all (the reasons are named).
+        Bad bag, topic or type (see :func:`read_samples`), a bag whose messages gave no
+        pair at all (the reasons are named), or with ``strict`` a message the node would
+        reject or a pair the estimator refuses.
     """
     stream = sys.stderr if stream is None else stream
     records, live = run_bag(problem, estimator, path, state_topic, control_topic, progress,
-                            stream)
+                            stream, strict)
+    if strict and live.rejected['estimator_error']:
+        msg = f'{path}: the estimator refused a pair (estimator_error)'
+        raise BagError(msg)
     dropped = _drop_summary(live)
     c = live.counts
     if not records:
@@ -747,5 +761,5 @@ def estimate_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
         msg += f'; dropped: {dropped})' if dropped else ')'
         raise BagError(msg)
     if dropped:
-        stream.write(f"sioc: bag: {c['pairs']} pairs; dropped: {dropped}\n")
+        stream.write(f"sioc: warning: {path}: {c['pairs']} pairs; dropped: {dropped}\n")
     return records
