@@ -1,0 +1,90 @@
+"""``certified`` means one thing for every method: on noisy data, never certified and wrong.
+
+Sim 1 and a random n = 4 system, observations with Gaussian noise of 1e-3 relative (per
+signal, of its RMS), and no ``noise`` section in the problem (the estimator is not told):
+no method may mark an estimate certified whose relative error exceeds 0.1, on a dozen
+seeds each.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers_core import rel_err, sim_problem
+
+from sioc_core.problem import Problem
+from sioc_core.registry import METHODS
+from sioc_core.simulate import dlqr_gain, simulate_lqr
+from sioc_ros.pipeline.params import problem_from_params
+
+SEEDS = range(12)
+EPISODES, STEPS = 3, 40
+NOISE = 1e-3
+
+
+def random_n4() -> Problem:
+    """A random stable n = 4, m = 2 system with diagonal weights (fixed seed)."""
+    rng = np.random.default_rng(2024)
+    A = rng.normal(size=(4, 4))
+    A *= 0.95 / max(abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(4, 2))
+    q = np.exp(rng.uniform(np.log(0.1), np.log(10.0), 6))
+    q /= q[-1]
+    return problem_from_params({
+        'system.n': 4, 'system.m': 2, 'system.A': A.ravel().tolist(),
+        'system.B': B.ravel().tolist(), 'features.kind': 'diagonal',
+        'normalization.index': 5, 'normalization.value': 1.0,
+        'demo.q_true': q.tolist(), 'demo.x0': [1.0, -1.0, 0.5, 2.0]})
+
+
+PROBLEMS = {'sim1': lambda: sim_problem('sim1'), 'random_n4': random_n4}
+
+
+def noisy_episodes(problem: Problem, seed: int):
+    """Episodes of closed-loop LQR data with 1e-3 relative noise on x and u."""
+    model = problem.linear
+    gain = dlqr_gain(model, problem.demo().q_true)
+    rng = np.random.default_rng(seed)
+    for _ in range(EPISODES):
+        xs, us = simulate_lqr(model, gain, rng.normal(size=model.n) * 2.0, STEPS, problem.box)
+        xs = xs + rng.normal(size=xs.shape) * NOISE * np.sqrt(np.mean(xs**2, axis=0))
+        us = us + rng.normal(size=us.shape) * NOISE * np.sqrt(np.mean(us**2, axis=0))
+        yield xs, us
+
+
+@pytest.mark.parametrize('name', sorted(PROBLEMS))
+@pytest.mark.parametrize('method', sorted(METHODS))
+def test_no_certified_wrong_estimate_on_noisy_data(name, method):
+    problem = PROBLEMS[name]()
+    assert not [key for key in problem.params if key.startswith('noise.')]
+    q = problem.demo().q_true
+    wrong = []
+    for seed, est, reason in identifications(problem, method):
+        err = rel_err(est.weights, q)
+        if est.certified and err > 0.1:
+            wrong.append((seed, est.step, err, reason))
+    assert not wrong, f'{len(wrong)} certified and wrong (seed, step, error, reason): {wrong[:5]}'
+
+
+@pytest.mark.parametrize('name', sorted(PROBLEMS))
+def test_the_noisy_data_do_mislead(name):
+    """The test above has something to refuse: most of the batch method's estimates on
+    these data are wrong (and none certified, with its reason)."""
+    problem = PROBLEMS[name]()
+    q = problem.demo().q_true
+    found = list(identifications(problem, 'batch'))
+    wrong = [est for _, est, _ in found if rel_err(est.weights, q) > 0.1]
+    assert len(wrong) > len(found) / 2 > 10
+    assert {reason.split(':')[0] for _, est, reason in found} == {'numerics'}
+
+
+def identifications(problem: Problem, method: str):
+    """``(seed, estimate, certificate reason)`` of every identification over the seeds."""
+    for seed in SEEDS:
+        estimator = problem.estimator(method)
+        for xs, us in noisy_episodes(problem, seed):
+            estimator.break_sequence()
+            for k, (x, u) in enumerate(zip(xs, us, strict=True)):
+                est = estimator.update(x, u, step=k)
+                if est.identified:
+                    yield seed, est, estimator.certificate.reason
