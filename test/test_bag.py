@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -371,7 +372,7 @@ def test_progress_goes_to_stderr_only(tmp_path, problem, capsys, monkeypatch):
     assert all(json.loads(line)['step'] == k for k, line in enumerate(lines))
     assert 'bag:' not in out
     progress = [line for line in err.splitlines() if line.startswith('bag: ')]
-    assert progress[-1] == 'bag: 100.0% 600/600 msgs'
+    assert re.fullmatch(r'bag: 100\.0% 600/600 msgs, \d+ msgs/s, ETA 0:00:00', progress[-1])
     assert 3 <= len(progress) <= 11  # one line per 10 % when stderr is not a terminal
     # below the threshold: no bar
     monkeypatch.setattr(bag, 'PROGRESS_MIN_MESSAGES', 10_000)
@@ -388,9 +389,11 @@ def test_progress_bar_on_a_terminal():
     bar = bag.Progress(1000, stream)
     for k in range(1, 1001):
         bar.update(k, final=k == 1000)
-    text = stream.getvalue()
-    assert text.startswith('\rbag: [') and text.endswith('100.0% 1000/1000 msgs\n')
-    assert text.count('\n') == 1
+    last = stream.getvalue().split('\r')[-1]  # tqdm redraws in place
+    # the bar, the count, the elapsed time, the ETA and the rate
+    assert re.fullmatch(r'bag: 100%\|.*\| 1000/1000 \[\d\d:\d\d<\d\d:\d\d, +[\d.]+[k ]? ?msgs/s\]\n',
+                        last), last
+    assert stream.getvalue().count('\n') == 1
 
 
 # ----------------------------------------------------------------------------- errors

@@ -137,7 +137,7 @@ def test_record_writes_what_was_published(recorded, pairs):
     out, rc, err, (wall0, wall1) = recorded
     assert rc == 0, err
     assert 'Traceback' not in err
-    assert "subscribed to '/state' [sensor_msgs/msg/JointState]" in err
+    assert "subscribed to '/state' [sensor_msgs/msg/JointState] (reliable, volatile)" in err
     assert 'sioc bag record: 100 messages (/state 50, /control 50)' in err
     xs, us = pairs
     with Reader(out) as reader:
@@ -185,7 +185,7 @@ def test_record_stops_after_duration(tmp_path):
     rc, _, err = finish(proc, timeout=60)
     assert rc == 0, err
     assert time.monotonic() - start < 30
-    assert "topic '/nobody' never appeared" in err and 'Traceback' not in err
+    assert "topic '/nobody' had no publisher" in err and 'Traceback' not in err
     with Reader(out) as reader:  # a valid (empty) sqlite3 directory bag
         assert reader.message_count == 0
     assert (out / 'empty.db3').exists()

@@ -1,35 +1,49 @@
-"""``sioc bag record`` and ``sioc bag play``: rosbag2 over live ROS 2 topics.
+"""``sioc bag record`` and ``sioc bag play``: rosbag2 over live ROS 2 topics, as ``ros2 bag``.
 
-- ``sioc bag record OUT --topics T... [--duration S] [--storage mcap|sqlite3]`` subscribes
-  to each topic *serialized* (``raw=True``: the bytes from the wire are stored as they came,
-  never deserialised and re-serialised), with the QoS that the publishers offer (as
-  ``ros2 bag record`` does: reliable only if every publisher is, transient-local only if
-  every publisher is), and writes the offered profiles, full type names, ``cdr`` and the
-  receive timestamps (the middleware's receive time; the node clock with
-  ``use_sim_time:=true``). A topic that has no publisher yet is subscribed when it
-  appears. Stops on SIGINT/SIGTERM or after ``--duration`` seconds and closes the bag.
-- ``sioc bag play BAG [--rate R] [--clock [HZ]] [--loop]`` publishes the stored bytes
+- ``sioc bag record OUT --topics T... [--duration S] [--storage mcap|sqlite3]`` follows
+  Jazzy's ``ros2 bag record``: a requested topic is subscribed once a *publisher* of it
+  exists (a topic seen only through subscribers waits), *serialized* (``raw=True``: the
+  wire bytes are stored unchanged), with the QoS the publishers offer (reliable only if
+  every publisher is, transient-local only if every publisher is, so latched messages
+  are received). The publishers' offered profiles and type hash go into the metadata
+  (``offered_qos_profiles``). A publisher that appears later and cannot be served by
+  the current request (best effort, or volatile, under a reliable / transient-local
+  request) makes the recorder subscribe again with a request that serves every
+  publisher (``ros2 bag record`` only warns and loses its messages). Receive stamps:
+  the middleware's receive time; with ``use_sim_time:=true`` the node clock, and topics
+  are subscribed only once ``/clock`` has started (as rosbag2). Stops on SIGINT/SIGTERM
+  or after ``--duration`` seconds and closes the bag.
+- ``sioc bag play BAG [-r R] [--clock [HZ]] [--loop]`` publishes the stored bytes
   unchanged with their original timing scaled by ``R``, with the recorded QoS, and
-  ``/clock`` (bag time) when asked, so a node with ``use_sim_time:=true`` runs as if live.
+  ``/clock`` (bag time, :class:`sioc_ros.pipeline.bag.PlayClock`: monotonic, never past
+  the next message, within the bag's span) when asked, so a node with
+  ``use_sim_time:=true`` runs as if live.
 
 Both take ``--ros-args ...`` last (remaps, ``-p use_sim_time:=true``) and use the ROS
 environment as given (``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE``: source
-``scripts/rosenv.sh`` for the project's loopback-only rule). Exit 0 on success and on
-SIGINT, 2 on bad input with a one-line ``sioc: error: ...``.
+``scripts/rosenv.sh`` for the project's loopback-only rule). SIGINT and SIGTERM are
+caught by the command itself (rclpy's handlers are not installed, so the ROS context
+stays valid until the command shuts it down): waiting, playing and recording end at
+once, a bag being written is closed and readable, no traceback. Exit 0 on success and
+after SIGINT/SIGTERM, 2 on bad input with a one-line ``sioc: error: ...``.
 """
 
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 from sioc_ros.pipeline.bag import (
     BagError,
     BagWriter,
+    PlayClock,
+    Progress,
     bag_messages,
     list_topics,
+    make_progress,
     open_reader,
     qos_time,
 )
@@ -39,8 +53,8 @@ if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
     from rosbags.interfaces import Qos
 
-__all__ = ['WAIT_TIMEOUT', 'message_class', 'play', 'qos_from_rosbags', 'qos_to_rosbags',
-           'record']
+__all__ = ['WAIT_TIMEOUT', 'Stop', 'message_class', 'play', 'qos_from_rosbags',
+           'qos_to_rosbags', 'record', 'subscription_qos']
 
 #: Publisher depth used when replaying (only affects how many samples DDS keeps for
 #: retransmission; compatible with any subscriber).
@@ -102,10 +116,13 @@ def qos_to_rosbags(profile: QoSProfile) -> Qos:
 
 
 def qos_from_rosbags(offered: list[Qos], depth: int = PLAY_DEPTH) -> QoSProfile:
-    """The profile to replay a topic with: its recorded reliability and durability.
+    """The profile to replay a topic with: its recorded reliability, durability and depth.
 
     Reliable only if every recorded publisher was reliable, transient-local only if every
-    one was (as ``ros2 bag play`` adapts); keep-last ``max(depth, recorded depth)``.
+    one was (so a late subscriber gets the latched messages, as from the original
+    publishers). A transient-local topic keeps the recorded depth (a late subscriber gets
+    as many old messages as the original publisher kept); a volatile one keeps
+    ``max(depth, recorded depth)`` (only the retransmission buffer).
     """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
     from rosbags.interfaces import QosDurability, QosReliability  # noqa: PLC0415
@@ -113,15 +130,20 @@ def qos_from_rosbags(offered: list[Qos], depth: int = PLAY_DEPTH) -> QoSProfile:
     reliable = all(q.reliability == QosReliability.RELIABLE for q in offered)
     latched = bool(offered) and all(q.durability == QosDurability.TRANSIENT_LOCAL
                                     for q in offered)
+    recorded = max((q.depth for q in offered if q.depth > 0), default=0)
     return QoSProfile(
-        depth=max([depth, *(q.depth for q in offered)]),
+        depth=(recorded or 1) if latched else max(depth, recorded),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                     else DurabilityPolicy.VOLATILE))
 
 
-def _subscription_qos(infos: list[Any]) -> QoSProfile:
-    """What ``ros2 bag record`` requests: compatible with every offer."""
+def subscription_qos(infos: list[Any]) -> QoSProfile:
+    """What ``ros2 bag record`` requests (``Rosbag2QoS::adapt_request_to_offers``).
+
+    Reliable only if every publisher offers reliable, transient-local only if every one
+    offers transient-local: a request every publisher can serve.
+    """
     from rclpy.qos import (  # noqa: PLC0415
         DurabilityPolicy,
         QoSProfile,
@@ -139,13 +161,76 @@ def _subscription_qos(infos: list[Any]) -> QoSProfile:
                     else DurabilityPolicy.VOLATILE))
 
 
+def _serves(request: QoSProfile, wanted: QoSProfile) -> bool:
+    """Whether a subscription with ``request`` matches every publisher ``wanted`` serves."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy  # noqa: PLC0415
+
+    return ((request.reliability == ReliabilityPolicy.BEST_EFFORT
+             or wanted.reliability == ReliabilityPolicy.RELIABLE)
+            and (request.durability == DurabilityPolicy.VOLATILE
+                 or wanted.durability == DurabilityPolicy.TRANSIENT_LOCAL))
+
+
+def _policy_text(qos: QoSProfile) -> str:
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy  # noqa: PLC0415
+
+    reliable = qos.reliability == ReliabilityPolicy.RELIABLE
+    latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    return (f"{'reliable' if reliable else 'best effort'}, "
+            f"{'transient-local' if latched else 'volatile'}")
+
+
 # --------------------------------------------------------------------------- ROS setup
+class Stop:
+    """SIGINT / SIGTERM as a flag the command's loops poll (instead of rclpy's handlers).
+
+    rclpy's own handlers shut the context down from the signal, and the next rcl call
+    of a loop that does not spin (publishing, matching counts) then raises
+    ``RCLError: ... context is invalid``. Here the signal only sets :attr:`signal`;
+    the command ends its loop, closes what it wrote and shuts ROS down itself.
+    """
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+    def install(self) -> Stop:
+        """Catch SIGINT and SIGTERM from now on; returns ``self``."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        del frame
+        self.signal = signum
+
+    def sleep(self, seconds: float) -> bool:
+        """Sleep up to ``seconds`` in short steps; ``False`` as soon as a signal came."""
+        end = time.monotonic() + seconds
+        while not self:
+            left = end - time.monotonic()
+            if left <= 0.0:
+                return True
+            time.sleep(min(0.02, left))
+        return False
+
+
 def _init(ros_args: list[str] | None) -> None:
     import rclpy  # noqa: PLC0415
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
     args = ['sioc', '--ros-args', *ros_args] if ros_args else ['sioc']
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl reports bad --ros-args as RuntimeError etc.
         msg = f'cannot start ROS: {exc}'
         raise BagError(msg) from None
@@ -165,45 +250,72 @@ def _err(text: str) -> None:
 
 # --------------------------------------------------------------------------- record
 class _Recorder:
-    """Subscribes (raw) to topics as they appear and writes what arrives."""
+    """Subscribes (raw) to the requested topics once they have publishers; writes what arrives.
+
+    Attributes
+    ----------
+    pending : dict
+        Requested topics (resolved name → as given) not subscribed yet.
+    subscriptions : dict
+        Topic → ``(subscription, requested QoS)``.
+    """
 
     def __init__(self, node: Node, bag: BagWriter, topics: list[str]) -> None:
         self.node = node
         self.bag = bag
         self.pending = {node.resolve_topic_name(t): t for t in topics}
-        self.subscriptions: dict[str, Any] = {}
-        self.failed: dict[str, str] = {}
+        self.subscriptions: dict[str, tuple[Any, QoSProfile]] = {}
+        self.types: dict[str, str] = {}
         self.sim_time = bool(node.get_parameter('use_sim_time').value)
+        self.total = 0
 
     def discover(self) -> None:
-        """Subscribe to every pending topic that now has a type on the graph."""
-        if not self.pending:
-            return
-        graph = dict(self.node.get_topic_names_and_types())
+        """Subscribe to requested topics that now have publishers; adapt to new publishers."""
+        if self.sim_time and self.node.get_clock().now().nanoseconds == 0:
+            return  # as rosbag2: with sim time, nothing is recorded before /clock starts
         for topic in list(self.pending):
-            types = graph.get(topic)
-            if not types:
-                continue
-            del self.pending[topic]
-            msgtype = types[0]
-            if len(types) > 1:
-                _err(f"sioc bag record: topic '{topic}' has several types {types}; "
-                     f'recording {msgtype}')
-            try:
-                cls = message_class(msgtype)
-                infos = [i for i in self.node.get_publishers_info_by_topic(topic)
-                         if i.topic_type == msgtype]
-                offered = [qos_to_rosbags(i.qos_profile) for i in infos]
-                rihs01 = next((str(i.topic_type_hash) for i in infos
-                               if str(i.topic_type_hash).startswith('RIHS01_')), None)
-                self.bag.add_topic(topic, msgtype, offered, rihs01=rihs01)
-            except BagError as exc:
-                self.failed[topic] = str(exc)
-                _err(f'sioc bag record: not recording {topic}: {exc}')
-                continue
-            self.subscriptions[topic] = self.node.create_subscription(
-                cls, topic, self._callback(topic), _subscription_qos(infos), raw=True)
-            _err(f"sioc bag record: subscribed to '{topic}' [{msgtype}]")
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if infos:
+                self._subscribe(topic, infos)
+        for topic, (_, request) in list(self.subscriptions.items()):
+            infos = [i for i in self.node.get_publishers_info_by_topic(topic)
+                     if i.topic_type == self.types[topic]]
+            wanted = subscription_qos(infos)
+            if infos and not _serves(request, wanted):
+                self._listen(topic, wanted)
+                _err(f"sioc bag record: a new publisher on '{topic}' needs "
+                     f'{_policy_text(wanted)}; subscribed again with that request')
+
+    def _subscribe(self, topic: str, infos: list[Any]) -> None:
+        types = list(dict.fromkeys(i.topic_type for i in infos))
+        msgtype = types[0]
+        if len(types) > 1:
+            _err(f"sioc bag record: topic '{topic}' has publishers of several types {types}; "
+                 f'recording {msgtype}')
+        infos = [i for i in infos if i.topic_type == msgtype]
+        del self.pending[topic]
+        try:
+            message_class(msgtype)
+            offered = [qos_to_rosbags(i.qos_profile) for i in infos]
+            hashes = {str(i.topic_type_hash) for i in infos
+                      if str(i.topic_type_hash).startswith('RIHS01_')}
+            rihs01 = hashes.pop() if len(hashes) == 1 else None
+            self.bag.add_topic(topic, msgtype, offered, rihs01=rihs01)
+        except BagError as exc:
+            _err(f'sioc bag record: not recording {topic}: {exc}')
+            return
+        self.types[topic] = msgtype
+        wanted = subscription_qos(infos)
+        self._listen(topic, wanted)
+        _err(f"sioc bag record: subscribed to '{topic}' [{msgtype}] ({_policy_text(wanted)})")
+
+    def _listen(self, topic: str, qos: QoSProfile) -> None:
+        old = self.subscriptions.pop(topic, None)
+        if old is not None:
+            self.node.destroy_subscription(old[0])
+        sub = self.node.create_subscription(message_class(self.types[topic]), topic,
+                                            self._callback(topic), qos, raw=True)
+        self.subscriptions[topic] = (sub, qos)
 
     def _callback(self, topic: str) -> Any:
         def on_message(data: bytes, info: dict[str, Any]) -> None:
@@ -212,44 +324,64 @@ class _Recorder:
             else:
                 stamp = int(info.get('received_timestamp') or time.time_ns())
             self.bag.write(topic, stamp, data)
+            self.total += 1
         return on_message
 
 
 def record(out: str, topics: list[str], duration: float | None = None,
-           storage: str | None = None, ros_args: list[str] | None = None) -> int:
-    """Record ``topics`` into the bag ``out`` until SIGINT/SIGTERM or ``duration`` s."""
+           storage: str | None = None, ros_args: list[str] | None = None,
+           stream: TextIO | None = None) -> int:
+    """Record ``topics`` into the bag ``out`` until SIGINT/SIGTERM or ``duration`` s.
+
+    The bag is closed (readable) however the recording ends; a progress counter (count,
+    rate; with ``duration`` also the time left) shows on a terminal.
+    """
     import rclpy  # noqa: PLC0415
     from rclpy.clock import Clock, ClockType  # noqa: PLC0415
-    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
 
     if duration is not None and not duration > 0.0:
         msg = f'--duration must be positive, got {duration}'
         raise BagError(msg)
     bag = BagWriter(out, storage)  # refuses an existing OUT before ROS starts
-    _init(ros_args)
+    stop = Stop().install()
     node = None
-    bag.open()
+    bar = None
     try:
+        _init(ros_args)
+        if stop:
+            return 0
+        bag.open()
         node = rclpy.create_node('sioc_bag_recorder')
         rec = _Recorder(node, bag, topics)
         # steady clock: with use_sim_time the ROS clock stands still until /clock arrives
         node.create_timer(0.1, rec.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rec.discover()
-        end = None if duration is None else time.monotonic() + duration
-        try:
-            while rclpy.ok() and (end is None or time.monotonic() < end):
-                rclpy.spin_once(node, timeout_sec=0.05 if end is None
-                                else max(0.0, min(0.05, end - time.monotonic())))
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        start = time.monotonic()
+        end = None if duration is None else start + duration
+        # on a terminal: messages so far and their rate; with --duration, the time left
+        bar = (Progress(None, stream or sys.stderr, 'recording', 'msgs') if duration is None
+               else Progress(max(round(duration), 1), stream or sys.stderr, 'recording', 's'))
+        while not stop and (end is None or time.monotonic() < end):
+            rclpy.spin_once(node, timeout_sec=0.05 if end is None
+                            else max(0.0, min(0.05, end - time.monotonic())))
+            if bar.tty and duration is None:
+                bar.update(rec.total)
+            elif bar.tty:
+                bar.note(f'{rec.total} msgs')
+                bar.update(min(int(time.monotonic() - start), bar.total or 1))
+        bar.close()
         for topic in rec.pending:
-            _err(f"sioc bag record: topic '{topic}' never appeared; not recorded")
+            _err(f"sioc bag record: topic '{topic}' had no publisher; not recorded")
     except BaseException:
-        bag.abort()
+        if bar is not None:
+            bar.close()
+        bag.close()  # whatever was written stays a readable bag
         _finish(node)
+        stop.restore()
         raise
     bag.close()
     _finish(node)
+    stop.restore()
     counts = ', '.join(f'{t} {bag.counts[t]}' for t in bag.connections)
     _err(f'sioc bag record: {sum(bag.counts.values())} messages ({counts or "no topics"}) '
          f'-> {out}')
@@ -259,7 +391,7 @@ def record(out: str, topics: list[str], duration: float | None = None,
 # --------------------------------------------------------------------------- play
 def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = False,
          topics: list[str] | None = None, delay: float = 0.0, wait_for: int = 0,
-         ros_args: list[str] | None = None) -> int:
+         ros_args: list[str] | None = None, stream: TextIO | None = None) -> int:
     """Publish the messages of a bag with their original timing scaled by ``rate``.
 
     Parameters
@@ -270,9 +402,12 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
         Playback speed factor (2: twice as fast).
     clock : float, optional
         Publish ``/clock`` (``rosgraph_msgs/msg/Clock``, bag time) at this rate (Hz), and
-        at each message's own time right before it.
+        at each message's own time right before it; see
+        :class:`sioc_ros.pipeline.bag.PlayClock` (monotonic within a pass, never past
+        the next message, within the bag's span; ``--loop`` jumps back to the start
+        for each pass, as ``ros2 bag play --loop`` does).
     loop : bool
-        Start over at the end, until SIGINT.
+        Start over at the end, until SIGINT/SIGTERM.
     topics : list of str, optional
         Play only these topics (default all).
     delay : float
@@ -282,9 +417,10 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
         (``/clock``'s too) is matched with at least this many subscriptions. A volatile
         topic loses what is published before DDS has matched a subscriber, and matching a
         new publisher can take seconds; 0: do not wait.
+    stream : TextIO, optional
+        Where the progress bar goes (default stderr; a bar on a terminal only).
     """
     import rclpy  # noqa: PLC0415
-    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
     from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
 
     if not rate > 0.0:
@@ -296,7 +432,9 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
     if delay < 0.0 or wait_for < 0:
         msg = f'--delay and --wait-for-subscribers must not be negative, got {delay}, {wait_for}'
         raise BagError(msg)
+    stop = Stop().install()
     reader = open_reader(path)
+    node = None
     try:
         present = list_topics(reader)
         wanted = None if not topics else [t if t.startswith('/') else f'/{t}' for t in topics]
@@ -312,68 +450,102 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
             conns = [c for c in conns if c.topic != '/clock']
         classes = {c.msgtype: message_class(c.msgtype) for c in conns}
         _init(ros_args)
-        node = None
-        try:
-            node = rclpy.create_node('sioc_bag_player')
-            pubs: dict[str, Any] = {}
-            for topic in dict.fromkeys(c.topic for c in conns):
-                mine = [c for c in conns if c.topic == topic]
-                offered = [q for c in mine for q in c.ext.offered_qos_profiles]
-                pubs[topic] = node.create_publisher(classes[mine[0].msgtype], topic,
-                                                    qos_from_rosbags(offered))
-            clock_pub = None
-            if clock is not None:
-                from rosgraph_msgs.msg import Clock  # noqa: PLC0415
+        if stop:
+            return 0
+        node = rclpy.create_node('sioc_bag_player')
+        pubs: dict[str, Any] = {}
+        for topic in dict.fromkeys(c.topic for c in conns):
+            mine = [c for c in conns if c.topic == topic]
+            offered = [q for c in mine for q in c.ext.offered_qos_profiles]
+            pubs[topic] = node.create_publisher(classes[mine[0].msgtype], topic,
+                                                qos_from_rosbags(offered))
+        clock_pub = None
+        if clock is not None:
+            from rosgraph_msgs.msg import Clock  # noqa: PLC0415
 
-                # what rclpy's TimeSource subscribes with: depth 1, best effort
-                clock_pub = node.create_publisher(
-                    Clock, '/clock', QoSProfile(depth=1,
-                                                reliability=ReliabilityPolicy.BEST_EFFORT))
-            _wait_for_subscribers({**pubs, '/clock': clock_pub} if clock_pub else pubs, wait_for)
-            count = _play_loop(reader, pubs, rate, clock, clock_pub, loop, delay)
-            # a reliable sample still in flight is lost if the publisher exits at once
-            unacked = [t for t, pub in pubs.items() if not _acked(pub, ACK_TIMEOUT)]
-            if unacked:
-                _err(f'sioc bag play: not all subscribers acknowledged {", ".join(unacked)} '
-                     f'within {ACK_TIMEOUT:g} s')
-            _err(f'sioc bag play: published {count} messages from {path}')
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            _finish(node)
+            # what rclpy's TimeSource subscribes with: depth 1, best effort
+            clock_pub = node.create_publisher(
+                Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        start_bag = reader.start_time if reader.message_count else 0
+        held = _Held(clock_pub, start_bag, clock)
+        _wait_for_subscribers({**pubs, '/clock': clock_pub} if clock_pub else pubs, wait_for,
+                              stop, held)
+        total = sum(c.msgcount for c in conns)
+        count = _play_loop(reader, pubs, rate, clock, clock_pub, loop, delay, stop,
+                           make_progress(total, stream or sys.stderr, 'playing'))
+        # a reliable sample still in flight is lost if the publisher exits at once
+        unacked = [t for t, pub in pubs.items() if not _acked(pub, ACK_TIMEOUT, stop)]
+        if unacked and not stop:
+            _err(f'sioc bag play: not all subscribers acknowledged {", ".join(unacked)} '
+                 f'within {ACK_TIMEOUT:g} s')
+        _err(f'sioc bag play: published {count} messages from {path}'
+             + (' (interrupted)' if stop else ''))
     finally:
         reader.close()
+        _finish(node)
+        stop.restore()
     return 0
 
 
-def _wait_for_subscribers(pubs: dict[str, Any], wanted: int) -> None:
-    """Wait until every publisher has ``wanted`` matched subscriptions (bounded)."""
-    import rclpy  # noqa: PLC0415
+class _Held:
+    """``/clock`` held at the bag's start while the player waits (subscribers, ``--delay``).
 
+    A ``use_sim_time`` subscriber (a recorder with sim time waits for ``/clock`` before it
+    subscribes, as rosbag2's) sees the clock start before any message.
+    """
+
+    def __init__(self, pub: Any, start: int, hz: float | None) -> None:
+        self.pub, self.start = pub, int(start)
+        self.period = 1.0 / hz if hz else 0.0
+        self.next = 0.0
+
+    def __call__(self) -> None:
+        now = time.monotonic()
+        if self.pub is not None and now >= self.next:
+            _publish_clock(self.pub, self.start)
+            self.next = now + self.period
+
+    def wait(self, seconds: float, stop: Stop) -> bool:
+        """Sleep ``seconds`` holding the clock; ``False`` if a signal came."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self()
+            if not stop.sleep(min(0.02, max(0.0, end - time.monotonic()))):
+                return False
+        return not stop
+
+
+def _wait_for_subscribers(pubs: dict[str, Any], wanted: int, stop: Stop, held: _Held) -> None:
+    """Wait until every publisher has ``wanted`` matched subscriptions (bounded)."""
+    held()
     if wanted <= 0:
         return
     end = time.monotonic() + WAIT_TIMEOUT
-    while rclpy.ok() and time.monotonic() < end:
+    short = list(pubs)
+    while not stop and time.monotonic() < end:
         short = [t for t, p in pubs.items() if p.get_subscription_count() < wanted]
         if not short:
             return
-        time.sleep(0.02)
-    if rclpy.ok():
+        held.wait(0.02, stop)
+    if not stop:
         _err(f'sioc bag play: after {WAIT_TIMEOUT:g} s, fewer than {wanted} subscribers on '
              f"{', '.join(short)}; playing anyway")
 
 
-def _acked(pub: Any, timeout: float) -> bool:
+def _acked(pub: Any, timeout: float, stop: Stop) -> bool:
     """Wait for the subscribers' acknowledgements (reliable topics); False on a timeout."""
-    import rclpy  # noqa: PLC0415
     from rclpy.duration import Duration  # noqa: PLC0415
 
-    if not rclpy.ok():
-        return True  # interrupted: nothing to wait for
-    try:
-        return bool(pub.wait_for_all_acked(Duration(seconds=timeout)))
-    except Exception:  # noqa: BLE001 - RCLError when the context ends meanwhile (SIGINT)
-        return True
+    end = time.monotonic() + timeout
+    while not stop:
+        try:
+            if pub.wait_for_all_acked(Duration(nanoseconds=50_000_000)):
+                return True
+        except Exception:  # noqa: BLE001 - a best-effort publisher: nothing to wait for
+            return True
+        if time.monotonic() >= end:
+            return False
+    return True
 
 
 def _publish_clock(pub: Any, ns: int) -> None:
@@ -385,39 +557,48 @@ def _publish_clock(pub: Any, ns: int) -> None:
 
 
 def _play_loop(reader: Any, pubs: dict[str, Any], rate: float, clock: float | None,
-               clock_pub: Any, loop: bool, delay: float) -> int:
+               clock_pub: Any, loop: bool, delay: float, stop: Stop,
+               bar: Progress | None) -> int:
     """Publish until the end (or forever with ``loop``); returns the messages published."""
-    import rclpy  # noqa: PLC0415
-
+    conns = [c for c in reader.connections if c.topic in pubs]
     start_bag = reader.start_time if reader.message_count else 0
+    end_bag = max(reader.end_time - 1, start_bag)  # rosbags' end_time is last + 1
     tick = 1.0 / clock if clock else None
-    if clock_pub is not None:
-        _publish_clock(clock_pub, start_bag)
     count = 0
-    while rclpy.ok():
-        deadline = time.monotonic() + delay
-        while rclpy.ok() and time.monotonic() < deadline:
-            time.sleep(min(0.02, max(0.0, deadline - time.monotonic())))
-        wall0 = time.monotonic()
-        next_tick = wall0
-        for conn, stamp, raw in bag_messages(reader, reader.path, list(pubs)):
-            # wall time of this message: its bag time since the start, scaled by 1/rate
-            target = wall0 + (stamp - start_bag) / 1e9 / rate
-            while rclpy.ok():
+    passes = 0
+    held = _Held(clock_pub, start_bag, clock)
+    while not stop:
+        held()  # each pass starts at the bag's start (--loop: a jump back, as rosbag2's)
+        if delay and not held.wait(delay, stop):
+            break
+        bag_clock = PlayClock(start_bag, end_bag, rate, time.monotonic())
+        next_tick = time.monotonic()
+        done = 0
+        for conn, stamp, raw in bag_messages(reader, reader.path, [c.topic for c in conns]):
+            target = bag_clock.due(stamp)
+            while not stop:
                 now = time.monotonic()
                 if clock_pub is not None and tick is not None and now >= next_tick:
-                    _publish_clock(clock_pub, start_bag + int((now - wall0) * rate * 1e9))
-                    next_tick += tick
+                    _publish_clock(clock_pub, bag_clock.tick(now, stamp))
+                    next_tick = max(next_tick + tick, now)  # no burst after a stall
                 if now >= target:
                     break
                 wake = target if tick is None else min(target, next_tick)
-                time.sleep(min(0.05, max(0.0, wake - now)))
-            if not rclpy.ok():
+                time.sleep(min(0.02, max(0.0, wake - now)))
+            if stop:
                 break
             if clock_pub is not None:
-                _publish_clock(clock_pub, stamp)  # sim time reaches the message's own time
+                _publish_clock(clock_pub, bag_clock.reached(stamp))
             pubs[conn.topic].publish(bytes(raw))  # the stored bytes, unchanged
             count += 1
+            done += 1
+            if passes == 0 and bar is not None:
+                bar.update(done)
+        if passes == 0 and bar is not None:
+            bar.update(done, final=True)
+        passes += 1
         if not loop:
             break
+    if bar is not None:
+        bar.close()
     return count

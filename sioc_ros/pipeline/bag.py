@@ -71,6 +71,7 @@ __all__ = [
     'STATE_TOPIC',
     'BagError',
     'BagWriter',
+    'PlayClock',
     'Progress',
     'Sample',
     'bag_messages',
@@ -78,6 +79,7 @@ __all__ = [
     'estimate_bag',
     'joint_state_cdr',
     'list_topics',
+    'make_progress',
     'multiarray_cdr',
     'open_reader',
     'qos_time',
@@ -535,39 +537,126 @@ class Sample(NamedTuple):
     error: MessageError | None
 
 
-class Progress:
-    """A plain-text progress bar on a stream (stderr), never on stdout.
+class PlayClock:
+    """The bag time of ``sioc bag play``: when each message is due, and what ``/clock`` says.
 
-    On a terminal it is redrawn in place at most 5 times a second; otherwise a line is
-    written every 10 %.
+    As rosbag2's player (``TimeControllerClock``), bag time advances with the steady
+    clock from a reference: ``t = start + rate · (steady − steady₀)``, and a message of
+    bag time ``t`` is due at ``steady₀ + (t − start) / rate``. The value published on
+    ``/clock`` is, in addition, held:
+
+    - never past the next message's time: a player running late (CPU load) holds the
+      clock at that message until the message is out, so no subscriber sees the clock
+      run ahead of data it has not received yet;
+    - never backwards (each value is at least the previous one);
+    - within ``[start, end]``, the times of the pass's first and last messages.
+
+    Parameters
+    ----------
+    start, end : int
+        Bag times (ns) of the first and last messages of a pass.
+    rate : float
+        Playback speed factor.
+    steady : float
+        Steady time (s) at which bag time ``start`` plays.
     """
 
-    def __init__(self, total: int, stream: TextIO, label: str = 'bag') -> None:
-        self.total = max(int(total), 1)
+    def __init__(self, start: int, end: int, rate: float, steady: float) -> None:
+        self.start, self.end = int(start), max(int(end), int(start))
+        self.rate = float(rate)
+        self.steady0 = float(steady)
+        self.last = self.start
+
+    def due(self, stamp: int) -> float:
+        """Steady time (s) at which the message of bag time ``stamp`` is due."""
+        return self.steady0 + (stamp - self.start) / 1e9 / self.rate
+
+    def tick(self, steady: float, next_stamp: int) -> int:
+        """The ``/clock`` value at ``steady`` while the message ``next_stamp`` waits."""
+        projected = self.start + round((steady - self.steady0) * self.rate * 1e9)
+        return self._hold(min(projected, next_stamp))
+
+    def reached(self, stamp: int) -> int:
+        """The ``/clock`` value right before the message of bag time ``stamp`` goes out."""
+        return self._hold(stamp)
+
+    def _hold(self, value: int) -> int:
+        self.last = max(self.last, min(max(value, self.start), self.end))
+        return self.last
+
+
+class Progress:
+    """Progress of a bag operation on a stream (stderr), never on stdout.
+
+    On a terminal a ``tqdm`` bar (count, rate, ETA; a plain counter with its rate when
+    ``total`` is unknown); elsewhere (a log, a pipe) one line per 10 % with the rate
+    and the time left, so that logs stay readable.
+    """
+
+    def __init__(self, total: int | None, stream: TextIO, label: str = 'bag',
+                 unit: str = 'msgs') -> None:
+        self.total = None if total is None else max(int(total), 1)
         self.stream = stream
         self.label = label
+        self.unit = unit
         self.tty = bool(getattr(stream, 'isatty', lambda: False)())
-        self._last = 0.0
+        self._start = time.monotonic()
         self._decile = -1
+        self._bar: Any = None
+        if self.tty:
+            from tqdm import tqdm  # noqa: PLC0415
+
+            self._bar = tqdm(total=self.total, file=stream, desc=label, unit=f' {unit}',
+                             mininterval=0.2, dynamic_ncols=True, leave=True)
 
     def update(self, done: int, final: bool = False) -> None:
-        """Show ``done`` of ``total`` messages."""
+        """Show ``done`` units so far (``final``: the last call)."""
+        if self._bar is not None:
+            self._bar.update(done - self._bar.n)
+            if final:
+                self._bar.close()
+            return
+        if self.total is None:
+            return
         frac = min(done / self.total, 1.0)
-        if self.tty:
-            now = time.monotonic()
-            if not final and now - self._last < 0.2:
-                return
-            self._last = now
-            bar = '#' * int(30 * frac)
-            self.stream.write(f'\r{self.label}: [{bar:<30}] {100 * frac:5.1f}% '
-                              f'{done}/{self.total} msgs' + ('\n' if final else ''))
-        else:
-            decile = int(10 * frac)
-            if decile == self._decile:
-                return
-            self._decile = decile
-            self.stream.write(f'{self.label}: {100 * frac:5.1f}% {done}/{self.total} msgs\n')
+        decile = int(10 * frac)
+        if decile in (self._decile, 0) and not final:
+            return
+        self._decile = decile
+        elapsed = time.monotonic() - self._start
+        rate = done / elapsed if elapsed > 0 else 0.0
+        left = (self.total - done) / rate if rate > 0 else 0.0
+        self.stream.write(f'{self.label}: {100 * frac:5.1f}% {done}/{self.total} {self.unit}, '
+                          f'{rate:.0f} {self.unit}/s, ETA {_clock_text(left)}\n')
         self.stream.flush()
+
+    def note(self, text: str) -> None:
+        """A short text after a terminal bar (e.g. the messages recorded so far)."""
+        if self._bar is not None:
+            self._bar.set_postfix_str(text, refresh=False)
+
+    def close(self) -> None:
+        """End a terminal bar (done, or an interrupted operation)."""
+        if self._bar is not None:
+            self._bar.close()
+
+
+def make_progress(total: int | None, stream: TextIO, label: str = 'bag',
+             show: bool | None = None) -> Progress | None:
+    """A :class:`Progress` if wanted, else ``None``.
+
+    Wanted: ``show``; by default on a terminal, or in a log for at least
+    :data:`PROGRESS_MIN_MESSAGES` messages.
+    """
+    tty = bool(getattr(stream, 'isatty', lambda: False)())
+    if show is None:
+        show = tty or (total is not None and total >= PROGRESS_MIN_MESSAGES)
+    return Progress(total, stream, label) if show else None
+
+
+def _clock_text(seconds: float) -> str:
+    minutes, secs = divmod(round(seconds), 60)
+    return f'{minutes // 60}:{minutes % 60:02d}:{secs:02d}'
 
 
 def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = None,
@@ -622,8 +711,7 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
         c_conns = _connections(reader, path, c_topic, msgtype, 'control', '--control-topic',
                                mode)
         total = sum(c.msgcount for c in (*s_conns, *c_conns))
-        show = progress if progress is not None else total >= PROGRESS_MIN_MESSAGES
-        bar = Progress(total, stream) if show else None
+        bar = make_progress(total, stream, 'bag', progress)
         count = 0
         for item in bag_messages(reader, path, [s_topic, c_topic]):
             conn, timestamp, raw = item
