@@ -9,6 +9,7 @@ its own ``metadata.yaml`` (split files, extra topics, version-8 QoS strings).
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import re
 import subprocess
@@ -391,8 +392,8 @@ def test_progress_bar_on_a_terminal():
         bar.update(k, final=k == 1000)
     last = stream.getvalue().split('\r')[-1]  # tqdm redraws in place
     # the bar, the count, the elapsed time, the ETA and the rate
-    assert re.fullmatch(r'bag: 100%\|.*\| 1000/1000 \[\d\d:\d\d<\d\d:\d\d, +[\d.]+[k ]? ?msgs/s\]\n',
-                        last), last
+    pattern = r'bag: 100%\|.*\| 1000/1000 \[\d\d:\d\d<\d\d:\d\d, +[\d.]+[k ]? ?msgs/s\]\n'
+    assert re.fullmatch(pattern, last), last
     assert stream.getvalue().count('\n') == 1
 
 
@@ -501,3 +502,31 @@ def test_console_script_exit_code_and_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stdout == ''
     assert proc.stderr.startswith('sioc: error: ') and 'Traceback' not in proc.stderr
+
+
+# ----------------------------------------------------------------------------- play clock
+def test_play_clock_never_passes_the_next_message():
+    """``/clock`` during play, the player late by random stalls (CPU load) at rate 3 with
+    200 Hz ticks: monotonic, never beyond the message still to be published, within the
+    bag, and each message's own time right before it."""
+    rng = np.random.default_rng(1)
+    stamps = T0 + np.cumsum(rng.integers(1, 40_000_000, size=400))  # bag times, ns
+    start, end = int(stamps[0]), int(stamps[-1])
+    clock = bag.PlayClock(start, end, 3.0, steady=100.0)
+    now, tick, published = 100.0, 1 / 200, []
+    for stamp in map(int, stamps):
+        due = clock.due(stamp)
+        while now < due:  # ticks until the message is due, some of them late
+            now += tick + (rng.exponential(0.05) if rng.random() < 0.1 else 0.0)
+            value = clock.tick(now, stamp)
+            assert value <= stamp  # never past the next message
+            published.append(value)
+        published.append(clock.reached(stamp))
+        assert published[-1] == stamp
+    assert all(b >= a for a, b in itertools.pairwise(published))
+    assert start <= min(published) and max(published) == end
+    # a late player: the projection would be past the message; the clock holds there
+    late = bag.PlayClock(0, 10**9, 1.0, steady=0.0)
+    assert late.tick(5.0, 2 * 10**8) == 2 * 10**8 and late.reached(2 * 10**8) == 2 * 10**8
+    assert late.tick(0.1, 3 * 10**8) == 2 * 10**8  # never backwards
+    assert late.tick(50.0, 10**10) == 10**9  # never past the bag's end

@@ -186,8 +186,10 @@ def test_dims_follow_core_with_hole_bad_messages_and_diagnostics(sim1, tmp_path)
     gain = dlqr_gain(model, sim1.demo().q_true)
     xs, us = simulate_lqr(model, gain, np.array([0.8, -1.2, 1.5]), 50)
     keep = [k for k in range(50) if k != 20]  # step 20 never published: a missing step
-    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2'), domain,
-                tmp_path)
+    # lock step: the period given, so each pair is decided at once (a learned period holds
+    # a stream's first pairs until it is confirmed)
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2',
+                         '-p', f'input.period:={PERIOD / 1e9}'), domain, tmp_path)
     ros = RosNode('lockstep', domain, tmp_path)
     cap = Capture(ros)
     pub_x = ros.node.create_publisher(JointState, '/state', deep_qos(100))
@@ -259,7 +261,8 @@ def test_reset_service_namespace_remap_and_slop(sim1, tmp_path):
     xs, us = simulate_lqr(model, dlqr_gain(model, sim1.demo().q_true), np.ones(3), 12)
     est = spawn(node_cmd('nodes.estimator', SIM1, '-r', '__ns:=/robot1',
                          '-r', 'state:=measured_state', '-p', 'input.slop:=0.002',
-                         '-p', 'diagnostics.period:=0.2'), domain, tmp_path)
+                         '-p', 'diagnostics.period:=0.2', '-p', f'input.period:={PERIOD / 1e9}'),
+                domain, tmp_path)
     ros = RosNode('reset_check', domain, tmp_path)
     cap = Capture(ros, ns='/robot1')
     pub_x = ros.node.create_publisher(JointState, '/robot1/measured_state', deep_qos(100))
@@ -320,7 +323,8 @@ def test_use_sim_time_stamps_diagnostics_with_the_clock(sim1, tmp_path):
     model = sim1.linear
     xs, us = simulate_lqr(model, dlqr_gain(model, sim1.demo().q_true), np.ones(3), 6)
     est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'use_sim_time:=true',
-                         '-p', 'diagnostics.period:=0.2'), domain, tmp_path)
+                         '-p', 'diagnostics.period:=0.2', '-p', f'input.period:={PERIOD / 1e9}'),
+                domain, tmp_path)
     ros = RosNode('sim_time_check', domain, tmp_path)
     cap = Capture(ros)
     clock = ros.node.create_publisher(Clock, '/clock', 10)

@@ -140,8 +140,10 @@ def test_every_bad_message_is_counted_and_changes_nothing(sim1, tmp_path):
     domain = 170
     n, m = sim1.model.n, sim1.model.m
     xs, us = trajectory(sim1, [1.0, 1.0, 1.0], 50)
-    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2'), domain,
-                tmp_path)
+    # lock step: the period given, so each pair is decided at once (a learned period holds
+    # a stream's first pairs until it is confirmed)
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2',
+                         '-p', f'input.period:={PERIOD / 1e9}'), domain, tmp_path)
     ros = RosNode('bad_messages', domain, tmp_path)
     lis = Listener(ros)
     pubs = {'state': ros.node.create_publisher(JointState, '/state', deep_qos(100)),

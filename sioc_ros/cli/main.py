@@ -1,13 +1,20 @@
 """The ``sioc`` command line: a thin argparse layer over typed command functions.
 
-Each command returns an exit code: 0 success, 2 bad input (problem file, data,
-arguments), with a one-line ``sioc: error: ...`` on stderr and no traceback.
+Exit codes (stderr carries one line, never a traceback):
+
+- 0: success, also with skipped bad rows/messages (counted in a ``sioc: warning:``
+  line), and ``sioc bag record`` / ``sioc bag play`` ended by SIGINT or SIGTERM (their
+  normal end; the bag written is closed and readable);
+- 2: bad input (problem file, data, arguments): ``sioc: error: ...``;
+- 130 / 143 (128 + the signal number): ``simulate``, ``estimate``, ``paper`` or
+  ``bag info`` interrupted by SIGINT / SIGTERM before it finished: ``sioc: interrupted``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -256,8 +263,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived during a command (``signum`` says which)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    del frame
+    raise Interrupted(signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``sioc`` console script."""
+    """Entry point of the ``sioc`` console script (exit codes: the module docstring)."""
+    previous = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # SIGTERM as SIGINT: no traceback
+            previous[sig] = signal.signal(sig, _interrupt)
+    except ValueError:  # not the main thread: leave the handlers alone
+        pass
+    try:
+        return _run(argv)
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+        print(f'sioc: interrupted ({signal.Signals(signum).name})', file=sys.stderr)
+        return 128 + signum
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == 'simulate':
