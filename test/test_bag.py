@@ -530,3 +530,68 @@ def test_play_clock_never_passes_the_next_message():
     assert late.tick(5.0, 2 * 10**8) == 2 * 10**8 and late.reached(2 * 10**8) == 2 * 10**8
     assert late.tick(0.1, 3 * 10**8) == 2 * 10**8  # never backwards
     assert late.tick(50.0, 10**10) == 10**9  # never past the bag's end
+
+
+# ----------------------------------------------------------------------------- bag info
+def sioc_cli(*args, tz='UTC'):
+    import os
+
+    env = {**os.environ, 'TZ': tz}
+    return subprocess.run([sys.executable, '-m', 'sioc_ros.cli', *args], capture_output=True,
+                          text=True, timeout=120, check=False, env=env)
+
+
+def test_bag_info_prints_what_ros2_bag_info_prints(tmp_path, problem):
+    xs, us = trajectory(problem, steps=20)
+    path = bag.write_trajectory(tmp_path / 'run.mcap', xs, us, period=0.05)
+    proc = sioc_cli('bag', 'info', str(path))
+    assert proc.returncode == 0 and proc.stderr == '', proc.stderr
+    size = path.stat().st_size
+    assert proc.stdout == f"""
+Files:             run.mcap
+Bag size:          {size / 1024:.1f} KiB
+Storage id:        mcap
+ROS Distro:        unknown
+Duration:          0.950000000s
+Start:             Nov 14 2023 22:13:20.000000000 (1700000000.000000000)
+End:               Nov 14 2023 22:13:20.950000000 (1700000000.950000000)
+Messages:          40
+Topic information: Topic: /state | Type: sensor_msgs/msg/JointState | Count: 20 | Serialization Format: cdr
+                   Topic: /control | Type: sensor_msgs/msg/JointState | Count: 20 | Serialization Format: cdr
+Service:           0
+Service information: {""}
+Offered QoS:       /state: reliable, volatile, keep_last 10 (1 publisher)
+                   /control: reliable, volatile, keep_last 10 (1 publisher)
+"""  # noqa: E501 - ros2 bag info's lines
+    assert sioc_cli('bag', 'info', '-t', str(path)).stdout == '/state\n/control\n'
+    # local time, as rosbag2 prints it
+    assert 'Start:             Nov 14 2023 23:13:20.000000000 (1700000000.000000000)' in (
+        sioc_cli('bag', 'info', str(path), tz='CET-1').stdout)
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_bag_info_of_a_split_rosbag2_directory(tmp_path, problem, storage):
+    xs, us = trajectory(problem, x0=(2.0, -0.3, 0.7))
+    path = rosbag2_style_dir(tmp_path / 'rosbag2_2026_12_13-10_00_00', xs, us, storage, 9,
+                             parts=3)
+    out = sioc_cli('bag', 'info', str(path)).stdout
+    suffix = 'mcap' if storage == 'mcap' else 'db3'
+    files = [f'rosbag2_2026_12_13-10_00_00_{k}.{suffix}' for k in range(3)]
+    assert out.splitlines()[1:4] == [f'Files:             {files[0]}',
+                                     f'                   {files[1]}',
+                                     f'                   {files[2]}']
+    assert f'Storage id:        {storage}\n' in out
+    with Reader(path) as reader:
+        for conn in reader.connections:
+            line = (f'Topic: {conn.topic} | Type: {conn.msgtype} | Count: {conn.msgcount} | '
+                    'Serialization Format: cdr')
+            assert line in out
+            profiles = '; '.join(dict.fromkeys(bag.qos_text(q)
+                                               for q in conn.ext.offered_qos_profiles))
+            assert f'{conn.topic}: {profiles} (' in out
+
+
+def test_bag_info_of_a_bad_bag_exit_2(tmp_path):
+    proc = sioc_cli('bag', 'info', str(tmp_path / 'nope.mcap'))
+    assert proc.returncode == 2 and proc.stdout == '' and 'Traceback' not in proc.stderr
+    assert proc.stderr.startswith('sioc: error: ') and 'no such bag' in proc.stderr

@@ -345,8 +345,17 @@ def test_demo_records_its_run(tmp_path):
             reader, out, ['/sioc_demo/sioc_estimator/intersection_dim'])]
         weights = [TS.deserialize_cdr(raw, c.msgtype).data for c, _, raw in bag.bag_messages(
             reader, out, ['/sioc_demo/sioc_estimator/weights'])]
+        truth = [(c, TS.deserialize_cdr(raw, c.msgtype).data) for c, _, raw in
+                 bag.bag_messages(reader, out, ['/sioc_demo/true_weights'])]
     finally:
         reader.close()
+    # the latched truth, published before the recorder subscribed to it: recorded with
+    # the publisher's reliable + transient-local offer
+    assert len(truth) == 1, truth
+    conn, data = truth[0]
+    np.testing.assert_array_equal(data, demo.demo().q_true)
+    assert [(q.reliability.name, q.durability.name) for q in conn.ext.offered_qos_profiles
+            ] == [('RELIABLE', 'TRANSIENT_LOCAL')]
     size = demo.model.n + demo.model.n_f
     assert len(records) == 30
     assert dims == [published_dim(r, size) for r in records]

@@ -1,13 +1,14 @@
-"""``sioc bag record`` and ``sioc bag play``: the argument parser."""
+"""``sioc bag info``, ``sioc bag record`` and ``sioc bag play``: the argument parser."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
 from sioc_ros.nodes.bag_tools import WAIT_TIMEOUT, play, record
-from sioc_ros.pipeline.bag import BagError
+from sioc_ros.pipeline.bag import BagError, bag_info
 
 __all__ = ['add_bag_parser']
 
@@ -24,6 +25,11 @@ def _positive(text: str) -> float:
     return value
 
 
+def _run_info(args: argparse.Namespace) -> int:
+    sys.stdout.write(bag_info(args.bag, args.topic_name))
+    return 0
+
+
 def _run_record(args: argparse.Namespace) -> int:
     return record(args.out, args.topics, args.duration, args.storage, args.ros_args)
 
@@ -37,10 +43,20 @@ def _run_play(args: argparse.Namespace) -> int:
 
 
 def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``sioc bag record`` and ``sioc bag play`` to the ``sioc`` parser."""
-    bag = subparsers.add_parser('bag', help='record and play rosbag2 bags over ROS 2',
-                                description='Record and play rosbag2 bags over ROS 2 topics.')
+    """Add ``sioc bag info``, ``sioc bag record`` and ``sioc bag play`` to the ``sioc`` parser."""
+    bag = subparsers.add_parser('bag', help='inspect, record and play rosbag2 bags',
+                                description='Inspect rosbag2 bags, record and play them over '
+                                            'ROS 2 topics (as ros2 bag info/record/play).')
     sub = bag.add_subparsers(dest='bag_command', required=True)
+
+    p = sub.add_parser('info', help='what a bag holds, as ros2 bag info prints it',
+                       description='Files, size, storage, duration, start and end, and per '
+                                   "topic its type, count and offered QoS (ros2 bag info's "
+                                   'layout, then the QoS).')
+    p.add_argument('bag', help='bag (.mcap / .db3 file or rosbag2 directory)')
+    p.add_argument('-t', '--topic-name', action='store_true',
+                   help='only the topic names, one a line')
+    p.set_defaults(run=_run_info)
 
     p = sub.add_parser('record', help='record topics (serialized) into a bag',
                        description='Record topics into OUT: a .mcap/.db3 file or a '
@@ -49,7 +65,7 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument('--topics', nargs='+', required=True, metavar='T',
                    help='topics to record (relative names are resolved from the root)')
     p.add_argument('--duration', type=_positive, metavar='S', help='stop after S seconds')
-    p.add_argument('--storage', choices=('mcap', 'sqlite3'),
+    p.add_argument('-s', '--storage', choices=('mcap', 'sqlite3'),
                    help='storage of a directory bag (default mcap; a suffix decides for files)')
     p.add_argument('--ros-args', nargs=argparse.REMAINDER, dest='ros_args', default=[],
                    help='ROS arguments (remaps, -p use_sim_time:=true); must come last')
@@ -58,13 +74,14 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = sub.add_parser('play', help='publish a bag with its original timing',
                        description='Publish the messages of BAG with their original timing.')
     p.add_argument('bag', help='bag to play (.mcap / .db3 file or rosbag2 directory)')
-    p.add_argument('--rate', type=_positive, default=1.0, metavar='R',
+    p.add_argument('-r', '--rate', type=_positive, default=1.0, metavar='R',
                    help='speed factor (default 1)')
     p.add_argument('--clock', type=_positive, nargs='?', const=40.0, metavar='HZ',
                    help='publish /clock with the bag time (default 40 Hz when given)')
-    p.add_argument('--loop', action='store_true', help='play again from the start at the end')
+    p.add_argument('-l', '--loop', action='store_true',
+                   help='play again from the start at the end')
     p.add_argument('--topics', nargs='+', metavar='T', help='play only these topics')
-    p.add_argument('--delay', type=float, default=0.0, metavar='S',
+    p.add_argument('-d', '--delay', type=float, default=0.0, metavar='S',
                    help='sleep S seconds before playing (and before each loop)')
     p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
                    help='first wait until each topic is matched with N subscriptions '
