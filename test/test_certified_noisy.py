@@ -56,7 +56,7 @@ def noisy_episodes(problem: Problem, seed: int):
 @pytest.mark.parametrize('method', sorted(METHODS))
 def test_no_certified_wrong_estimate_on_noisy_data(name, method):
     problem = PROBLEMS[name]()
-    assert not [key for key in problem.params if key.startswith('noise.')]
+    assert problem.noise is None  # no noise section: the estimator is not told
     q = problem.demo().q_true
     wrong = []
     for seed, est, reason in identifications(problem, method):

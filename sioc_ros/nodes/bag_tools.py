@@ -556,35 +556,47 @@ def _publish_clock(pub: Any, ns: int) -> None:
     pub.publish(msg)
 
 
+class _Ticker:
+    """``/clock`` ticks at ``hz`` while the player waits for a message to be due."""
+
+    def __init__(self, pub: Any, hz: float | None) -> None:
+        self.pub = pub
+        self.period = 1.0 / hz if (hz and pub is not None) else None
+        self.next = time.monotonic()
+
+    def wait(self, bag_clock: PlayClock, stamp: int, stop: Stop) -> None:
+        """Until the message of bag time ``stamp`` is due (or a signal), ticking."""
+        target = bag_clock.due(stamp)
+        while not stop:
+            now = time.monotonic()
+            if self.period is not None and now >= self.next:
+                _publish_clock(self.pub, bag_clock.tick(now, stamp))
+                self.next = max(self.next + self.period, now)  # no burst after a stall
+            if now >= target:
+                return
+            wake = target if self.period is None else min(target, self.next)
+            time.sleep(min(0.02, max(0.0, wake - now)))
+
+
 def _play_loop(reader: Any, pubs: dict[str, Any], rate: float, clock: float | None,
                clock_pub: Any, loop: bool, delay: float, stop: Stop,
                bar: Progress | None) -> int:
     """Publish until the end (or forever with ``loop``); returns the messages published."""
-    conns = [c for c in reader.connections if c.topic in pubs]
+    topics = [c.topic for c in reader.connections if c.topic in pubs]
     start_bag = reader.start_time if reader.message_count else 0
     end_bag = max(reader.end_time - 1, start_bag)  # rosbags' end_time is last + 1
-    tick = 1.0 / clock if clock else None
-    count = 0
-    passes = 0
     held = _Held(clock_pub, start_bag, clock)
+    count = 0
+    first = True
     while not stop:
         held()  # each pass starts at the bag's start (--loop: a jump back, as rosbag2's)
         if delay and not held.wait(delay, stop):
             break
         bag_clock = PlayClock(start_bag, end_bag, rate, time.monotonic())
-        next_tick = time.monotonic()
+        ticker = _Ticker(clock_pub, clock)
         done = 0
-        for conn, stamp, raw in bag_messages(reader, reader.path, [c.topic for c in conns]):
-            target = bag_clock.due(stamp)
-            while not stop:
-                now = time.monotonic()
-                if clock_pub is not None and tick is not None and now >= next_tick:
-                    _publish_clock(clock_pub, bag_clock.tick(now, stamp))
-                    next_tick = max(next_tick + tick, now)  # no burst after a stall
-                if now >= target:
-                    break
-                wake = target if tick is None else min(target, next_tick)
-                time.sleep(min(0.02, max(0.0, wake - now)))
+        for conn, stamp, raw in bag_messages(reader, reader.path, topics):
+            ticker.wait(bag_clock, stamp, stop)
             if stop:
                 break
             if clock_pub is not None:
@@ -592,11 +604,11 @@ def _play_loop(reader: Any, pubs: dict[str, Any], rate: float, clock: float | No
             pubs[conn.topic].publish(bytes(raw))  # the stored bytes, unchanged
             count += 1
             done += 1
-            if passes == 0 and bar is not None:
+            if first and bar is not None:
                 bar.update(done)
-        if passes == 0 and bar is not None:
+        if first and bar is not None:
             bar.update(done, final=True)
-        passes += 1
+        first = False
         if not loop:
             break
     if bar is not None:
