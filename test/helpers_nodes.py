@@ -102,6 +102,17 @@ class RosNode:
         self.rclpy.try_shutdown(context=self.context)
 
 
+def wait_heard(ros, diags, timeout=30.0):
+    """Until a ``/diagnostics`` message (appended to ``diags``) arrives after this call.
+
+    A message delivered proves that the estimator's participant has matched this node's
+    readers, so its volatile outputs (``~/intersection_dim``) reach us from then on. Seeing
+    the estimator's publishers here (``get_publisher_count``) proves only our side.
+    """
+    count = len(diags)
+    return ros.spin_until(lambda: len(diags) > count, timeout)
+
+
 def deep_qos(depth=10000):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 

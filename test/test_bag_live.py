@@ -27,6 +27,7 @@ from sioc_ros.pipeline import bag
 pytestmark = pytest.mark.ros
 
 import rclpy  # noqa: E402 - a missing rclpy must fail, never skip
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.qos import (  # noqa: E402
     DurabilityPolicy,
     QoSProfile,
@@ -125,7 +126,9 @@ def recorded(tmp_path_factory, pairs):
             pub_x.publish(joint_state(stamp, ['x1', 'x2', 'x3'], position=xs[k]))
             pub_u.publish(joint_state(stamp, ['u1', 'u2'], effort=us[k]))
             time.sleep(PERIOD_NS / 1e9)
-        time.sleep(0.5)  # let the last messages arrive
+        # every message acknowledged by the recorder: received and written
+        assert pub_x.wait_for_all_acked(Duration(seconds=30))
+        assert pub_u.wait_for_all_acked(Duration(seconds=30))
         wall.append(time.time_ns())
     finally:
         ros.close()
@@ -372,8 +375,9 @@ def test_record_with_sim_time_stamps_bag_time(recorded, tmp_path):
                           '--ros-args', '-p', 'use_sim_time:=true'), 146, tmp_path)
     player = spawn(sioc('bag', 'play', str(recorded[0]), '--clock', '--wait-for-subscribers',
                         '1'), 146, tmp_path)
+    # the player waits for every reliable message to be acknowledged before it ends: the
+    # recorder has them all
     rc_play, _, err_play = finish(player, timeout=90)
-    time.sleep(0.5)
     rc_rec, _, err_rec = finish(recorder, signal.SIGINT)
     assert rc_play == 0 and rc_rec == 0, err_play + err_rec
     assert 'fewer than' not in err_play  # the recorder subscribed while waiting

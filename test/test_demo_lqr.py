@@ -20,6 +20,7 @@ from helpers_nodes import (
     rel_err,
     spawn,
     stamp_of,
+    wait_heard,
 )
 
 from sioc_core.problem import load_problem
@@ -29,6 +30,7 @@ from sioc_ros.nodes.demo_lqr import hole_ticks
 
 pytestmark = pytest.mark.ros
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, UInt32  # noqa: E402
 
@@ -142,9 +144,12 @@ def test_velocity_states_end_to_end(tmp_path):
     ros.node.create_subscription(JointState, '/state', states.append, deep_qos())
     controls = []  # the publisher waits for two subscribers on each topic
     ros.node.create_subscription(JointState, '/control', controls.append, deep_qos())
+    diags = []
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     est = spawn(node_cmd('nodes.estimator', config), domain, tmp_path)
     assert ros.spin_until(lambda: dim_sub.get_publisher_count() >= 1, 30)
-    ros.spin_for(0.3)  # volatile: the estimator's side must match us before pairs flow
+    # volatile: the estimator's side must match us before pairs flow (a message proves it)
+    assert wait_heard(ros, diags)
     demo = spawn(node_cmd('nodes.demo_lqr', config, '-p', 'demo.max_steps:=40',
                           '-p', 'demo.rate:=100.0', '-p', 'demo.wait_for_subscribers:=2'),
                  domain, tmp_path)

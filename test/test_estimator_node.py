@@ -24,6 +24,7 @@ from helpers_nodes import (
     spawn,
     stamp_of,
     stop_all,
+    wait_heard,
 )
 
 from sioc_core.problem import load_problem
@@ -86,12 +87,11 @@ class Capture:
                                                            list(m.data))), deep_qos())
 
     def wait_estimator(self, ros, timeout=30):
-        """Until the estimator's outputs are discovered here (then a little longer, so
-        that its side has matched us too: volatile topics lose earlier messages)."""
-        ok = ros.spin_until(lambda: self.dim_sub.get_publisher_count() >= 1
-                            and self.weights_sub.get_publisher_count() >= 1, timeout)
-        ros.spin_for(0.3)
-        return ok
+        """Until the estimator's outputs are discovered here and its side has matched us
+        too (a diagnostics message arrived): volatile topics lose earlier messages."""
+        return (ros.spin_until(lambda: self.dim_sub.get_publisher_count() >= 1
+                               and self.weights_sub.get_publisher_count() >= 1, timeout)
+                and wait_heard(ros, self.diags, timeout))
 
     def last_diag(self, suffix):
         return diag_values(self.diags[-1], suffix) if self.diags else (None, None)
@@ -197,7 +197,7 @@ def test_dims_follow_core_with_hole_bad_messages_and_diagnostics(sim1, tmp_path)
     try:
         assert wait_subscribed(ros, ['/state', '/control'],
                                ['/sioc_estimator/intersection_dim'])
-        ros.spin_for(0.3)
+        assert wait_heard(ros, cap.diags)  # the estimator's outputs reach us
         items = [(T0 + k * PERIOD, xs[k], us[k], True) for k in keep[:10]]
         # bad messages between steps: each is dropped and counted, never estimated
         items += [(T0 + 9 * PERIOD + 1000, xs[0][:2], None, False),   # wrong_length
@@ -271,7 +271,7 @@ def test_reset_service_namespace_remap_and_slop(sim1, tmp_path):
     try:
         assert wait_subscribed(ros, ['/robot1/measured_state', '/robot1/control'])
         assert client.wait_for_service(timeout_sec=10)
-        ros.spin_for(0.3)
+        assert wait_heard(ros, cap.diags)  # the estimator's outputs reach us
         # controls stamped 1 ms after their states: paired within the 2 ms slop
         for k in range(7):
             want = len(cap.dims) + 1
@@ -332,7 +332,7 @@ def test_use_sim_time_stamps_diagnostics_with_the_clock(sim1, tmp_path):
     pub_u = ros.node.create_publisher(JointState, '/control', deep_qos(100))
     try:
         assert wait_subscribed(ros, ['/state', '/control', '/clock'])
-        ros.spin_for(0.3)
+        assert wait_heard(ros, cap.diags)  # the estimator's outputs reach us
         sim_ns = 1234 * 10**9 + 500_000_000
         for _ in range(5):
             clock.publish(Clock(clock=Time(sec=1234, nanosec=500_000_000)))

@@ -25,6 +25,7 @@ from helpers_nodes import (
     spawn,
     stamp_of,
     stop_all,
+    wait_heard,
 )
 
 from sioc_core.problem import load_problem
@@ -154,7 +155,7 @@ def test_every_bad_message_is_counted_and_changes_nothing(sim1, tmp_path):
                     unpaired_control=0)
     try:
         assert wait_connected(ros, ['/state', '/control'])
-        ros.spin_for(0.3)
+        assert wait_heard(ros, lis.diags)  # the estimator's outputs reach us
         for k in range(50):
             stamp = T0 + k * PERIOD
             if 3 <= k < 3 + len(kinds):  # one conversion failure before pairs 3..12
@@ -289,7 +290,7 @@ def test_ten_percent_message_loss_still_identifies(sim1, tmp_path):
     sent_pairs, lost_x, lost_u, step = [], 0, 0, 0
     try:
         assert wait_connected(ros, ['/state', '/control'])
-        ros.spin_for(0.3)
+        assert wait_heard(ros, lis.diags)  # the estimator's outputs reach us
         for xs, us in episodes:
             for x, u in zip(xs, us, strict=True):
                 stamp = T0 + step * PERIOD
