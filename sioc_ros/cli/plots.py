@@ -3,19 +3,67 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
+    from matplotlib.axes import Axes
+    from matplotlib.lines import Line2D
     from numpy.typing import NDArray
 
     from sioc_core.records import Estimate
     from sioc_ros.nodes.monitor import DemoMonitor
 
-__all__ = ['plot_live', 'plot_run']
+__all__ = ['plot_live', 'plot_run', 'plot_weights', 'weight_style']
+
+#: Line styles and markers cycled per weight, so that weights whose curves coincide
+#: (equal true values: sim 1's x1² and u2² are both 1) stay distinguishable.
+LINESTYLES = ('-', '--', '-.', ':', (0, (5, 1, 1, 1)), (0, (1, 1)), (0, (8, 2)))
+MARKERS = ('o', 's', '^', 'v', 'D', 'P', 'X', '*', 'h', '<', '>')
+
+
+def weight_style(i: int) -> dict[str, Any]:
+    """Colour, line style and marker of the ``i``-th weight: no two weights share all three."""
+    return {'color': f'C{i % 10}', 'ls': LINESTYLES[i % len(LINESTYLES)],
+            'marker': MARKERS[i % len(MARKERS)]}
+
+
+def plot_weights(ax: Axes, steps: NDArray[np.float64] | Sequence[int],
+                 weights: NDArray[np.float64], labels: Sequence[str],
+                 q_true: NDArray[np.float64] | None, markers: int = 8) -> list[Line2D]:
+    """One curve per weight (own colour, line style and marker) and the true values.
+
+    Markers are spread along each curve with a different offset per weight, so that
+    coinciding curves show every marker. Each distinct true value is one thin grey line
+    labelled with the weights that share it (``truth x1², u2² = 1``).
+    """
+    steps = np.asarray(steps)
+    lines = []
+    every = max(len(steps) // markers, 1)
+    for i, label in enumerate(labels):
+        line, = ax.plot(steps, weights[:, i], label=f'q̂ {label}', lw=1.2, ms=4,
+                        markevery=(i * every // max(len(labels), 1) % every, every),
+                        **weight_style(i))
+        lines.append(line)
+    if q_true is not None:
+        groups: list[tuple[float, list[str]]] = []
+        for value, label in zip(q_true, labels, strict=True):
+            for group in groups:
+                if np.isclose(group[0], value, rtol=1e-9, atol=0.0):
+                    group[1].append(label)
+                    break
+            else:
+                groups.append((float(value), [label]))
+        for value, names in groups:
+            ax.axhline(value, color='0.45', ls=(0, (2, 2)), lw=0.8, zorder=0)
+            ax.annotate(f"truth {', '.join(names)} = {value:g}", xy=(1.0, value),
+                        xycoords=('axes fraction', 'data'), xytext=(-3, 2),
+                        textcoords='offset points', ha='right', va='bottom', fontsize=7,
+                        color='0.3')
+    return lines
 
 
 def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArray[np.float64],
@@ -77,12 +125,9 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
     fig, ax = plt.subplots(figsize=(7, 3.2))
     weights = np.array([np.full(len(labels), np.nan) if r.weights is None else r.weights
                         for r in records])
-    for i, label in enumerate(labels):
-        line, = ax.plot(steps, weights[:, i], label=f'q̂ {label}')
-        if q_true is not None:
-            ax.axhline(q_true[i], color=line.get_color(), ls='--', lw=0.8)
+    plot_weights(ax, steps, weights, labels, q_true)
     ax.set_xlabel('step k')
-    ax.set_ylabel('weights (dashed: truth)')
+    ax.set_ylabel('weights (grey: truth)')
     ax.legend(loc='best', fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     save(fig, 'weights')
@@ -118,15 +163,12 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str]) -> Path:
     qs = np.array([q for _, q in monitor.identified])
     truth = monitor.truth
     if qs.size:
-        for i, label in enumerate(labels):
-            line, = axes[2].plot(steps, qs[:, i], 'o-', ms=3, label=f'q̂ {label}')
-            if truth is not None:
-                axes[2].axhline(truth[i], color=line.get_color(), ls='--', lw=0.8)
+        plot_weights(axes[2], steps, qs, labels, truth)
         axes[2].legend(loc='best', fontsize=7, ncol=3)
         if truth is not None:
             err = np.linalg.norm(qs - truth, axis=1) / np.linalg.norm(truth)
             axes[3].semilogy(steps, np.maximum(err, 1e-17), 'o-', ms=3)
-    axes[2].set_ylabel('weights (dashed: truth)')
+    axes[2].set_ylabel('weights (grey: truth)')
     axes[3].set_ylabel('‖q̂ − q‖ / ‖q‖')
     axes[3].set_xlabel('step k')
     for ax in axes:
