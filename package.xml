@@ -23,6 +23,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- progress bars of the bag commands; key in ros/rosdistro rosdep/python.yaml -->
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- python-control and rosbags: no rosdep key verified here; installed with pip
        (see README). -->
 

@@ -19,7 +19,7 @@ setup(
     ],
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy', 'scipy', 'control', 'PyYAML', 'matplotlib',
-                      'rosbags'],
+                      'rosbags', 'tqdm'],
     extras_require={
         'test': ['pytest', 'hypothesis'],
         # URDF models (sioc_core.robots): Pinocchio for the dynamics, Crocoddyl and the
