@@ -335,7 +335,8 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
                      steps: Sequence[int] | None = None, mode: str = 'stamped',
                      storage: str | None = None,
                      state_names: Sequence[str] | None = None,
-                     control_names: Sequence[str] | None = None) -> Path:
+                     control_names: Sequence[str] | None = None,
+                     progress: bool | None = None, stream: TextIO | None = None) -> Path:
     """Write pairs ``(x_k, u_k)`` as a rosbag2 the estimator node (and ``ros2 bag``) reads.
 
     Parameters
@@ -360,6 +361,9 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
         For a directory bag (default mcap).
     state_names, control_names : sequence of str, optional
         Joint names (default ``x1..xn`` and ``u1..um``).
+    progress : bool, optional
+        Progress on ``stream`` (default stderr); ``None``: on a terminal, or in a log for
+        at least :data:`PROGRESS_MIN_MESSAGES` messages.
 
     Returns
     -------
@@ -385,10 +389,12 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
     u_names = list(control_names) if control_names else [f'u{i + 1}' for i in range(ua.shape[1])]
     period_ns = round(period * 1e9)
     msgtype = MODE_TYPES[mode]
+    bar = make_progress(2 * len(labels), sys.stderr if stream is None else stream,
+                        'writing', progress)
     with BagWriter(path, storage) as bag:
         bag.add_topic(state_topic, msgtype)
         bag.add_topic(control_topic, msgtype)
-        for k, x, u in zip(labels, xa, ua, strict=True):
+        for i, (k, x, u) in enumerate(zip(labels, xa, ua, strict=True)):
             stamp = int(start_ns) + (k - labels[0]) * period_ns
             if mode == 'stamped':
                 bag.write(state_topic, stamp, joint_state_cdr(stamp, x_names, position=x))
@@ -396,6 +402,8 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
             else:
                 bag.write(state_topic, stamp, multiarray_cdr(x))
                 bag.write(control_topic, stamp, multiarray_cdr(u))
+            if bar is not None:
+                bar.update(2 * (i + 1), final=i + 1 == len(labels))
     return Path(path)
 
 
