@@ -222,6 +222,11 @@ class StepClock:
         return None if ns is None else ns * 1e-9
 
     @property
+    def last(self) -> int | None:
+        """Stamp of the last pair offered (held ones included), ``None`` after a reset."""
+        return self._last
+
+    @property
     def held(self) -> int:
         """Pairs :meth:`push` holds until the period is confirmed."""
         return len(self._held)
