@@ -27,6 +27,7 @@ from helpers_nodes import (
     rel_err,
     spawn,
     stop_all,
+    wait_heard,
 )
 
 from sioc_core.simulate import dlqr_gain, simulate_lqr
@@ -163,8 +164,11 @@ def test_joint_states_from_a_best_effort_publisher(tmp_path):
     xs, us = simulate_lqr(model, dlqr_gain(model, sim1.demo().q_true),
                           np.array([0.8, -1.2, 1.5]), 30)
     rng = np.random.default_rng(7)
+    # lock step: the period given, so each pair is decided at once (a learned period holds
+    # a stream's first pairs until it is confirmed)
     est = spawn(node_cmd('nodes.estimator', SIM1, *JOINT_ARGS, '-r', '__ns:=/r2',
-                         '-p', 'diagnostics.period:=0.2'), domain, tmp_path)
+                         '-p', 'diagnostics.period:=0.2', '-p', f'input.period:={PERIOD / 1e9}'),
+                domain, tmp_path)
     ros = RosNode('robot', domain, tmp_path)
     dims, weights, diags = [], [], []
     dim_sub = ros.node.create_subscription(UInt32, '/r2/sioc_estimator/intersection_dim',
@@ -176,7 +180,7 @@ def test_joint_states_from_a_best_effort_publisher(tmp_path):
     try:
         assert ros.spin_until(lambda: pub.get_subscription_count() >= 1
                               and dim_sub.get_publisher_count() >= 1, 20)
-        ros.spin_for(0.5)
+        assert wait_heard(ros, diags)  # the estimator's outputs reach us
         for k in range(30):
             want = len(dims) + 1
             pub.publish(shuffled_joint_state(T0 + k * PERIOD, xs[k], us[k], rng))

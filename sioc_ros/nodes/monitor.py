@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import time
 from typing import Any
 
@@ -25,14 +26,32 @@ def _fmt(values: Any) -> str:
     return '[' + ' '.join(f'{v:8.5f}' for v in values) + ']'
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    """SIGINT/SIGTERM: a ``KeyboardInterrupt`` in the demo's loop, once.
+
+    rclpy's own handlers are not installed: they shut the context down from the signal,
+    and the next ``spin_once`` raised ``RCLError`` (context not valid) with a traceback.
+    Later signals are ignored while the demo stops its nodes and writes its plot.
+    """
+    del signum, frame
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
 class DemoMonitor:
     """The demo's listener node: dims, weights, truth, and the published states.
 
-    Starts rclpy (``rclpy.init``) and shuts it down again in :meth:`close`.
+    Starts rclpy (``rclpy.init``, SIGINT and SIGTERM raising ``KeyboardInterrupt``) and
+    shuts it down again in :meth:`close`.
     """
 
     def __init__(self, n_f: int, mode: str, namespace: str) -> None:
-        rclpy.init()
+        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _interrupt)
         self.node = Node('sioc_demo_monitor', namespace=namespace)
         self.dims: list[int] = []
         self.identified: list[tuple[int, NDArray[np.float64]]] = []  # (step, q̂)
