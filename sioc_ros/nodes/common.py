@@ -261,7 +261,9 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
 
     - a bad parameter (:class:`ConfigError`, or a parameter rclpy refuses) logs the
       message, which names the parameter, and returns 2 with no traceback;
-    - SIGINT and SIGTERM end the spin (``ExternalShutdownException``): return 0;
+    - SIGINT and SIGTERM end the spin (``ExternalShutdownException``, or the
+      ``RCLError`` of an rcl call made after the signal shut the context down, at any
+      moment): return 0, no traceback;
     - a node may end itself by setting ``node.finished = True`` (its ``exit_code``,
       default 0, is returned);
     - ``node.executor_kind == 'events'`` spins it with rclpy's C++
@@ -308,6 +310,12 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
         return int(getattr(node, 'exit_code', 0))
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
+    except Exception:
+        # rclpy's signal handler shuts the context down at any moment: an rcl call made
+        # after that (a timer inside spin_once, a publish in a callback) raises RCLError
+        if not rclpy.ok():
+            return 0
+        raise
     finally:
         if node is not None:
             node.destroy_node()
