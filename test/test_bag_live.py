@@ -27,6 +27,7 @@ from sioc_ros.pipeline import bag
 pytestmark = pytest.mark.ros
 
 import rclpy  # noqa: E402 - a missing rclpy must fail, never skip
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.qos import (  # noqa: E402
     DurabilityPolicy,
     QoSProfile,
@@ -125,7 +126,9 @@ def recorded(tmp_path_factory, pairs):
             pub_x.publish(joint_state(stamp, ['x1', 'x2', 'x3'], position=xs[k]))
             pub_u.publish(joint_state(stamp, ['u1', 'u2'], effort=us[k]))
             time.sleep(PERIOD_NS / 1e9)
-        time.sleep(0.5)  # let the last messages arrive
+        # every message acknowledged by the recorder: received and written
+        assert pub_x.wait_for_all_acked(Duration(seconds=30))
+        assert pub_u.wait_for_all_acked(Duration(seconds=30))
         wall.append(time.time_ns())
     finally:
         ros.close()
@@ -137,7 +140,7 @@ def test_record_writes_what_was_published(recorded, pairs):
     out, rc, err, (wall0, wall1) = recorded
     assert rc == 0, err
     assert 'Traceback' not in err
-    assert "subscribed to '/state' [sensor_msgs/msg/JointState]" in err
+    assert "subscribed to '/state' [sensor_msgs/msg/JointState] (reliable, volatile)" in err
     assert 'sioc bag record: 100 messages (/state 50, /control 50)' in err
     xs, us = pairs
     with Reader(out) as reader:
@@ -185,7 +188,7 @@ def test_record_stops_after_duration(tmp_path):
     rc, _, err = finish(proc, timeout=60)
     assert rc == 0, err
     assert time.monotonic() - start < 30
-    assert "topic '/nobody' never appeared" in err and 'Traceback' not in err
+    assert "topic '/nobody' had no publisher" in err and 'Traceback' not in err
     with Reader(out) as reader:  # a valid (empty) sqlite3 directory bag
         assert reader.message_count == 0
     assert (out / 'empty.db3').exists()
@@ -345,8 +348,17 @@ def test_demo_records_its_run(tmp_path):
             reader, out, ['/sioc_demo/sioc_estimator/intersection_dim'])]
         weights = [TS.deserialize_cdr(raw, c.msgtype).data for c, _, raw in bag.bag_messages(
             reader, out, ['/sioc_demo/sioc_estimator/weights'])]
+        truth = [(c, TS.deserialize_cdr(raw, c.msgtype).data) for c, _, raw in
+                 bag.bag_messages(reader, out, ['/sioc_demo/true_weights'])]
     finally:
         reader.close()
+    # the latched truth, published before the recorder subscribed to it: recorded with
+    # the publisher's reliable + transient-local offer
+    assert len(truth) == 1, truth
+    conn, data = truth[0]
+    np.testing.assert_array_equal(data, demo.demo().q_true)
+    assert [(q.reliability.name, q.durability.name) for q in conn.ext.offered_qos_profiles
+            ] == [('RELIABLE', 'TRANSIENT_LOCAL')]
     size = demo.model.n + demo.model.n_f
     assert len(records) == 30
     assert dims == [published_dim(r, size) for r in records]
@@ -363,8 +375,9 @@ def test_record_with_sim_time_stamps_bag_time(recorded, tmp_path):
                           '--ros-args', '-p', 'use_sim_time:=true'), 146, tmp_path)
     player = spawn(sioc('bag', 'play', str(recorded[0]), '--clock', '--wait-for-subscribers',
                         '1'), 146, tmp_path)
+    # the player waits for every reliable message to be acknowledged before it ends: the
+    # recorder has them all
     rc_play, _, err_play = finish(player, timeout=90)
-    time.sleep(0.5)
     rc_rec, _, err_rec = finish(recorder, signal.SIGINT)
     assert rc_play == 0 and rc_rec == 0, err_play + err_rec
     assert 'fewer than' not in err_play  # the recorder subscribed while waiting

@@ -25,6 +25,7 @@ from helpers_nodes import (
     spawn,
     stamp_of,
     stop_all,
+    wait_heard,
 )
 
 from sioc_core.problem import load_problem
@@ -140,8 +141,10 @@ def test_every_bad_message_is_counted_and_changes_nothing(sim1, tmp_path):
     domain = 170
     n, m = sim1.model.n, sim1.model.m
     xs, us = trajectory(sim1, [1.0, 1.0, 1.0], 50)
-    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2'), domain,
-                tmp_path)
+    # lock step: the period given, so each pair is decided at once (a learned period holds
+    # a stream's first pairs until it is confirmed)
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2',
+                         '-p', f'input.period:={PERIOD / 1e9}'), domain, tmp_path)
     ros = RosNode('bad_messages', domain, tmp_path)
     lis = Listener(ros)
     pubs = {'state': ros.node.create_publisher(JointState, '/state', deep_qos(100)),
@@ -152,7 +155,7 @@ def test_every_bad_message_is_counted_and_changes_nothing(sim1, tmp_path):
                     unpaired_control=0)
     try:
         assert wait_connected(ros, ['/state', '/control'])
-        ros.spin_for(0.3)
+        assert wait_heard(ros, lis.diags)  # the estimator's outputs reach us
         for k in range(50):
             stamp = T0 + k * PERIOD
             if 3 <= k < 3 + len(kinds):  # one conversion failure before pairs 3..12
@@ -287,7 +290,7 @@ def test_ten_percent_message_loss_still_identifies(sim1, tmp_path):
     sent_pairs, lost_x, lost_u, step = [], 0, 0, 0
     try:
         assert wait_connected(ros, ['/state', '/control'])
-        ros.spin_for(0.3)
+        assert wait_heard(ros, lis.diags)  # the estimator's outputs reach us
         for xs, us in episodes:
             for x, u in zip(xs, us, strict=True):
                 stamp = T0 + step * PERIOD

@@ -46,7 +46,7 @@ from sioc_ros.pipeline.convert import (
     stamp_ns,
     vector_from_multiarray,
 )
-from sioc_ros.pipeline.live import LiveEstimator
+from sioc_ros.pipeline.live import LiveEstimator, Processed
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
@@ -70,15 +70,19 @@ __all__ = [
     'STATE_TOPIC',
     'BagError',
     'BagWriter',
+    'PlayClock',
     'Progress',
     'Sample',
+    'bag_info',
     'bag_messages',
     'default_qos',
     'estimate_bag',
     'joint_state_cdr',
     'list_topics',
+    'make_progress',
     'multiarray_cdr',
     'open_reader',
+    'qos_text',
     'qos_time',
     'read_error',
     'read_samples',
@@ -332,7 +336,8 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
                      steps: Sequence[int] | None = None, mode: str = 'stamped',
                      storage: str | None = None,
                      state_names: Sequence[str] | None = None,
-                     control_names: Sequence[str] | None = None) -> Path:
+                     control_names: Sequence[str] | None = None,
+                     progress: bool | None = None, stream: TextIO | None = None) -> Path:
     """Write pairs ``(x_k, u_k)`` as a rosbag2 the estimator node (and ``ros2 bag``) reads.
 
     Parameters
@@ -357,6 +362,9 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
         For a directory bag (default mcap).
     state_names, control_names : sequence of str, optional
         Joint names (default ``x1..xn`` and ``u1..um``).
+    progress : bool, optional
+        Progress on ``stream`` (default stderr); ``None``: on a terminal, or in a log for
+        at least :data:`PROGRESS_MIN_MESSAGES` messages.
 
     Returns
     -------
@@ -382,10 +390,12 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
     u_names = list(control_names) if control_names else [f'u{i + 1}' for i in range(ua.shape[1])]
     period_ns = round(period * 1e9)
     msgtype = MODE_TYPES[mode]
+    bar = make_progress(2 * len(labels), sys.stderr if stream is None else stream,
+                        'writing', progress)
     with BagWriter(path, storage) as bag:
         bag.add_topic(state_topic, msgtype)
         bag.add_topic(control_topic, msgtype)
-        for k, x, u in zip(labels, xa, ua, strict=True):
+        for i, (k, x, u) in enumerate(zip(labels, xa, ua, strict=True)):
             stamp = int(start_ns) + (k - labels[0]) * period_ns
             if mode == 'stamped':
                 bag.write(state_topic, stamp, joint_state_cdr(stamp, x_names, position=x))
@@ -393,6 +403,8 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
             else:
                 bag.write(state_topic, stamp, multiarray_cdr(x))
                 bag.write(control_topic, stamp, multiarray_cdr(u))
+            if bar is not None:
+                bar.update(2 * (i + 1), final=i + 1 == len(labels))
     return Path(path)
 
 
@@ -527,6 +539,114 @@ def bag_messages(reader: Reader, path: str | Path,
             sub.close()
 
 
+# --------------------------------------------------------------------------- info
+def _is_service_event(topic: str, msgtype: str) -> bool:
+    """rosbag2's test for a service event topic (``/srv/…_Event`` on ``…/_service_event``)."""
+    return ('/srv/' in msgtype and msgtype.endswith('_Event')
+            and topic.endswith('/_service_event'))
+
+
+def _time_text(ns: int) -> str:
+    """``Nov 14 2023 22:13:20.000000000 (1700000000.000000000)``, local time as rosbag2."""
+    sec, frac = divmod(int(ns), 1_000_000_000)
+    local = time.localtime(sec)
+    return (f"{time.strftime('%b %e %Y', local)} {time.strftime('%H:%M:%S', local)}."
+            f'{frac:09d} ({sec}.{frac:09d})')
+
+
+def _size_text(size: int) -> str:
+    value, unit = float(size), 0
+    units = ('B', 'KiB', 'MiB', 'GiB', 'TiB')
+    while value >= 1024 and unit < len(units) - 1:
+        value /= 1024
+        unit += 1
+    return f'{value:.0f} {units[unit]}' if unit == 0 else f'{value:.1f} {units[unit]}'
+
+
+def qos_text(profile: Qos) -> str:
+    """One offered QoS profile in a line: ``reliable, transient_local, keep_last 1``.
+
+    Deadline, lifespan and liveliness lease are shown only when not infinite.
+    """
+    history = profile.history.name.lower()
+    parts = [profile.reliability.name.lower(), profile.durability.name.lower(),
+             f'{history} {profile.depth}' if history == 'keep_last' else f'history {history}']
+    for name in ('deadline', 'lifespan', 'liveliness_lease_duration'):
+        value = getattr(profile, name)
+        ns = int(value.sec) * 1_000_000_000 + int(value.nsec)
+        if 0 < ns < INFINITE[0] * 1_000_000_000:
+            parts.append(f'{name.split("_")[0]} {ns / 1e9:g} s')
+    if profile.liveliness.name != 'AUTOMATIC':
+        parts.append(f'liveliness {profile.liveliness.name.lower()}')
+    return ', '.join(parts)
+
+
+def bag_info(path: str | Path, topic_names: bool = False) -> str:
+    """What ``ros2 bag info`` prints for a bag, and the offered QoS of each topic.
+
+    The first block is Jazzy's ``ros2 bag info`` layout (``rosbag2_py``'s
+    ``format_bag_meta_data``: files, size, storage, distro, duration, start and end in
+    local time, messages, one line per topic with type, count and serialisation
+    format, services); ``ros2 bag info`` shows no QoS, so the profiles each topic's
+    publishers offered follow in an ``Offered QoS:`` block. ``topic_names``: only the
+    topic names, one a line (``ros2 bag info -t``).
+    """
+    p = Path(path)
+    reader = open_reader(p)
+    try:
+        conns = list(reader.connections)
+        topics: dict[str, list[Connection]] = {}
+        for conn in conns:
+            topics.setdefault(conn.topic, []).append(conn)
+        if topic_names:
+            return ''.join(f'{t}\n' for t, cs in topics.items()
+                           if not _is_service_event(t, cs[0].msgtype))
+        if p.is_dir():
+            files = _storage_files(p)
+            storage = storage_of(files[0] if files else p)[0] if files else 'unknown'
+        else:
+            files, storage = [p], storage_of(p)[0]
+        count = reader.message_count
+        start = reader.start_time if count else 0
+        duration = reader.duration - 1 if count else 0  # rosbags' duration is end - start + 1
+        distro = reader.ros_distro or 'unknown'
+    finally:
+        reader.close()
+    size = sum(f.stat().st_size for f in files if f.exists())
+    services = {t: cs for t, cs in topics.items() if _is_service_event(t, cs[0].msgtype)}
+    indent = ' ' * 19
+    out = ['', 'Files:             ' + (f'\n{indent}'.join(f.name for f in files))]
+    out.append(f'Bag size:          {_size_text(size)}')
+    out.append(f'Storage id:        {storage}')
+    out.append(f'ROS Distro:        {distro}')
+    sec, frac = divmod(duration, 1_000_000_000)
+    out.append(f'Duration:          {sec}.{frac:09d}s')
+    out.append(f'Start:             {_time_text(start)}')
+    out.append(f'End:               {_time_text(start + duration)}')
+    service_msgs = sum(c.msgcount for cs in services.values() for c in cs)
+    out.append(f'Messages:          {count - service_msgs}')
+    lines = [f'Topic: {t} | Type: {cs[0].msgtype} | Count: {sum(c.msgcount for c in cs)} | '
+             f'Serialization Format: {cs[0].ext.serialization_format}'
+             for t, cs in topics.items() if t not in services]
+    out.append('Topic information: ' + f'\n{indent}'.join(lines))
+    out.append(f'Service:           {len(services)}')
+    svc = [f"Service: {t.removesuffix('/_service_event')} | "
+           f"Type: {cs[0].msgtype.removesuffix('_Event')} | "
+           f'Event Count: {sum(c.msgcount for c in cs)} | '
+           f'Serialization Format: {cs[0].ext.serialization_format}'
+           for t, cs in services.items()]
+    out.append('Service information: ' + f"\n{' ' * 21}".join(svc))
+    qos_lines = []
+    for t, cs in topics.items():
+        offered = [q for c in cs for q in getattr(c.ext, 'offered_qos_profiles', [])]
+        texts = list(dict.fromkeys(qos_text(q) for q in offered))
+        what = '; '.join(texts) if texts else 'none recorded'
+        qos_lines.append(f'{t}: {what} ({len(offered)} publisher'
+                         f"{'' if len(offered) == 1 else 's'})")
+    out.append('Offered QoS:       ' + f'\n{indent}'.join(qos_lines))
+    return '\n'.join(out) + '\n'
+
+
 class Sample(NamedTuple):
     """One state or control message of a bag, converted (or why it could not be)."""
 
@@ -536,39 +656,126 @@ class Sample(NamedTuple):
     error: MessageError | None
 
 
-class Progress:
-    """A plain-text progress bar on a stream (stderr), never on stdout.
+class PlayClock:
+    """The bag time of ``sioc bag play``: when each message is due, and what ``/clock`` says.
 
-    On a terminal it is redrawn in place at most 5 times a second; otherwise a line is
-    written every 10 %.
+    As rosbag2's player (``TimeControllerClock``), bag time advances with the steady
+    clock from a reference: ``t = start + rate · (steady − steady₀)``, and a message of
+    bag time ``t`` is due at ``steady₀ + (t − start) / rate``. The value published on
+    ``/clock`` is, in addition, held:
+
+    - never past the next message's time: a player running late (CPU load) holds the
+      clock at that message until the message is out, so no subscriber sees the clock
+      run ahead of data it has not received yet;
+    - never backwards (each value is at least the previous one);
+    - within ``[start, end]``, the times of the pass's first and last messages.
+
+    Parameters
+    ----------
+    start, end : int
+        Bag times (ns) of the first and last messages of a pass.
+    rate : float
+        Playback speed factor.
+    steady : float
+        Steady time (s) at which bag time ``start`` plays.
     """
 
-    def __init__(self, total: int, stream: TextIO, label: str = 'bag') -> None:
-        self.total = max(int(total), 1)
+    def __init__(self, start: int, end: int, rate: float, steady: float) -> None:
+        self.start, self.end = int(start), max(int(end), int(start))
+        self.rate = float(rate)
+        self.steady0 = float(steady)
+        self.last = self.start
+
+    def due(self, stamp: int) -> float:
+        """Steady time (s) at which the message of bag time ``stamp`` is due."""
+        return self.steady0 + (stamp - self.start) / 1e9 / self.rate
+
+    def tick(self, steady: float, next_stamp: int) -> int:
+        """The ``/clock`` value at ``steady`` while the message ``next_stamp`` waits."""
+        projected = self.start + round((steady - self.steady0) * self.rate * 1e9)
+        return self._hold(min(projected, next_stamp))
+
+    def reached(self, stamp: int) -> int:
+        """The ``/clock`` value right before the message of bag time ``stamp`` goes out."""
+        return self._hold(stamp)
+
+    def _hold(self, value: int) -> int:
+        self.last = max(self.last, min(max(value, self.start), self.end))
+        return self.last
+
+
+class Progress:
+    """Progress of a bag operation on a stream (stderr), never on stdout.
+
+    On a terminal a ``tqdm`` bar (count, rate, ETA; a plain counter with its rate when
+    ``total`` is unknown); elsewhere (a log, a pipe) one line per 10 % with the rate
+    and the time left, so that logs stay readable.
+    """
+
+    def __init__(self, total: int | None, stream: TextIO, label: str = 'bag',
+                 unit: str = 'msgs') -> None:
+        self.total = None if total is None else max(int(total), 1)
         self.stream = stream
         self.label = label
+        self.unit = unit
         self.tty = bool(getattr(stream, 'isatty', lambda: False)())
-        self._last = 0.0
+        self._start = time.monotonic()
         self._decile = -1
+        self._bar: Any = None
+        if self.tty:
+            from tqdm import tqdm  # noqa: PLC0415
+
+            self._bar = tqdm(total=self.total, file=stream, desc=label, unit=f' {unit}',
+                             mininterval=0.2, dynamic_ncols=True, leave=True)
 
     def update(self, done: int, final: bool = False) -> None:
-        """Show ``done`` of ``total`` messages."""
+        """Show ``done`` units so far (``final``: the last call)."""
+        if self._bar is not None:
+            self._bar.update(done - self._bar.n)
+            if final:
+                self._bar.close()
+            return
+        if self.total is None:
+            return
         frac = min(done / self.total, 1.0)
-        if self.tty:
-            now = time.monotonic()
-            if not final and now - self._last < 0.2:
-                return
-            self._last = now
-            bar = '#' * int(30 * frac)
-            self.stream.write(f'\r{self.label}: [{bar:<30}] {100 * frac:5.1f}% '
-                              f'{done}/{self.total} msgs' + ('\n' if final else ''))
-        else:
-            decile = int(10 * frac)
-            if decile == self._decile:
-                return
-            self._decile = decile
-            self.stream.write(f'{self.label}: {100 * frac:5.1f}% {done}/{self.total} msgs\n')
+        decile = int(10 * frac)
+        if decile in (self._decile, 0) and not final:
+            return
+        self._decile = decile
+        elapsed = time.monotonic() - self._start
+        rate = done / elapsed if elapsed > 0 else 0.0
+        left = (self.total - done) / rate if rate > 0 else 0.0
+        self.stream.write(f'{self.label}: {100 * frac:5.1f}% {done}/{self.total} {self.unit}, '
+                          f'{rate:.0f} {self.unit}/s, ETA {_clock_text(left)}\n')
         self.stream.flush()
+
+    def note(self, text: str) -> None:
+        """A short text after a terminal bar (e.g. the messages recorded so far)."""
+        if self._bar is not None:
+            self._bar.set_postfix_str(text, refresh=False)
+
+    def close(self) -> None:
+        """End a terminal bar (done, or an interrupted operation)."""
+        if self._bar is not None:
+            self._bar.close()
+
+
+def make_progress(total: int | None, stream: TextIO, label: str = 'bag',
+             show: bool | None = None) -> Progress | None:
+    """A :class:`Progress` if wanted, else ``None``.
+
+    Wanted: ``show``; by default on a terminal, or in a log for at least
+    :data:`PROGRESS_MIN_MESSAGES` messages.
+    """
+    tty = bool(getattr(stream, 'isatty', lambda: False)())
+    if show is None:
+        show = tty or (total is not None and total >= PROGRESS_MIN_MESSAGES)
+    return Progress(total, stream, label) if show else None
+
+
+def _clock_text(seconds: float) -> str:
+    minutes, secs = divmod(round(seconds), 60)
+    return f'{minutes // 60}:{minutes % 60:02d}:{secs:02d}'
 
 
 def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = None,
@@ -634,8 +841,7 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
         c_conns = [] if joint_states else _connections(
             bag_reader, path, c_topic, msgtype, 'control', '--control-topic', mode)
         total = sum(c.msgcount for c in (*s_conns, *c_conns))
-        show = progress if progress is not None else total >= PROGRESS_MIN_MESSAGES
-        bar = Progress(total, stream) if show else None
+        bar = make_progress(total, stream, 'bag', progress)
         count = 0
         for item in bag_messages(bag_reader, path, list(dict.fromkeys((s_topic, c_topic)))):
             conn, timestamp, raw = item
@@ -680,7 +886,7 @@ def _sample(obj: Any, kind: str, timestamp: int, reader: JointStateReader,
 def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
             state_topic: str | None = None, control_topic: str | None = None,
             progress: bool | None = None, stream: TextIO | None = None,
-            ) -> tuple[list[Estimate], LiveEstimator]:
+            strict: bool = False) -> tuple[list[Estimate], LiveEstimator]:
     """Feed a bag to :class:`sioc_ros.pipeline.live.LiveEstimator`, the live node's message logic.
 
     Same settings (the problem's ``input.*`` keys), same pairing
@@ -696,6 +902,11 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
         included) gives the CSV's step labels.
     live : LiveEstimator
         Its ``counts``, ``rejected`` and ``missing_steps`` say what was dropped and why.
+
+    Raises
+    ------
+    BagError
+        With ``strict``, at the first message the node would reject (naming it).
     """
     try:
         live = LiveEstimator(problem, estimator=estimator)
@@ -704,20 +915,9 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
     s = live.settings
     records: list[Estimate] = []
     step, last = -1, None
-    for sample in read_samples(path, problem.model.n, problem.model.m,
-                               state_topic=state_topic, control_topic=control_topic,
-                               mode=s.mode, velocity=s.velocity, progress=progress,
-                               stream=stream, reader=live.reader):
-        if sample.error is not None:
-            live.reject(sample.error.reason, sample.kind)
-            continue
-        if sample.kind == 'joint_states':  # one message: x then u
-            n = problem.model.n
-            processed = live.joint_state(sample.stamp, sample.value[:n], sample.value[n:])
-        elif sample.kind == 'state':
-            processed = live.state(sample.stamp, sample.value)
-        else:
-            processed = live.control(sample.stamp, sample.value)
+
+    def add(processed: list[Processed]) -> None:
+        nonlocal step, last
         for item in processed:
             stamp = item.pair.stamp
             period = live.clock.period
@@ -729,6 +929,26 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                 step += max(2, round((stamp - last) / (period * 1e9)))
             last = stamp
             records.append(item.estimate._replace(step=step))
+
+    for sample in read_samples(path, problem.model.n, problem.model.m,
+                               state_topic=state_topic, control_topic=control_topic,
+                               mode=s.mode, velocity=s.velocity, progress=progress,
+                               stream=stream, reader=live.reader):
+        if sample.error is not None:
+            if strict:
+                msg = (f'{path}: {sample.kind} message received at t={sample.stamp} ns: '
+                       f'{sample.error}')
+                raise BagError(msg)
+            live.reject(sample.error.reason, sample.kind)
+            continue
+        if sample.kind == 'joint_states':  # one message: x then u
+            n = problem.model.n
+            add(live.joint_state(sample.stamp, sample.value[:n], sample.value[n:]))
+        elif sample.kind == 'state':
+            add(live.state(sample.stamp, sample.value))
+        else:
+            add(live.control(sample.stamp, sample.value))
+    add(live.flush())  # pairs still held by the step clock at the end
     return records, live
 
 
@@ -742,20 +962,25 @@ def _drop_summary(live: LiveEstimator) -> str:
 def estimate_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                  state_topic: str | None = None, control_topic: str | None = None,
                  progress: bool | None = None, stream: TextIO | None = None,
-                 ) -> list[Estimate]:
+                 strict: bool = False) -> list[Estimate]:
     """Run ``estimator`` over the pairs of a bag, as the live node would (see :func:`run_bag`).
 
-    What was dropped (by reason) is summarised in one line on ``stream`` (stderr).
+    What was dropped (by reason) and the missing steps are counted in one
+    ``sioc: warning:`` line on ``stream`` (stderr).
 
     Raises
     ------
     BagError
-        Bad bag, topic or type (see :func:`read_samples`), or a bag whose messages
-        gave no pair at all (the reasons are named).
+        Bad bag, topic or type (see :func:`read_samples`), a bag whose messages gave no
+        pair at all (the reasons are named), or with ``strict`` a message the node would
+        reject or a pair the estimator refuses.
     """
     stream = sys.stderr if stream is None else stream
     records, live = run_bag(problem, estimator, path, state_topic, control_topic, progress,
-                            stream)
+                            stream, strict)
+    if strict and live.rejected['estimator_error']:
+        msg = f'{path}: the estimator refused a pair (estimator_error)'
+        raise BagError(msg)
     dropped = _drop_summary(live)
     c = live.counts
     if not records:
@@ -764,5 +989,5 @@ def estimate_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
         msg += f'; dropped: {dropped})' if dropped else ')'
         raise BagError(msg)
     if dropped:
-        stream.write(f"sioc: bag: {c['pairs']} pairs; dropped: {dropped}\n")
+        stream.write(f"sioc: warning: {path}: {c['pairs']} pairs; dropped: {dropped}\n")
     return records
