@@ -1,4 +1,4 @@
-"""Rewrite the README's problem-file key table from sioc_ros.pipeline.params.KEYS."""
+"""Rewrite the problem-file key table (docs/problem-file.md) from sioc_ros.pipeline.params.KEYS."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ BEGIN, END = '<!-- keys:begin -->\n', '<!-- keys:end -->\n'
 
 def main() -> int:
     """Replace the block between the markers; 1 if the markers are missing."""
-    readme = Path(__file__).resolve().parents[1] / 'README.md'
+    readme = Path(__file__).resolve().parents[1] / 'docs' / 'problem-file.md'
     text = readme.read_text(encoding='utf-8')
     if BEGIN not in text or END not in text:
-        print('README.md has no keys:begin/keys:end markers', file=sys.stderr)
+        print('docs/problem-file.md has no keys:begin/keys:end markers', file=sys.stderr)
         return 1
     head, rest = text.split(BEGIN, 1)
     _old, tail = rest.split(END, 1)
