@@ -81,7 +81,7 @@ def test_csv_bad_rows_skipped_counted(data, tmp_path):
 def test_bag_bad_messages_skipped_counted(data, tmp_path):
     problem, xs, us = data
     path = tmp_path / 'bad.mcap'
-    bag.write_trajectory(path, xs, us, period=0.02)
+    bag.write_trajectory(path, xs, us, layout=bag.BagLayout(period=0.02))
     proc = sioc('estimate', SIM1, '--data', str(path))
     check_records(proc, problem)
     # the partner of each rejected message then waits in vain: dropped as unpaired, as

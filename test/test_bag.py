@@ -235,7 +235,8 @@ def test_rclpy_reads_the_bytes_written(tmp_path, problem):
     from sensor_msgs.msg import JointState
 
     xs, us = trajectory(problem, steps=3)
-    path = bag.write_trajectory(tmp_path / 'run.mcap', xs, us, period=0.02, start_ns=T0)
+    path = bag.write_trajectory(tmp_path / 'run.mcap', xs, us,
+                                layout=bag.BagLayout(period=0.02, start_ns=T0))
     with Reader(path) as reader:
         msgs = [(c.topic, t, deserialize_message(bytes(raw), JointState))
                 for c, t, raw in reader.messages()]
@@ -254,7 +255,7 @@ def test_writer_refuses_to_overwrite_and_bad_storage(tmp_path, problem):
     with pytest.raises(bag.BagError, match='sqlite3'):
         bag.write_trajectory(tmp_path / 'b.mcap', xs, us, storage='sqlite3')
     with pytest.raises(bag.BagError, match='period'):
-        bag.write_trajectory(tmp_path / 'c.mcap', xs, us, period=0.0)
+        bag.write_trajectory(tmp_path / 'c.mcap', xs, us, layout=bag.BagLayout(period=0.0))
 
 
 # ----------------------------------------------------------------------------- reading
@@ -288,7 +289,8 @@ def test_same_pairing_as_the_node(tmp_path, problem, capsys):
     xs, us = trajectory(problem, steps=60)
     keep = [k for k in range(60) if k not in (20, 21, 40)]  # two holes
     path = tmp_path / 'holes.mcap'
-    bag.write_trajectory(path, xs[keep], us[keep], steps=keep, period=0.05)
+    bag.write_trajectory(path, xs[keep], us[keep], steps=keep,
+                         layout=bag.BagLayout(period=0.05))
     # extra: a state with no control, and a duplicated control
     with Reader(path) as reader:
         items = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
@@ -337,7 +339,7 @@ def test_array_mode_bag(tmp_path, problem):
     cfg.write_text(yaml.safe_dump(doc))
     array_problem = load_problem(cfg)
     xs, us = trajectory(problem)
-    path = bag.write_trajectory(tmp_path / 'arr.mcap', xs, us, mode='array')
+    path = bag.write_trajectory(tmp_path / 'arr.mcap', xs, us, layout=bag.BagLayout(mode='array'))
     records = bag.estimate_bag(array_problem, array_problem.estimator(), path)
     assert dicts(records) == dicts(problem.estimator().batch(xs, us))
     # a stamped problem refuses the array bag with the reason
@@ -543,7 +545,7 @@ def sioc_cli(*args, tz='UTC'):
 
 def test_bag_info_prints_what_ros2_bag_info_prints(tmp_path, problem):
     xs, us = trajectory(problem, steps=20)
-    path = bag.write_trajectory(tmp_path / 'run.mcap', xs, us, period=0.05)
+    path = bag.write_trajectory(tmp_path / 'run.mcap', xs, us, layout=bag.BagLayout(period=0.05))
     proc = sioc_cli('bag', 'info', str(path))
     assert proc.returncode == 0 and proc.stderr == '', proc.stderr
     size = path.stat().st_size

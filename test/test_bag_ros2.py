@@ -52,7 +52,8 @@ def test_clock_under_cpu_load_never_goes_backwards(tmp_path):
     """``play --clock 200 -r 3`` while two busy loops hold both cores."""
     rng = np.random.default_rng(0)
     path = bag.write_trajectory(tmp_path / 'run.mcap', rng.normal(size=(600, 3)),
-                                rng.normal(size=(600, 2)), period=0.02)
+                                rng.normal(size=(600, 2)),
+                                layout=bag.BagLayout(period=0.02))
     with Reader(path) as reader:
         start, end = reader.start_time, reader.end_time - 1  # rosbags: end is last + 1
     hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(2)]

@@ -110,9 +110,9 @@ def test_while_waiting(sig, tmp_path):
     estimator with no input, the demo publisher waiting for its subscribers."""
     domain = 210 + (sig == signal.SIGTERM)
     played = bag.write_trajectory(tmp_path / 'p.mcap', np.ones((5, 3)), np.ones((5, 2)),
-                                  state_topic='/played', control_topic='/played_u')
+                                  layout=bag.BagLayout('/played', '/played_u'))
     delayed = bag.write_trajectory(tmp_path / 'd.mcap', np.ones((5, 3)), np.ones((5, 2)),
-                                   state_topic='/delayed', control_topic='/delayed_u')
+                                   layout=bag.BagLayout('/delayed', '/delayed_u'))
     ros = RosNode('waiting_check', domain, tmp_path)
     diags = []
     ros.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
@@ -153,7 +153,8 @@ def test_while_playing_and_recording(sig, tmp_path):
     domain = 212 + (sig == signal.SIGTERM)
     rng = np.random.default_rng(0)
     source = bag.write_trajectory(tmp_path / 'long.mcap', rng.normal(size=(1500, 3)),
-                                  rng.normal(size=(1500, 2)), period=0.01)
+                                  rng.normal(size=(1500, 2)),
+                                  layout=bag.BagLayout(period=0.01))
     out = tmp_path / 'rec'
     ros = RosNode('playing_check', domain, tmp_path)
     got = []

@@ -33,7 +33,12 @@ from sioc_ros.pipeline.params import load_problem
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
+    from numpy.typing import NDArray
+
     from sioc_core.problem import Problem
+    from sioc_ros.nodes.monitor import DemoMonitor
+
+    Array = NDArray[np.float64]
 
 
 __all__ = ['main', 'run_demo']
@@ -62,10 +67,6 @@ def _fmt(values: Sequence[float]) -> str:
     return '[' + ' '.join(f'{v:8.5f}' for v in values) + ']'
 
 
-class _DemoError(Exception):
-    """The demo cannot go on (reported where raised)."""
-
-
 #: The topics each input mode publishes (recorded with ``--record``).
 INPUT_TOPICS = {'stamped': ('state', 'control'), 'array': ('state', 'control'),
                 'joint_states': ('joint_states',)}
@@ -79,6 +80,91 @@ def _rate(problem: Problem, publisher: str, rate: float | None) -> float:
     if publisher == 'robot_planner' and dt:
         return 1.0 / float(dt)
     return float(problem.params['demo.rate'])
+
+
+def _report_weights(monitor: DemoMonitor, truth: Array, tolerance: float) -> bool:
+    """Print the final q̂ against the truth; ``True`` when within ``tolerance``."""
+    if not monitor.identified:
+        print('no identification')
+        return False
+    q = monitor.identified[-1][1]
+    errors = [float(np.linalg.norm(w - truth) / np.linalg.norm(truth))
+              for _, w in monitor.identified]
+    print(f'final q̂ = {_fmt(q)}\ntrue  q = {_fmt(truth)}\n'
+          f'relative error: final {errors[-1]:.2e}, max {max(errors):.2e} '
+          f'(tolerance {tolerance:g})')
+    return errors[-1] <= tolerance
+
+
+def _print_logs(log_dir: str, names: Sequence[str]) -> None:
+    print(f'demo FAILED; node logs in {log_dir}', file=sys.stderr)
+    for name in names:
+        text = Path(log_dir, f'{name}.log').read_text(errors='replace')
+        print(f'--- {name} (last lines)\n' + '\n'.join(text.splitlines()[-15:]),
+              file=sys.stderr)
+
+
+class _Run:
+    """The processes of one demo run: estimator, publisher, optional recorder."""
+
+    def __init__(self, config: Path, env: dict[str, str], log_dir: str, publisher: str,
+                 record: Path | None) -> None:
+        self.config, self.env, self.publisher, self.record = config, env, publisher, record
+        names = ('estimator', publisher, *(('record',) if record is not None else ()))
+        self.logs = {name: open(os.path.join(log_dir, f'{name}.log'), 'wb')
+                     for name in names}
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.codes: dict[str, int] = {}
+
+    def start(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
+        proc = subprocess.Popen(cmd, env=self.env, stdout=self.logs[name],
+                                stderr=subprocess.STDOUT)
+        self.procs[name] = proc
+        return proc
+
+    def start_estimator_and_recorder(self, mode_arg: list[str], mode: str) -> None:
+        self.start('estimator', _child('sioc_ros.nodes.estimator', self.config, mode_arg))
+        if self.record is not None:  # bag recorder: inputs and estimator outputs
+            topics = [f'{NAMESPACE}/{t}' for t in (
+                *INPUT_TOPICS[mode], 'true_weights', 'sioc_estimator/intersection_dim',
+                'sioc_estimator/weights')]
+            self.start('record', [sys.executable, '-m', 'sioc_ros.cli', 'bag', 'record',
+                                  str(self.record), '--topics', *topics])
+
+    def stop_all(self) -> None:
+        for name in (self.publisher, 'estimator', 'record'):
+            if name in self.procs:
+                self.codes.setdefault(name, _stop(self.procs[name],
+                                                  30.0 if name == 'record' else 10.0))
+        for handle in self.logs.values():
+            handle.close()
+
+    def clean(self) -> bool:
+        return bool(self.codes) and all(code == 0 for code in self.codes.values())
+
+
+def _drive(run: _Run, monitor: DemoMonitor, mode_arg: list[str], steps: int, rate: float,
+           timeout: float) -> bool:
+    """Start the publisher once the estimator (and recorder) listen; wait for the end."""
+    # this monitor must hear the estimator before any pair flows (volatile topics lose
+    # what is published before a subscription is matched)
+    if not monitor.spin_until(monitor.estimator_matched, min(timeout, 30.0)):
+        print('the estimator did not come up', file=sys.stderr)
+        return False
+    monitor.spin_until(lambda: False, 0.3)  # let the estimator's side match us too
+    # no pair is published before the estimator, this monitor (and the recorder) listen
+    listeners = 2 if run.record is None else 3
+    pub = run.start(run.publisher, _child(
+        f'sioc_ros.nodes.{run.publisher}', run.config,
+        [*mode_arg, '-p', f'demo.max_steps:={steps}', '-p', f'demo.rate:={rate}',
+         '-p', f'demo.wait_for_subscribers:={listeners}']))
+    est = run.procs['estimator']
+    finished = monitor.spin_until(lambda: pub.poll() is not None or est.poll() is not None,
+                                  timeout)
+    # the tail: every published pair's dim (bounded wait)
+    monitor.spin_until(lambda: len(monitor.dims) >= steps, 3.0)
+    monitor.spin_until(lambda: False, 0.2)
+    return finished
 
 
 def run_demo(config: Path, steps: int, rate: float | None, mode: str, figures: Path,
@@ -108,93 +194,37 @@ def run_demo(config: Path, steps: int, rate: float | None, mode: str, figures: P
 
     monitor = DemoMonitor(problem.model.n_f, mode, NAMESPACE, joints=joints)
     mode_arg = ['-p', f'input.mode:={mode}']
-    names = ('estimator', publisher, *(('record',) if record is not None else ()))
-    logs = {name: open(os.path.join(log_dir, f'{name}.log'), 'wb') for name in names}
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    codes: dict[str, int] = {}
+    run = _Run(config, env, log_dir, publisher, record)
+    finished = False
     try:
-        procs['estimator'] = subprocess.Popen(
-            _child('sioc_ros.nodes.estimator', config, mode_arg), env=env,
-            stdout=logs['estimator'], stderr=subprocess.STDOUT)
-        if record is not None:  # bag recorder: inputs and estimator outputs
-            topics = [f'{NAMESPACE}/{t}' for t in (
-                *INPUT_TOPICS[mode], 'true_weights', 'sioc_estimator/intersection_dim',
-                'sioc_estimator/weights')]
-            procs['record'] = subprocess.Popen(
-                [sys.executable, '-m', 'sioc_ros.cli', 'bag', 'record', str(record),
-                 '--topics', *topics], env=env, stdout=logs['record'],
-                stderr=subprocess.STDOUT)
-        # this monitor must hear the estimator before any pair flows (volatile topics lose
-        # what is published before a subscription is matched)
-        if not monitor.spin_until(monitor.estimator_matched, min(timeout, 30.0)):
-            print('the estimator did not come up', file=sys.stderr)
-            raise _DemoError
-        monitor.spin_until(lambda: False, 0.3)  # let the estimator's side match us too
-        # wait for the estimator and this monitor (and the recorder): no pair is published
-        # before all of them listen
-        listeners = 2 if record is None else 3
-        procs[publisher] = subprocess.Popen(
-            _child(f'sioc_ros.nodes.{publisher}', config,
-                   [*mode_arg, '-p', f'demo.max_steps:={steps}', '-p', f'demo.rate:={rate}',
-                    '-p', f'demo.wait_for_subscribers:={listeners}']),
-            env=env, stdout=logs[publisher], stderr=subprocess.STDOUT)
-        finished = monitor.spin_until(
-            lambda: procs[publisher].poll() is not None
-            or procs['estimator'].poll() is not None, timeout)
-        # the tail: every published pair's dim (bounded wait)
-        monitor.spin_until(lambda: len(monitor.dims) >= steps, 3.0)
-        monitor.spin_until(lambda: False, 0.2)
-        codes[publisher] = _stop(procs[publisher])
-        codes['estimator'] = _stop(procs['estimator'])
-        if 'record' in procs:
-            codes['record'] = _stop(procs['record'], timeout=30.0)
+        run.start_estimator_and_recorder(mode_arg, mode)
+        finished = _drive(run, monitor, mode_arg, steps, rate, timeout)
     except INTERRUPTS:
         print('interrupted', file=sys.stderr)
-        finished = False
-    except _DemoError:
-        finished = False
     finally:
-        for name, proc in procs.items():
-            codes.setdefault(name, _stop(proc))
-        for handle in logs.values():
-            handle.close()
+        run.stop_all()
         monitor.close()
 
     truth = monitor.truth if monitor.truth is not None else truth_file
     robot = publisher == 'robot_planner'
     figure = plot_live(figures / (f'demo_{config.stem}.png' if robot else 'demo_live.png'),
                        monitor, labels, f'sioc live demo: {publisher} → sioc_estimator over DDS')
-    ok = (finished and all(code == 0 for code in codes.values())
-          and len(monitor.dims) == steps)
     print('processes ended: ' + ', '.join(f'{name} pid {proc.pid}'
-                                         for name, proc in procs.items()))
+                                         for name, proc in run.procs.items()))
     print(f'pairs processed: {len(monitor.dims)} of {steps}; identifications: '
-          f'{len(monitor.identified)}; exit codes: {publisher} {codes.get(publisher)}, '
-          f'estimator {codes.get("estimator")}')
-    if monitor.identified:
-        q = monitor.identified[-1][1]
-        errors = [float(np.linalg.norm(w - truth) / np.linalg.norm(truth))
-                  for _, w in monitor.identified]
-        print(f'final q̂ = {_fmt(q)}\ntrue  q = {_fmt(truth)}\n'
-              f'relative error: final {errors[-1]:.2e}, max {max(errors):.2e} '
-              f'(tolerance {tolerance:g})')
-        ok = ok and errors[-1] <= tolerance
-    else:
-        print('no identification')
-        ok = False
+          f'{len(monitor.identified)}; exit codes: {publisher} {run.codes.get(publisher)}, '
+          f'estimator {run.codes.get("estimator")}')
+    ok = finished and run.clean() and len(monitor.dims) == steps
+    ok = _report_weights(monitor, truth, tolerance) and ok
     print(f'plot: {figure}')
     if record is not None:
-        ok = ok and codes.get('record') == 0 and record.exists()
+        ok = ok and run.codes.get('record') == 0 and record.exists()
         topics = (f'--state-topic {NAMESPACE}/joint_states' if mode == 'joint_states' else
                   f'--state-topic {NAMESPACE}/state --control-topic {NAMESPACE}/control')
         print(f'recorded: {record} (estimate it offline: sioc estimate {config} --data '
               f'{record} {topics})')
     if not ok:
-        print(f'demo FAILED; node logs in {log_dir}', file=sys.stderr)
-        for name in logs:
-            text = Path(log_dir, f'{name}.log').read_text(errors='replace')
-            print(f'--- {name} (last lines)\n' + '\n'.join(text.splitlines()[-15:]),
-                  file=sys.stderr)
+        _print_logs(log_dir, list(run.logs))
         return 1
     return 0
 

@@ -66,6 +66,16 @@ def plot_weights(ax: Axes, steps: NDArray[np.float64] | Sequence[int],
     return lines
 
 
+def _finish(ax: Any, ylabel: str, legend: dict[str, Any] | None = None,
+            which: str = 'major') -> None:
+    """Axis labels (x: the step), an optional legend, a light grid."""
+    ax.set_xlabel('step k')
+    ax.set_ylabel(ylabel)
+    if legend is not None:
+        ax.legend(loc='best', **legend)
+    ax.grid(alpha=0.3, which=which)
+
+
 def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArray[np.float64],
              records: Sequence[Estimate], q_true: NDArray[np.float64] | None,
              labels: Sequence[str], box_active: Sequence[bool] | None = None) -> list[Path]:
@@ -103,10 +113,7 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
         shade(ax)
         for i in range(data.shape[1]):
             ax.plot(steps[:data.shape[0]], data[:, i], label=f'{sym}{i + 1}')
-        ax.set_xlabel('step k')
-        ax.set_ylabel(suffix)
-        ax.legend(loc='best', fontsize=8)
-        ax.grid(alpha=0.3)
+        _finish(ax, suffix, {'fontsize': 8})
         save(fig, suffix)
 
     fig, ax = plt.subplots(figsize=(7, 3.2))
@@ -116,29 +123,21 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
     ident = [r for r in records if r.identified]
     ax.plot([r.step for r in ident], [r.steps_in_cycle for r in ident], 'o:', color='tab:blue',
             label='steps in cycle (at identification)')
-    ax.set_xlabel('step k')
-    ax.set_ylabel('dimension / steps')
-    ax.legend(loc='best', fontsize=8)
-    ax.grid(alpha=0.3)
+    _finish(ax, 'dimension / steps', {'fontsize': 8})
     save(fig, 'dims')
 
     fig, ax = plt.subplots(figsize=(7, 3.2))
     weights = np.array([np.full(len(labels), np.nan) if r.weights is None else r.weights
                         for r in records])
     plot_weights(ax, steps, weights, labels, q_true)
-    ax.set_xlabel('step k')
-    ax.set_ylabel('weights (grey: truth)')
-    ax.legend(loc='best', fontsize=7, ncol=2)
-    ax.grid(alpha=0.3)
+    _finish(ax, 'weights (grey: truth)', {'fontsize': 7, 'ncol': 2})
     save(fig, 'weights')
 
     if q_true is not None and ident:
         fig, ax = plt.subplots(figsize=(7, 3.2))
         err = [float(np.linalg.norm(r.weights - q_true)) for r in ident]  # eq. (22)
         ax.semilogy([r.step for r in ident], np.maximum(err, 1e-17), 'o-')
-        ax.set_xlabel('step k')
-        ax.set_ylabel('e = ‖q̂ − q‖')
-        ax.grid(alpha=0.3, which='both')
+        _finish(ax, 'e = ‖q̂ − q‖', which='both')
         save(fig, 'error')
     return paths
 

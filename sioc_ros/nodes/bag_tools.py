@@ -389,6 +389,28 @@ def record(out: str, topics: list[str], duration: float | None = None,
 
 
 # --------------------------------------------------------------------------- play
+def _play_connections(reader: Any, path: str, topics: list[str] | None,
+                      with_clock: bool) -> list[Any]:
+    """The bag's connections to play: ``topics`` (default all), without its own ``/clock``.
+
+    The bag's ``/clock`` is dropped when ``--clock`` publishes one; a topic the bag lacks
+    raises :class:`BagError` naming it.
+    """
+    present = list_topics(reader)
+    wanted = None if not topics else [t if t.startswith('/') else f'/{t}' for t in topics]
+    if wanted:
+        missing = [t for t in wanted if t not in present]
+        if missing:
+            have = ', '.join(f'{t} [{typ}]' for t, (typ, _) in sorted(present.items()))
+            msg = f"{path}: no topic {', '.join(missing)} in the bag; topics: {have}"
+            raise BagError(msg)
+    conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+    if with_clock and any(c.topic == '/clock' for c in conns):
+        _err("sioc bag play: not replaying the bag's own /clock (--clock publishes it)")
+        conns = [c for c in conns if c.topic != '/clock']
+    return conns
+
+
 def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = False,
          topics: list[str] | None = None, delay: float = 0.0, wait_for: int = 0,
          ros_args: list[str] | None = None, stream: TextIO | None = None) -> int:
@@ -436,18 +458,7 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
     reader = open_reader(path)
     node = None
     try:
-        present = list_topics(reader)
-        wanted = None if not topics else [t if t.startswith('/') else f'/{t}' for t in topics]
-        if wanted:
-            missing = [t for t in wanted if t not in present]
-            if missing:
-                have = ', '.join(f'{t} [{typ}]' for t, (typ, _) in sorted(present.items()))
-                msg = f"{path}: no topic {', '.join(missing)} in the bag; topics: {have}"
-                raise BagError(msg)
-        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        if clock is not None and any(c.topic == '/clock' for c in conns):
-            _err("sioc bag play: not replaying the bag's own /clock (--clock publishes it)")
-            conns = [c for c in conns if c.topic != '/clock']
+        conns = _play_connections(reader, path, topics, clock is not None)
         classes = {c.msgtype: message_class(c.msgtype) for c in conns}
         _init(ros_args)
         if stop:

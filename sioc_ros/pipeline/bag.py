@@ -33,6 +33,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple, TextIO
@@ -69,6 +70,7 @@ __all__ = [
     'MULTIARRAY',
     'STATE_TOPIC',
     'BagError',
+    'BagLayout',
     'BagWriter',
     'PlayClock',
     'Progress',
@@ -330,14 +332,38 @@ def multiarray_cdr(values: Array) -> bytes:
     return bytes(store.serialize_cdr(msg, MULTIARRAY))
 
 
+@dataclass(frozen=True)
+class BagLayout:
+    """How :func:`write_trajectory` lays out the pairs in a bag.
+
+    Attributes
+    ----------
+    state_topic, control_topic : str
+        Topics (default ``/state``, ``/control``).
+    period : float
+        Sampling period (s): step k is stamped ``start_ns + k * period``.
+    start_ns : int
+        Stamp of step 0 (ns since the epoch).
+    mode : {'stamped', 'array'}
+        ``stamped``: ``sensor_msgs/msg/JointState``, x in ``position``, u in ``effort``,
+        both stamped ``header.stamp``. ``array``: ``std_msgs/msg/Float64MultiArray``.
+    state_names, control_names : tuple of str
+        Joint names (empty: ``x1..xn`` and ``u1..um``).
+    """
+
+    state_topic: str = STATE_TOPIC
+    control_topic: str = CONTROL_TOPIC
+    period: float = 0.1
+    start_ns: int = DEFAULT_START_NS
+    mode: str = 'stamped'
+    state_names: tuple[str, ...] = ()
+    control_names: tuple[str, ...] = ()
+
+
 def write_trajectory(path: str | Path, xs: Array, us: Array, *,
-                     state_topic: str = STATE_TOPIC, control_topic: str = CONTROL_TOPIC,
-                     period: float = 0.1, start_ns: int = DEFAULT_START_NS,
-                     steps: Sequence[int] | None = None, mode: str = 'stamped',
-                     storage: str | None = None,
-                     state_names: Sequence[str] | None = None,
-                     control_names: Sequence[str] | None = None,
-                     progress: bool | None = None, stream: TextIO | None = None) -> Path:
+                     layout: BagLayout | None = None, steps: Sequence[int] | None = None,
+                     storage: str | None = None, progress: bool | None = None,
+                     stream: TextIO | None = None) -> Path:
     """Write pairs ``(x_k, u_k)`` as a rosbag2 the estimator node (and ``ros2 bag``) reads.
 
     Parameters
@@ -346,22 +372,13 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
         ``run.mcap`` / ``run.db3`` (one file) or a directory name; must not exist.
     xs : ndarray (K, n)
     us : ndarray (K, m)
-    state_topic, control_topic : str
-        Topics (default ``/state``, ``/control``).
-    period : float
-        Sampling period (s): step k is stamped ``start_ns + k * period``.
-    start_ns : int
-        Stamp of step 0 (ns since the epoch).
+    layout : BagLayout, optional
+        Topics, stamps, message types and names (default: :class:`BagLayout`).
     steps : sequence of int, optional
         Step labels (default ``0..K-1``); a jump leaves a hole in the stamps, which the
         estimator sees as a missing step, as with a CSV.
-    mode : {'stamped', 'array'}
-        ``stamped``: ``sensor_msgs/msg/JointState``, x in ``position``, u in ``effort``,
-        both stamped ``header.stamp``. ``array``: ``std_msgs/msg/Float64MultiArray``.
     storage : {'mcap', 'sqlite3'}, optional
         For a directory bag (default mcap).
-    state_names, control_names : sequence of str, optional
-        Joint names (default ``x1..xn`` and ``u1..um``).
     progress : bool, optional
         Progress on ``stream`` (default stderr); ``None``: on a terminal, or in a log for
         at least :data:`PROGRESS_MIN_MESSAGES` messages.
@@ -371,6 +388,9 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
     Path
         The bag written. Each message's receive time (the bag timestamp) is its stamp.
     """
+    lay = layout if layout is not None else BagLayout()
+    period, mode = lay.period, lay.mode
+    state_topic, control_topic = lay.state_topic, lay.control_topic
     xa = np.asarray(xs, dtype=np.float64)
     ua = np.asarray(us, dtype=np.float64)
     if xa.ndim != 2 or ua.ndim != 2 or xa.shape[0] != ua.shape[0]:
@@ -386,8 +406,8 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
     if len(labels) != xa.shape[0]:
         msg = f'{len(labels)} step labels for {xa.shape[0]} pairs'
         raise BagError(msg)
-    x_names = list(state_names) if state_names else [f'x{i + 1}' for i in range(xa.shape[1])]
-    u_names = list(control_names) if control_names else [f'u{i + 1}' for i in range(ua.shape[1])]
+    x_names = list(lay.state_names) or [f'x{i + 1}' for i in range(xa.shape[1])]
+    u_names = list(lay.control_names) or [f'u{i + 1}' for i in range(ua.shape[1])]
     period_ns = round(period * 1e9)
     msgtype = MODE_TYPES[mode]
     bar = make_progress(2 * len(labels), sys.stderr if stream is None else stream,
@@ -396,7 +416,7 @@ def write_trajectory(path: str | Path, xs: Array, us: Array, *,
         bag.add_topic(state_topic, msgtype)
         bag.add_topic(control_topic, msgtype)
         for i, (k, x, u) in enumerate(zip(labels, xa, ua, strict=True)):
-            stamp = int(start_ns) + (k - labels[0]) * period_ns
+            stamp = int(lay.start_ns) + (k - labels[0]) * period_ns
             if mode == 'stamped':
                 bag.write(state_topic, stamp, joint_state_cdr(stamp, x_names, position=x))
                 bag.write(control_topic, stamp, joint_state_cdr(stamp, u_names, effort=u))
