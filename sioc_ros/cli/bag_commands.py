@@ -7,22 +7,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sioc_ros.cli.args import positive
 from sioc_ros.nodes.bag_tools import WAIT_TIMEOUT, play, record
 from sioc_ros.pipeline.bag import BagError, bag_info
 
 __all__ = ['add_bag_parser']
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        msg = f'expected a number, got {text!r}'
-        raise argparse.ArgumentTypeError(msg) from None
-    if not value > 0.0:
-        msg = f'must be positive, got {text}'
-        raise argparse.ArgumentTypeError(msg)
-    return value
 
 
 def _run_info(args: argparse.Namespace) -> int:
@@ -64,7 +53,7 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument('out', help='bag to write (.mcap / .db3 file, or a directory name)')
     p.add_argument('--topics', nargs='+', required=True, metavar='T',
                    help='topics to record (relative names are resolved from the root)')
-    p.add_argument('--duration', type=_positive, metavar='S', help='stop after S seconds')
+    p.add_argument('--duration', type=positive, metavar='S', help='stop after S seconds')
     p.add_argument('-s', '--storage', choices=('mcap', 'sqlite3'),
                    help='storage of a directory bag (default mcap; a suffix decides for files)')
     p.add_argument('--ros-args', nargs=argparse.REMAINDER, dest='ros_args', default=[],
@@ -74,9 +63,9 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = sub.add_parser('play', help='publish a bag with its original timing',
                        description='Publish the messages of BAG with their original timing.')
     p.add_argument('bag', help='bag to play (.mcap / .db3 file or rosbag2 directory)')
-    p.add_argument('-r', '--rate', type=_positive, default=1.0, metavar='R',
+    p.add_argument('-r', '--rate', type=positive, default=1.0, metavar='R',
                    help='speed factor (default 1)')
-    p.add_argument('--clock', type=_positive, nargs='?', const=40.0, metavar='HZ',
+    p.add_argument('--clock', type=positive, nargs='?', const=40.0, metavar='HZ',
                    help='publish /clock with the bag time (default 40 Hz when given)')
     p.add_argument('-l', '--loop', action='store_true',
                    help='play again from the start at the end')

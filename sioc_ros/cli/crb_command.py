@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sioc_core.errors import ConfigError, NotApplicableError, SiocError
+from sioc_ros.cli.args import positive
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -49,18 +50,6 @@ __all__ = ['add_crb_parser', 'crb']
 MODELS = ('pmp', 'lqr')
 #: Directions printed per model.
 WEAKEST = 3
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        msg = f'expected a number, got {text!r}'
-        raise argparse.ArgumentTypeError(msg) from None
-    if not (value > 0.0 and math.isfinite(value)):
-        msg = f'must be positive and finite, got {text}'
-        raise argparse.ArgumentTypeError(msg)
-    return value
 
 
 # ------------------------------------------------------------------------ inputs
@@ -376,12 +365,12 @@ def add_crb_parser(subparsers: Any) -> argparse.ArgumentParser:
         description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument('config')
     p.add_argument('--data', help='trajectory CSV or bag (default: the demo trajectory)')
-    p.add_argument('--sigma', type=_positive, metavar='S',
+    p.add_argument('--sigma', type=positive, metavar='S',
                    help='relative noise: S times the per-coordinate std of the pairs '
                         '(default: the noise section)')
     p.add_argument('--model', choices=('pmp', 'lqr', 'both'), default='both')
     p.add_argument('--format', choices=('table', 'json'), default='table')
-    p.add_argument('--target', type=_positive, default=0.1, metavar='R',
+    p.add_argument('--target', type=positive, default=0.1, metavar='R',
                    help='relative std the "data x" column aims at (default 0.1)')
     p.set_defaults(run=_run)
     return p

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sioc_core.errors import SiocError
+from sioc_ros.cli.args import floats
 from sioc_ros.pipeline.params import load_problem
 
 if TYPE_CHECKING:
@@ -46,14 +47,6 @@ def is_bag(path: str | Path) -> bool:
     """A rosbag2 (directory with metadata.yaml, or an .mcap/.db3 file) rather than CSV."""
     p = Path(path)
     return p.suffix in BAG_SUFFIXES or (p.is_dir() and (p / 'metadata.yaml').exists())
-
-
-def _floats(text: str) -> np.ndarray:
-    try:
-        return np.array([float(v) for v in text.split(',')], dtype=float)
-    except ValueError:
-        msg = f'expected comma-separated numbers, got {text!r}'
-        raise argparse.ArgumentTypeError(msg) from None
 
 
 # ------------------------------------------------------------------------ commands
@@ -253,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('config')
     p.add_argument('--out', required=True, help='trajectory .csv (or .mcap/.db3 bag)')
     p.add_argument('--steps', type=int)
-    p.add_argument('--x0', type=_floats, help='initial state a,b,c (default demo.x0)')
+    p.add_argument('--x0', type=floats, help='initial state a,b,c (default demo.x0)')
 
     p = sub.add_parser('estimate', help='estimate q from a trajectory CSV or a bag')
     p.add_argument('config')

@@ -1,0 +1,33 @@
+"""Argument types shared by the ``sioc`` sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ['floats', 'positive']
+
+
+def positive(text: str) -> float:
+    """A positive, finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        msg = f'expected a number, got {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    if not (value > 0.0 and math.isfinite(value)):
+        msg = f'must be positive and finite, got {text}'
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
+def floats(text: str) -> NDArray[np.float64]:
+    """Comma-separated numbers, e.g. ``1,0.5,-2``."""
+    try:
+        return np.array([float(v) for v in text.split(',')], dtype=float)
+    except ValueError:
+        msg = f'expected comma-separated numbers, got {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
