@@ -1,0 +1,1011 @@
+r"""Noisy pairs: errors-in-variables maximum likelihood on the PMP conditions, online.
+
+The observed pairs are ``y_k = x_k + v_k``, ``w_k = u_k + e_k`` with Gaussian noise of
+given standard deviations ``σ_x`` (n) and ``σ_u`` (m). The true pairs obey the paper's
+conditions (Cao, Luo, Quan 2023) for some ``q`` and costates ``λ``:
+
+- dynamics ``x_{k+1} = f(x_k, u_k)``;
+- costate ``λ_k = Fx(k)ᵀq + fx(k)ᵀλ_{k+1}`` (eq. 6);
+- stationarity ``Fu(k)ᵀq + fu(k)ᵀλ_{k+1} = 0`` when ``u_k`` is interior (eqs. 7, 18).
+
+:class:`NoisyPMP` minimises the whitened measurement residuals
+``Σ_k ‖(x_k − y_k)/σ_x‖² + ‖(u_k − w_k)/σ_u‖²`` over the true pairs, the costates and
+``q`` under these constraints: the maximum likelihood of the PMP model, whose nuisance is
+the first state and the last costate, so it holds for any horizon, finite or infinite.
+It is never a Riccati equation, and the costate is only ever propagated backward
+(``fx(k)ᵀ``, never ``fx⁻ᵀ``): singular ``∂f/∂x`` (paper simulation 2) is fine.
+
+Online form: a square-root information smoother. After pair ``k`` a triangular factor
+``R`` with right-hand side ``b`` holds everything the pairs so far say about the
+*separator* ``z = (ε_ξ, λ_{k+1}, θ)``: the next state ``x_{k+1} = f(x̂_k, û_k) + σ_x ε_ξ``,
+the next costate and the free weights ``θ`` (``q`` without the known element; all of
+``q`` with a known norm). A pair is one small QR of the rows (columns
+``[ε_x, ε_u | ε_ξ', λ', θ | rhs]``)::
+
+    stationarity   [Hux σ_x, Huu σ_u | 0, fuᵀ, FuᵀE | ·] · W      (u_k interior)
+    dynamics       [−fx σ_x, −fu σ_u | σ_x, 0, 0 | ·] · W
+    prior          R with λ_k = Fxᵀq + fxᵀλ' + Hxx Δx + Hxu Δu substituted (eq. 6)
+    measurement    [I, I | 0 | 0]
+
+linearised at ``(x̂_k, û_k, q̂, λ̂_{k+1})``, ``H`` the Hessian of ``q̂ᵀF + λ̂ᵀf`` (central
+differences of the model's Jacobians, exact for :class:`~sioc_core.models.LinearModel`).
+The constraint rows are whitened by their noise and weighted by ``W`` (:attr:`HARD`): the
+weighting method for equality constraints, so every residual vanishes at the truth and
+noise-free data give the exact ``q``. The rows below the triangle are the innovation of the
+pair (its χ² contribution); the first ``n + m`` rows give the pair's smoothed values by
+back substitution.
+
+The constraints are bilinear (``Fx(x)ᵀq``: the noisy pairs multiply the unknown weights):
+linearised at a poor point, the information of a pair is wrong. So the last
+:attr:`WINDOW` raw pairs are kept with the prior of the window's start, and whenever the
+estimate has moved by more than :attr:`RELIN` standard deviations from where the window was
+linearised it is re-filtered (Gauss–Newton over the window), each pair at its smoothed
+``(x̂, û, λ̂)`` and the current ``q̂``; the oldest pair is then marginalised into the
+prior. Before the weights are determined, the linearisation point is the estimate under a
+weak prior (``q`` = the known element's value in every weight, std :attr:`KAPPA` times
+it), used for nothing else.
+
+Control box (eq. 18): a pair whose control is within ``max(tolerance,`` :attr:`ACTIVE` ``σ_u)``
+of a bound gives no stationarity rows, and its costate equation is not used either (on
+data of a clipped controller it does not hold across clipped steps): its ``λ_k`` is
+marginalised, as SIOC restarts there. The dynamics and everything learnt about ``q``
+carry on. A missing step (:meth:`NoisyPMP.break_sequence`) marginalises state and costate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
+
+import numpy as np
+from scipy import special
+from scipy.linalg import lapack
+
+from sioc_core.base import EstimatorBase
+from sioc_core.certificate import Verdict
+from sioc_core.models import LinearModel, quadratic_weights
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from numpy.typing import ArrayLike, NDArray
+
+    from sioc_core.constraints import Box, Normalization
+    from sioc_core.models import Model
+    from sioc_core.records import Action, Estimate
+
+    Array = NDArray[np.float64]
+
+__all__ = ['NoisyPMP']
+
+Scale = Literal['given', 'estimate']
+_TINY = float(np.finfo(float).tiny)
+
+
+# --------------------------------------------------------------------------- linearisation
+class _Point:
+    """The model at one linearisation point: Jacobians, Hessian of the Hamiltonian, f."""
+
+    __slots__ = ('FuT', 'FxT', 'Hux', 'Huu', 'Hxx', 'f', 'fu', 'fx')
+
+    def __init__(self, fx: Array, fu: Array, FxT: Array, FuT: Array, Hxx: Array,
+                 Hux: Array, Huu: Array, f: Array) -> None:
+        self.fx, self.fu, self.FxT, self.FuT = fx, fu, FxT, FuT
+        self.Hxx, self.Hux, self.Huu, self.f = Hxx, Hux, Huu, f
+
+
+class _Linearizer:
+    """Evaluates a model at ``(y + Δx, w + Δu)`` for weights ``q̂`` and costate ``λ̂``.
+
+    General models: the Jacobians and their derivatives (central differences) are taken
+    once per pair at the measurement; any nearby point follows by first-order Taylor
+    (``O(σ²)`` errors, exact at the measurement itself).
+    """
+
+    nonlinear = True
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+        self.n, self.m, self.n_f = model.n, model.m, model.n_f
+
+    def prepare(self, y: Array, w: Array) -> Any:
+        """What :meth:`at` needs of one pair, computed once at its measurement."""
+        model, n = self.model, self.n
+        z = np.concatenate((y, w))
+        size = z.shape[0]
+
+        def jac(zz: Array) -> tuple[Array, Array]:
+            fx, fu, Fx, Fu = model.jacobians(zz[:n], zz[n:])
+            return (np.hstack((np.asarray(fx, dtype=float), np.asarray(fu, dtype=float))),
+                    np.hstack((np.asarray(Fx, dtype=float), np.asarray(Fu, dtype=float))))
+
+        Jf, JF = jac(z)
+        dJf = np.empty((size, n, size))
+        dJF = np.empty((size, self.n_f, size))
+        for j in range(size):
+            h = model.fd_step * max(1.0, abs(float(z[j])))
+            zp, zm = z.copy(), z.copy()
+            zp[j] += h
+            zm[j] -= h
+            fp, Fp = jac(zp)
+            fm, Fm = jac(zm)
+            dJf[j] = (fp - fm) / (2.0 * h)
+            dJF[j] = (Fp - Fm) / (2.0 * h)
+        f0 = np.asarray(model.f(y, w), dtype=float)
+        return (Jf, JF, dJf, dJF, f0)
+
+    def at(self, cache: Any, dz: Array, q: Array, lam: Array) -> _Point:
+        """The linearisation at ``measurement + dz`` (``dz = [Δx; Δu]``)."""
+        Jf, JF, dJf, dJF, f0 = cache
+        n = self.n
+        Jf_at = Jf + np.tensordot(dz, dJf, axes=(0, 0))
+        JF_at = JF + np.tensordot(dz, dJF, axes=(0, 0))
+        # Hessian of qᵀF + λᵀf: ∂/∂z_j of its gradient J_Fᵀq + J_fᵀλ
+        Hc = np.tensordot(dJF, q, axes=(1, 0)) + np.tensordot(dJf, lam, axes=(1, 0))
+        H = 0.5 * (Hc + Hc.T)
+        f = f0 + Jf @ dz + 0.5 * np.tensordot(dz, dJf, axes=(0, 0)) @ dz
+        return _Point(Jf_at[:, :n], Jf_at[:, n:], JF_at[:, :n].T.copy(),
+                      JF_at[:, n:].T.copy(), H[:n, :n], H[n:, :n], H[n:, n:], f)
+
+
+class _LinearDiagonal(_Linearizer):
+    """``x⁺ = Ax + Bu``, ``F = ½[x², u²]``: everything in closed form."""
+
+    nonlinear = False
+
+    def __init__(self, model: LinearModel) -> None:
+        super().__init__(model)
+        self.A, self.B = model.A, model.B
+        self._ix = np.arange(self.n)
+
+    def prepare(self, y: Array, w: Array) -> Any:
+        return None
+
+    def at(self, cache: Any, dz: Array, q: Array, lam: Array) -> _Point:
+        raise NotImplementedError  # the caller uses point() with the absolute values
+
+    def point(self, x: Array, u: Array, q: Array) -> _Point:
+        n, m = self.n, self.m
+        FxT = np.zeros((n, self.n_f))
+        FxT[self._ix, self._ix] = x
+        FuT = np.zeros((m, self.n_f))
+        FuT[np.arange(m), n + np.arange(m)] = u
+        return _Point(self.A, self.B, FxT, FuT, np.diag(q[:n]), np.zeros((m, n)),
+                      np.diag(q[n:]), self.A @ x + self.B @ u)
+
+
+class _LinearFull(_LinearDiagonal):
+    """``x⁺ = Ax + Bu`` with the ``full`` quadratic features."""
+
+    def __init__(self, model: LinearModel) -> None:
+        super().__init__(model)
+        self._model = model
+
+    def point(self, x: Array, u: Array, q: Array) -> _Point:
+        n = self.n
+        fx, fu, Fx, Fu = self._model.jacobians(x, u)
+        Q, R = quadratic_weights(q, n, self.m, self._model.kind)
+        return _Point(fx, fu, np.asarray(Fx).T.copy(), np.asarray(Fu).T.copy(), Q,
+                      np.zeros((self.m, n)), R, self.A @ x + self.B @ u)
+
+
+def _linearizer(model: Model) -> _Linearizer:
+    if isinstance(model, LinearModel):
+        return _LinearDiagonal(model) if model.kind == 'diagonal' else _LinearFull(model)
+    return _Linearizer(model)
+
+
+# --------------------------------------------------------------------------- window entries
+class _Pair:
+    """One pair of the window: its data, linearisation point and post-step factor."""
+
+    __slots__ = ('R', 'b', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident', 'interior',
+                 'label', 'lam', 'point', 'q', 'start', 'w', 'y')
+
+    def __init__(self, y: Array, w: Array, interior: bool, start: bool, label: int,
+                 cache: Any) -> None:
+        self.y, self.w, self.interior, self.start, self.label = y, w, interior, start, label
+        self.cache = cache
+        self.dz = np.zeros(y.shape[0] + w.shape[0])  # linearisation point − measurement
+        self.q = np.zeros(0)  # q̂ of the linearisation
+        self.lam = np.zeros(y.shape[0])  # λ̂_{k+1} of the linearisation
+        self.point: _Point | None = None
+        self.R = np.zeros((0, 0))
+        self.b = np.zeros(0)
+        self.elim = np.zeros((0, 0))
+        self.f = np.zeros(y.shape[0])
+        self.e2 = 0.0
+        self.dof = 0
+        self.ident = False
+
+
+class _Prior:
+    """The factor at the start of the window (everything older, marginalised)."""
+
+    __slots__ = ('R', 'b', 'e2', 'f')
+
+    def __init__(self, c: int) -> None:
+        self.R = np.zeros((0, c))
+        self.b = np.zeros(0)
+        self.f: Array | None = None  # f at the last marginalised pair: x of the first
+        self.e2 = 0.0  # innovations of the marginalised pairs
+
+
+def _triangle(a: Array) -> Array:
+    """Upper-triangular factor of ``a`` (Householder QR), ``min(rows, cols)`` rows."""
+    qr = lapack.dgeqrf(a, overwrite_a=1)[0]
+    rows = min(a.shape)
+    return np.triu(qr[:rows])
+
+
+def _conditional(R: Array, b: Array, z: Array, lo: int, hi: int) -> Array:
+    """``z[lo:hi]`` that minimises ``‖R z − b‖`` with the other entries of ``z`` fixed."""
+    if R.shape[0] == 0:
+        return np.asarray(z[lo:hi], dtype=float)
+    rest = b - R[:, :lo] @ z[:lo] - R[:, hi:] @ z[hi:]
+    sol = np.linalg.lstsq(R[:, lo:hi], rest, rcond=None)[0]
+    return np.asarray(sol, dtype=float)
+
+
+def _as_stds(name: str, value: ArrayLike, size: int) -> Array:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        msg = f'{name} must be a positive number or {size} of them, got {value!r}'
+        raise ValueError(msg) from None
+    if arr.shape[0] == 1:
+        arr = np.full(size, float(arr[0]))
+    if arr.shape[0] != size or not np.all(np.isfinite(arr)) or not np.all(arr > 0.0):
+        msg = f'{name} must be a positive finite number or {size} of them, got {arr.tolist()}'
+        raise ValueError(msg)
+    return arr
+
+
+# --------------------------------------------------------------------------- the estimator
+class NoisyPMP(EstimatorBase):
+    r"""Online maximum-likelihood IOC from noisy pairs, with calibrated uncertainty.
+
+    See the module docstring for the model and the algorithm.
+
+    Parameters
+    ----------
+    model : Model
+        Dynamics and features.
+    normalization : Normalization
+        Known element ``q_i = value`` or known norm ``‖q‖`` (eq. 17).
+    box : Box, optional
+        Control constraints (eq. 18).
+    state_std : float or array_like (n,)
+        Absolute standard deviation of the measurement noise on each state coordinate.
+    control_std : float or array_like (m,)
+        Absolute standard deviation of the noise on each control coordinate.
+    scale : {'given', 'estimate'}
+        ``given``: the stds are the noise. ``estimate``: only their ratios are known; a
+        common factor ``s`` is estimated, ``ŝ² = RSS / dof`` with ``RSS`` the sum of the
+        squared whitened innovations and ``dof = (n + m)·K − p`` the number of scalar
+        measurements less the parameters fitted (``p``: the free weights, one first state
+        per unbroken state sequence, one last costate per run of interior pairs — at most
+        ``m`` per interior pair of the run — and the free control of every active pair).
+        The covariance is scaled by ``ŝ²``.
+
+    Attributes
+    ----------
+    n, m, n_f, N : int
+        Dimensions; ``N = n + n_f``.
+    sigma_x : ndarray (n,)
+        ``state_std``.
+    sigma_u : ndarray (m,)
+        ``control_std``.
+    scale : {'given', 'estimate'}
+    s : float
+        Noise scale factor: 1 (given) or ``ŝ`` (estimated; 1 until ``dof ≥ 1``).
+    q : ndarray (n_f,) or None
+        Latest published weights (read only).
+    std : ndarray (n_f,) or None
+        Standard errors of ``q`` (0 for the known element; read only).
+    covariance : ndarray (n_f, n_f) or None
+        Covariance of ``q``; with a known norm the projection on the sphere's tangent
+        space at ``q̂`` (read only).
+    R : ndarray (r, c)
+        Triangular square-root information of the separator
+        ``(ε_ξ, λ_{k+1}, θ)``, ``c = 2n + p`` (``p`` free weights).
+    b : ndarray (r,)
+        Its right-hand side.
+    rss, dof : float, int
+        Sum of squared whitened innovations and its degrees of freedom (see ``scale``).
+    h : int or None
+        Label of the pair that started the current segment (first pair, or where a change
+        of the weights was detected).
+    steps_in_cycle : int
+        Pairs the current segment holds.
+    k : int
+        Pairs processed.
+    change : int or None
+        On the record of a detected change: the label the estimate restarted from.
+    certificate : Verdict
+        Why the latest identification was or was not certified.
+
+    Notes
+    -----
+    ``dim`` is ``1 +`` the number of directions of ``[λ_{k+1}; θ]`` that the data do not
+    yet determine to within the noise: in coordinates scaled by the size of the known
+    element (``q``) and by ``|value| · max ‖Fu‖/‖fu‖`` (``λ``, the size stationarity
+    implies), the directions whose standard deviation exceeds 1 (:attr:`DIM_STD`), i.e.
+    whose sign is not yet known. On noise-free data the undetermined directions have no
+    information at all, so ``dim`` falls exactly as SIOC's does. ``dim == 1`` is an
+    identification: ``weights`` is published with ``std`` and ``covariance`` at every such
+    pair. ``gap`` is the smallest singular value of that scaled square-root information
+    (``≥ 1`` when identified: the weakest direction's size over its std); ``residual`` is
+    ``RSS / dof`` (about 1 when the noise model holds); ``error_bound`` is the relative rms
+    standard error ``sqrt(tr C_q)/‖q̂‖``.
+
+    ``certified`` (every condition, the first failed one in :attr:`certificate`):
+    identified; ``4 · sqrt(tr C_q)/‖q̂‖ ≤ 0.1`` (:attr:`CERT_RMS`), so an error above 0.1
+    would be a four-standard-deviation event; the linearisation has converged (the
+    estimate within :attr:`RELIN` standard deviations of the point the window was
+    linearised at); the residuals are consistent with the noise model: the change test
+    below passes and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile
+    of ``χ²_dof``.
+
+    Change detection: at every identified pair, for every start ``j`` among the window's
+    identified pairs, the innovations from ``j`` to now are tested against the noise
+    model (``χ²`` with their degrees of freedom; with ``scale='estimate'`` an ``F`` test
+    against the scale of the other pairs), at level :attr:`ALPHA` divided by the number of
+    starts: under the model the chance that a pair raises a false alarm is at most
+    ``ALPHA = 1e-4``. On an alarm the estimate restarts from the most significant start
+    (the estimated change point), re-fitting the window's pairs from there; the record says
+    ``change detected`` in ``reason`` and :attr:`change` holds that label.
+    """
+
+    method = 'noisy'
+
+    #: pairs kept raw (re-linearised); older ones live in the prior
+    WINDOW: ClassVar[int] = 20
+    #: re-filter the window when the estimate moved this many stds from its linearisation
+    RELIN: ClassVar[float] = 0.2
+    #: before identification: re-filter when the estimate moved by this fraction
+    RELIN_REL: ClassVar[float] = 0.1
+    #: at most this many re-filters per pair
+    MAX_RELIN: ClassVar[int] = 2
+    #: std, in units of the known element, of the prior that only sets the linearisation
+    KAPPA: ClassVar[float] = 10.0
+    #: weight of the whitened constraint rows (the weighting method)
+    HARD: ClassVar[float] = 1e6
+    #: a control within this many σ_u of a bound is active
+    ACTIVE: ClassVar[float] = 5.0
+    #: a direction counts as undetermined when its scaled std exceeds this: the data say
+    #: nothing about it (on noise-free data such directions have no information at all)
+    DIM_STD: ClassVar[float] = 1e4
+    #: pairs are linearised at their smoothed values once the relative rms std is below
+    SETTLE: ClassVar[float] = 0.3
+    #: certified needs 4 · relative rms std ≤ 0.1
+    CERT_RMS: ClassVar[float] = 0.025
+    #: false-alarm probability per pair of the change test
+    ALPHA: ClassVar[float] = 1e-4
+    #: χ² level of the overall residual check of the certificate
+    CERT_CHI2: ClassVar[float] = 1e-3
+
+    def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
+                 *, state_std: ArrayLike, control_std: ArrayLike,
+                 scale: Scale = 'given') -> None:
+        self.sigma_x = _as_stds('state_std', state_std, model.n)
+        self.sigma_u = _as_stds('control_std', control_std, model.m)
+        if scale not in ('given', 'estimate'):
+            msg = f"scale must be 'given' or 'estimate', got {scale!r}"
+            raise ValueError(msg)
+        self.scale: Scale = scale
+        self._lin = _linearizer(model)
+        n, n_f = model.n, model.n_f
+        self._known = normalization.index
+        if self._known is not None:
+            if not 0 <= self._known < n_f:
+                msg = f'normalization index {self._known} out of range 0..{n_f - 1}'
+                raise ValueError(msg)
+            self._free = np.array([i for i in range(n_f) if i != self._known], dtype=np.intp)
+            self._value = float(normalization.value)
+            self._a_q = abs(self._value)
+            q0 = np.full(n_f, self._value)
+        else:
+            self._free = np.arange(n_f, dtype=np.intp)
+            self._value = 0.0
+            self._a_q = float(normalization.norm or 1.0) / math.sqrt(n_f)
+            q0 = np.full(n_f, self._a_q)
+        self._q0 = q0
+        self.p = self._free.shape[0]
+        self.c = 2 * n + self.p
+        super().__init__(model, normalization, box)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
+                    params: Mapping[str, Any]) -> NoisyPMP:
+        """From ``noise.state_std``, ``noise.control_std`` (one value or one per
+        coordinate) and ``noise.scale`` (``given`` | ``estimate``)."""
+        state, control = params.get('noise.state_std'), params.get('noise.control_std')
+        if state is None or control is None:
+            key = 'noise.state_std' if state is None else 'noise.control_std'
+            msg = f'{key}: missing (the noisy estimator needs the noise stds)'
+            raise ValueError(msg)
+        scale = params.get('noise.scale') or 'given'
+        return cls(model, normalization, box, state_std=state, control_std=control,
+                   scale=scale)
+
+    def reset(self) -> None:
+        """Forget everything: pairs, prior and the latest estimate."""
+        super().reset()
+        self._restart_segment()
+        self.change: int | None = None
+
+    def _restart_segment(self) -> None:
+        c = self.c
+        self._prior = _Prior(c)
+        self._window: deque[_Pair] = deque()
+        self.R = np.zeros((0, c))
+        self.b = np.zeros(0)
+        self._z_lin = np.zeros(c)  # linearisation solution (shrunk)
+        self._z_lin[2 * self.n:] = self._q0[self._free] if self._known is not None \
+            else self._q0
+        self._q_lin = self._q0.copy()
+        self._start_next = True
+        self._a_lam = 0.0  # scale of λ in dim (max ‖Fu‖/‖fu‖ · a_q)
+        self._soft = 0  # scalar measurements of the segment
+        self._free_params = self.p  # parameters fitted (see scale)
+        self._lam_run = 0  # interior pairs in the current costate run
+        self.rss = 0.0
+        self.dof = 0
+        self.s = 1.0
+        self._identified = False
+        # the pairs are linearised at their measurements until the weights are known to
+        # SETTLE (relative rms std): a state moved by a poor q̂ would cost exactness
+        self._settled = False
+        self.h = None
+        self.steps_in_cycle = 0
+
+    def break_sequence(self) -> None:
+        """The next pair does not follow the last one: state and costate start afresh.
+
+        What the pairs so far taught about ``q`` is kept.
+        """
+        self._start_next = True
+
+    # ------------------------------------------------------------------ the step
+    def _point(self, e: _Pair, dz: Array, q: Array, lam: Array) -> _Point:
+        n = self.n
+        lin = self._lin
+        if isinstance(lin, _LinearDiagonal):
+            return lin.point(e.y + dz[:n], e.w + dz[n:], q)
+        return lin.at(e.cache, dz, q, lam)
+
+    def _step(self, R: Array, b: Array, f_prev: Array | None, e: _Pair) -> None:
+        """Process pair ``e`` on the prior ``(R, b)`` at its linearisation point."""
+        n, m, c, p = self.n, self.m, self.c, self.p
+        sx, su = self.sigma_x, self.sigma_u
+        pt = e.point
+        assert pt is not None
+        free = self._free
+        ox = -e.dz[:n] / sx  # (y − x̂)/σ_x
+        ou = -e.dz[n:] / su
+        cols = n + m + c + 1
+        X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
+        if e.start:  # no state or costate prior: only θ's rows (upper-triangular factor)
+            R, b = R[2 * n:], b[2 * n:]
+        elif not e.interior and R.shape[0]:  # eq. (18): λ_k is not linked to λ_{k+1}
+            R, b = self._marginalise_lam(R, b)
+        r = R.shape[0]
+        rows = (m if e.interior else 0) + n + r + n + m
+        A = np.zeros((rows, cols), order='F')
+        i = 0
+        if e.interior:  # stationarity, eq. (7)
+            S = A[:m]
+            S[:, X:U] = pt.Hux * sx
+            S[:, U:XI] = pt.Huu * su
+            S[:, LAM:TH] = pt.fu.T
+            S[:, TH:-1] = pt.FuT[:, free]
+            rhs = -(S[:, X:U] @ ox + S[:, U:XI] @ ou)
+            if self._known is not None:
+                rhs -= pt.FuT[:, self._known] * self._value
+            S[:, -1] = rhs
+            noise = np.sqrt(np.einsum('ij,ij->i', S[:, :XI], S[:, :XI]))
+            whole = np.sqrt(np.einsum('ij,ij->i', S[:, :-1], S[:, :-1]))
+            S *= (self.HARD / np.maximum(noise, 1e-10 * whole + _TINY))[:, None]
+            i = m
+        D = A[i:i + n]  # dynamics: x_{k+1} = f(x̂, û) + fx Δx + fu Δu
+        D[:, X:U] = -pt.fx * sx
+        D[:, U:XI] = -pt.fu * su
+        D[np.arange(n), XI + np.arange(n)] = sx
+        D[:, -1] = pt.fx @ (sx * ox) + pt.fu @ (su * ou)
+        D *= (self.HARD / np.sqrt(np.einsum('ij,ij->i', D[:, :LAM], D[:, :LAM])))[:, None]
+        i += n
+        if r:
+            P = A[i:i + r]
+            Rxi, Rl, Rt = R[:, :n], R[:, n:2 * n], R[:, 2 * n:]
+            rhs = b.copy()
+            if f_prev is not None and not e.start:
+                rhs -= Rxi @ ((e.y - f_prev) / sx)  # ε_ξ = ε_x + (y − f_prev)/σ_x
+            P[:, X:U] = Rxi
+            P[:, TH:-1] = Rt
+            if e.interior and not e.start:  # costate, eq. (6), substituted for λ_k
+                RlH = Rl @ pt.Hxx * sx
+                RlHu = Rl @ pt.Hux.T * su
+                P[:, X:U] += RlH
+                P[:, U:XI] = RlHu
+                P[:, LAM:TH] = Rl @ pt.fx.T
+                P[:, TH:-1] += Rl @ pt.FxT[:, free]
+                rhs -= RlH @ ox + RlHu @ ou
+                if self._known is not None:
+                    rhs -= Rl @ pt.FxT[:, self._known] * self._value
+            P[:, -1] = rhs
+            i += r
+        A[i + np.arange(n + m), np.arange(n + m)] = 1.0  # measurements
+        T = _triangle(A)
+        e.elim = T[:n + m]
+        new = T[n + m:n + m + c]
+        e.R = new[:, XI:-1].copy()
+        e.b = new[:, -1].copy()
+        e.f = pt.f
+        if rows > n + m + c:
+            e.e2 = float(T[n + m + c, -1] ** 2)
+            e.dof = rows - (n + m + c)
+        else:
+            e.e2, e.dof = 0.0, 0
+        del p
+
+    def _marginalise_lam(self, R: Array, b: Array) -> tuple[Array, Array]:
+        """Factor of the prior with ``λ`` integrated out (columns zero)."""
+        n, c = self.n, self.c
+        A = np.hstack((R[:, n:2 * n], R[:, :n], R[:, 2 * n:], b[:, None]))
+        T = _triangle(np.asfortranarray(A))
+        rest = T[n:]
+        out = np.zeros((rest.shape[0], c))
+        out[:, :n] = rest[:, n:2 * n]
+        out[:, 2 * n:] = rest[:, 2 * n:c]
+        return out, rest[:, c].copy()
+
+    # ------------------------------------------------------------------ solves
+    def _q_of(self, z: Array) -> Array:
+        """Full ``q`` from a separator solution ``z = (ε_ξ, λ, θ)``."""
+        if self._known is None:
+            return z[2 * self.n:].copy()
+        q = np.empty(self.n_f)
+        q[self._known] = self._value
+        q[self._free] = z[2 * self.n:]
+        return q
+
+    def _solve_lin(self, R: Array, b: Array) -> Array:
+        """The linearisation point: the estimate under a weak prior on ``θ``.
+
+        The prior (``θ`` near the known element's value, std :attr:`KAPPA` times it) and
+        a ridge far below the data on ``(ε_ξ, λ)`` make every direction solvable before the
+        data determine it; once they do, its effect is ``O((std / (KAPPA a))²)``.
+        """
+        n, c, p = self.n, self.c, self.p
+        r = R.shape[0]
+        A = np.zeros((r + c, c + 1), order='F')
+        A[:r, :c] = R
+        A[:r, c] = b
+        ridge = 1e-10 * max(float(np.abs(R).max()) if r else 1.0, 1.0)
+        idx = np.arange(2 * n)
+        A[r + idx, idx] = ridge
+        wq = 1.0 / (self.KAPPA * self._a_q)
+        jdx = np.arange(p)
+        A[r + 2 * n + jdx, 2 * n + jdx] = wq
+        A[r + 2 * n + jdx, c] = wq * self._q0[self._free]
+        T = _triangle(A)
+        z = lapack.dtrtrs(T[:c, :c], T[:c, c])[0]
+        if self._known is None:  # on the sphere: (λ, q) scale together (homogeneous)
+            norm = float(np.linalg.norm(z[2 * n:]))
+            if norm > 0.0 and math.isfinite(norm):
+                z[n:] *= float(self.normalization.norm or 1.0) / norm
+            else:
+                z[n:2 * n] = 0.0
+                z[2 * n:] = self._q0
+        return np.asarray(z, dtype=float)
+
+    def _point_of(self, R: Array, b: Array) -> Array:
+        """Where to linearise: the estimate itself once settled, else :meth:`_solve_lin`."""
+        if self._settled:
+            z = self._solve(R, b)
+            if z is not None:
+                return z
+        return self._solve_lin(R, b)
+
+    def _solve(self, R: Array, b: Array) -> Array | None:
+        """The maximum-likelihood separator (``None`` while ``R`` is rank-deficient)."""
+        n, c = self.n, self.c
+        if R.shape[0] < c:
+            return None
+        if self._known is not None:
+            z, info = lapack.dtrtrs(R, b)[:2]
+            return np.asarray(z, dtype=float) if info == 0 and np.all(np.isfinite(z)) else None
+        q = self._sphere(R[2 * n:, 2 * n:], b[2 * n:])
+        if q is None:
+            return None
+        top, info = lapack.dtrtrs(R[:2 * n, :2 * n], b[:2 * n] - R[:2 * n, 2 * n:] @ q)[:2]
+        if info != 0:
+            return None
+        return np.concatenate((top, q))
+
+    def _sphere(self, T: Array, beta: Array) -> Array | None:
+        """``argmin ‖T q − β‖`` on ``‖q‖ = norm`` (a trust-region boundary problem).
+
+        ``q = V y``, ``y_i = s_i β̃_i / (s_i² − μ)`` with ``μ < s_min²`` from the secular
+        equation ``‖y(μ)‖ = norm``; in the hard case (``β̃`` orthogonal to the smallest
+        singular vector) the rest is filled along that vector, with the sign of the
+        linearisation point.
+        """
+        norm = float(self.normalization.norm or 1.0)
+        try:
+            U, s, Vt = np.linalg.svd(T)
+        except np.linalg.LinAlgError:
+            return None
+        bt = U.T @ beta
+        sb = s * bt
+        s2 = s * s
+        lo_s2 = s2[-1]
+        scale = float(np.linalg.norm(sb))
+        if abs(sb[-1]) <= 1e-13 * max(scale, _TINY) or scale == 0.0:
+            other = np.zeros_like(s)
+            keep = s2 > lo_s2 * (1.0 + 1e-12)
+            other[keep] = sb[keep] / (s2[keep] - lo_s2)
+            rest = norm * norm - float(other @ other)
+            if rest >= 0.0:
+                other[-1] = math.sqrt(rest)
+                q = Vt.T @ other
+                lin = self._q_lin
+                return -q if float(q @ lin) < 0.0 else q
+        mu_lo = lo_s2 - scale / norm
+        mu_hi = lo_s2
+        mu = mu_lo
+        for _ in range(100):  # Newton on 1/‖y‖ − 1/norm (nearly linear in μ), safeguarded
+            d = s2 - mu
+            y = sb / d
+            ny = float(np.linalg.norm(y))
+            phi = 1.0 / ny - 1.0 / norm
+            if abs(phi) <= 1e-14 / norm:
+                break
+            if phi > 0.0:
+                mu_lo = mu
+            else:
+                mu_hi = mu
+            dphi = -float(y @ (y / d)) / ny ** 3
+            step = mu - phi / dphi
+            mu = step if mu_lo < step < mu_hi else 0.5 * (mu_lo + mu_hi)
+        y = sb / (s2 - mu)
+        q = Vt.T @ y
+        return np.asarray(q * (norm / float(np.linalg.norm(q))), dtype=float)
+
+    def _tangent(self, q: Array) -> Array:
+        """Orthonormal basis of ``q^⊥`` (n_f, n_f − 1)."""
+        Q, _r = np.linalg.qr(np.column_stack((q, np.eye(q.shape[0]))))
+        return np.asarray(Q[:, 1:q.shape[0]], dtype=float)
+
+    # ------------------------------------------------------------------ window passes
+    def _linearise(self, e: _Pair, dz: Array, q: Array, lam: Array) -> None:
+        e.dz, e.q, e.lam = dz, q, lam
+        e.point = self._point(e, dz, q, lam)
+
+    def _chain(self) -> None:
+        """Re-run every window pair from the prior at its linearisation point."""
+        R, b, f = self._prior.R, self._prior.b, self._prior.f
+        for e in self._window:
+            self._step(R, b, f, e)
+            R, b, f = e.R, e.b, e.f
+        self.R, self.b = R, b
+
+    def _smooth(self, z: Array) -> list[tuple[Array, Array]]:
+        """Smoothed ``(Δz, λ̂_{k+1})`` of every window pair given the separator ``z``.
+
+        Back substitution through the pairs' first ``n + m`` triangle rows; the costate
+        one step back follows from eq. (6) at the pair's linearisation.
+        """
+        n, m, c = self.n, self.m, self.c
+        sx, su = self.sigma_x, self.sigma_u
+        out: list[tuple[Array, Array]] = []
+        entries = list(self._window)
+        sep = z
+        for j in range(len(entries) - 1, -1, -1):
+            e = entries[j]
+            el = e.elim
+            eps = lapack.dtrtrs(el[:, :n + m], el[:, -1] - el[:, n + m:n + m + c] @ sep)[0]
+            dz = np.concatenate((sx * eps[:n], su * eps[n:]))
+            out.append((dz, sep[n:2 * n].copy()))
+            if j == 0:
+                break
+            before = entries[j - 1]
+            prev = sep.copy()
+            if e.start:  # not linked: the earlier pairs' own estimate given θ
+                prev[:2 * n] = _conditional(before.R, before.b, prev, 0, 2 * n)
+            else:
+                prev[:n] = eps[:n] + (e.y - before.f) / sx
+                if e.interior:  # eq. (6) at the pair's linearisation
+                    pt = e.point
+                    assert pt is not None
+                    q = self._q_of(sep)
+                    off = dz - e.dz  # smoothed − linearisation point
+                    prev[n:2 * n] = (pt.FxT @ q + pt.fx.T @ sep[n:2 * n] + pt.Hxx @ off[:n]
+                                     + pt.Hux.T @ off[n:])
+                else:  # active pair: λ_k given (ξ_k, θ) from the earlier pairs
+                    prev[n:2 * n] = _conditional(before.R, before.b, prev, n, 2 * n)
+            sep = prev
+        out.reverse()
+        return out
+
+    def _relinearise(self, z: Array) -> None:
+        """One Gauss–Newton pass: every window pair at its smoothed values and ``q̂(z)``."""
+        q = self._q_of(z)
+        settled = self._settled
+        for e, (dz, lam) in zip(self._window, self._smooth(z), strict=True):
+            self._linearise(e, dz if settled else np.zeros_like(dz), q, lam)
+        self._chain()
+
+    def _moved(self, z: Array) -> float:
+        """How far ``θ̂`` is from the window's linearisation points, in units of RELIN.
+
+        Identified: the largest Mahalanobis distance (stds of ``θ̂``) over RELIN. Before:
+        the largest relative change over :attr:`RELIN_REL` (the information is not yet a
+        usable metric).
+        """
+        n = self.n
+        R = self.R
+        theta = z[2 * n:]
+        lins = np.array([e.q[self._free] for e in self._window]) - theta
+        if not self._identified or R.shape[0] <= 2 * n:
+            big = float(np.sqrt(np.max(np.einsum('ij,ij->i', lins, lins))))
+            return big / (self.RELIN_REL * max(float(np.linalg.norm(theta)), _TINY))
+        d = lins @ R[2 * n:, 2 * n:].T
+        return float(np.sqrt(np.max(np.einsum('ij,ij->i', d, d)))) / (self.s * self.RELIN)
+
+    # ------------------------------------------------------------------ per pair
+    def _check(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
+        xa = np.array(x, dtype=float).reshape(-1)
+        ua = np.array(u, dtype=float).reshape(-1)
+        if xa.shape[0] != self.n or ua.shape[0] != self.m:
+            msg = (f'pair has len(x)={xa.shape[0]}, len(u)={ua.shape[0]}; '
+                   f'expected {self.n} and {self.m}')
+            raise ValueError(msg)
+        if not math.isfinite(float(xa @ xa) + float(ua @ ua)):
+            msg = 'pair contains NaN, Inf or a magnitude above 1e154'
+            raise ValueError(msg)
+        return xa, ua
+
+    def _interior(self, u: Array) -> bool:
+        """``u ∈ int(U)`` with a margin of :attr:`ACTIVE` noise stds (eq. 18)."""
+        box = self.box
+        margin = np.maximum(box.tolerance, self.ACTIVE * self.s * self.sigma_u)
+        if box.u_min is not None and np.any(u <= box.u_min + margin):
+            return False
+        return not (box.u_max is not None and np.any(u >= box.u_max - margin))
+
+    def _count(self, e: _Pair) -> None:
+        """Measurements and fitted parameters of the segment (the dof of ``scale``)."""
+        n, m = self.n, self.m
+        self._soft += n + m
+        if e.start:
+            self._free_params += n  # a first state
+            self._lam_run = 0
+        if not e.interior:
+            self._free_params += m  # the control of an active pair is free
+            self._lam_run = 0
+            return
+        before = min(n, m * self._lam_run)
+        self._lam_run += 1
+        self._free_params += min(n, m * self._lam_run) - before  # the run's last costate
+
+    def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
+        """Process the pair ``(x_k, u_k)`` (measured) and return what it produced.
+
+        Raises
+        ------
+        ValueError
+            Wrong length or non-finite values; the estimator state is unchanged.
+        """
+        xa, ua = self._check(x, u)
+        cache = self._lin.prepare(xa, ua)
+        self.change = None
+        label = self.label(step)
+        n, m, c = self.n, self.m, self.c
+        e = _Pair(xa, ua, self._interior(ua), self._start_next, label, cache)
+        self._start_next = False
+        e.ident = self._identified
+        if self.h is None:
+            self.h = label
+        self._count(e)
+        f_prev = self._window[-1].f if self._window else self._prior.f
+        R0, b0 = self.R, self.b
+        # first pass at the measurement, then again at the filtered pair
+        self._linearise(e, np.zeros(n + m), self._q_lin, self._z_lin[n:2 * n])
+        self._step(R0, b0, f_prev, e)
+        pt = e.point
+        assert pt is not None
+        fu_norm = float(np.linalg.norm(pt.fu))
+        if fu_norm > 0.0:
+            self._a_lam = max(self._a_lam, self._a_q * float(np.linalg.norm(pt.FuT)) / fu_norm)
+        if self._settled:  # again at the filtered pair (see _settled)
+            z1 = self._point_of(e.R, e.b)
+            el = e.elim
+            eps = lapack.dtrtrs(el[:, :n + m], el[:, -1] - el[:, n + m:n + m + c] @ z1)[0]
+            self._linearise(e, np.concatenate((self.sigma_x * eps[:n],
+                                               self.sigma_u * eps[n:])),
+                            self._q_lin, z1[n:2 * n])
+            self._step(R0, b0, f_prev, e)
+        self._window.append(e)
+        self.R, self.b = e.R, e.b
+        self.steps_in_cycle += 1
+        z = self._point_of(self.R, self.b)
+        moved = self._moved(z)
+        for _ in range(self.MAX_RELIN):
+            if moved <= 1.0:
+                break
+            self._relinearise(z)
+            z = self._point_of(self.R, self.b)
+            moved = self._moved(z)
+        self._z_lin, self._q_lin = z, self._q_of(z)
+        if len(self._window) > self.WINDOW:  # marginalise the oldest pair into the prior
+            old = self._window.popleft()
+            prior = self._prior
+            prior.R, prior.b, prior.f = old.R, old.b, old.f
+            prior.e2 += old.e2
+        return self._output(label, e, moved)
+
+    # ------------------------------------------------------------------ what a pair gives
+    def _dim(self) -> tuple[int, float]:
+        """``1 +`` the undetermined directions of ``[λ; θ]``, and the smallest scaled
+        singular value (see the class notes)."""
+        n, c = self.n, self.c
+        R = self.R
+        rows = R[n:, n:] if R.shape[0] > n else np.zeros((0, c - n))
+        a_lam = self._a_lam if self._a_lam > 0.0 else self._a_q
+        if self._known is not None:
+            M = rows * np.concatenate((np.full(n, a_lam), np.full(self.p, self._a_q)))
+        else:
+            U = self._tangent(self._q_lin)
+            M = np.hstack((rows[:, :n] * a_lam, (rows[:, n:] @ U) * self._a_q))
+        width = M.shape[1]
+        sv = np.zeros(width)
+        if M.shape[0]:
+            vals = lapack.dgesdd(np.asfortranarray(M), compute_uv=0)[1]
+            sv[:vals.shape[0]] = vals
+        sv /= self.s
+        undetermined = int(np.count_nonzero(sv < 1.0 / self.DIM_STD))
+        return 1 + undetermined, float(sv.min())
+
+    def _covariance(self, z: Array) -> Array | None:
+        """Covariance of ``q̂`` (n_f, n_f), scaled by ``ŝ²``."""
+        n, n_f = self.n, self.n_f
+        T = self.R[2 * n:, 2 * n:]
+        if self._known is not None:
+            Ti, info = lapack.dtrtri(T)
+            if info != 0 or not np.all(np.isfinite(Ti)):
+                return None
+            C = np.zeros((n_f, n_f))
+            C[np.ix_(self._free, self._free)] = Ti @ Ti.T
+        else:
+            q = z[2 * n:]
+            U = self._tangent(q)
+            resid = T @ q - self.b[2 * n:]
+            mu = float(q @ (T.T @ resid)) / float(q @ q)
+            H = U.T @ (T.T @ T) @ U
+            Hm = H - mu * np.eye(H.shape[0])
+            if np.all(np.linalg.eigvalsh(Hm) > 0.0):
+                H = Hm
+            try:
+                C = U @ np.linalg.solve(H, U.T)
+            except np.linalg.LinAlgError:
+                return None
+        return np.asarray(0.5 * (C + C.T) * (self.s * self.s), dtype=float)
+
+    def _output(self, label: int, e: _Pair, moved: float) -> Estimate:
+        n = self.n
+        self.rss = self._prior.e2 + sum(w.e2 for w in self._window)
+        resid = self.R @ self._z_lin - self.b  # energy not yet in the innovations
+        self.rss += float(resid @ resid)
+        self.dof = self._soft - self._free_params
+        if self.scale == 'estimate' and self.dof >= 1:
+            self.s = math.sqrt(max(self.rss, _TINY) / self.dof)
+        action: Action = 'reinit' if e.start else 'intersect' if e.interior else 'skip'
+        why = ('first pair of a sequence' if e.start else
+               'u_k on a constraint: no stationarity, costate link dropped'
+               if not e.interior else '')
+        dim, gap = self._dim()
+        self._identified = self._settled = False
+        if dim != 1:
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason=why or f'{dim - 1} direction(s) not yet determined')
+        z = self._solve(self.R, self.b)
+        C = None if z is None else self._covariance(z)
+        if z is None or C is None:
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason='dimension 1 but the factor is singular')
+        self._identified = True
+        change = self._change_test()
+        if change is not None:
+            return self._changed(label, action, change)
+        q = self._q_of(z)
+        if self._known is None:  # sign of eq. (17): a non-negative stage cost
+            cost = float(q @ np.asarray(self.model.F(e.y, e.w), dtype=float))
+            if cost < 0.0 or (cost == 0.0 and q[np.argmax(np.abs(q))] < 0.0):
+                q = -q
+        std = np.sqrt(np.clip(np.diag(C), 0.0, None))
+        rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
+        self.publish(q, std, C)
+        self._settled = rel <= self.SETTLE
+        residual = self.rss / self.dof if self.dof > 0 else None
+        certified = self._certify(rel, moved)
+        del n
+        return self.record(label, action, dim=1, identified=True, gap=gap,
+                           residual=residual, error_bound=rel, certified=certified,
+                           reason=why or 'identified')
+
+    def _certify(self, rel: float, moved: float) -> bool:
+        """The certificate of the class notes; the verdict goes to :attr:`certificate`."""
+        if not 4.0 * rel <= 0.1:
+            return self.uncertified(f'relative rms std {rel:.2g} > {self.CERT_RMS}')
+        if moved > 1.0:
+            return self.uncertified('linearisation not converged')
+        if self.scale == 'given':
+            if self.dof < 1:
+                return self.uncertified('no degrees of freedom to check the residuals')
+            limit = float(special.chdtri(self.dof, self.CERT_CHI2))
+            if self.rss > limit:
+                return self.uncertified(f'residuals inconsistent with the noise: '
+                                        f'RSS {self.rss:.3g} > {limit:.3g}')
+        self.certificate = Verdict(True, 'certified')
+        return True
+
+    # ------------------------------------------------------------------ change of q
+    def _change_test(self) -> int | None:
+        """Label of the most significant start of an inconsistent run, or ``None``.
+
+        For every start ``j`` among the window's identified pairs, the innovations
+        ``S_j`` (``D_j`` degrees of freedom) from ``j`` to now: ``P(χ²_D ≥ S/ŝ²)``, or the
+        ``F`` test against the other pairs' scale when it is estimated; an alarm when the
+        smallest is below :attr:`ALPHA` over the number of starts.
+        """
+        entries = [e for e in self._window if e.ident and e.dof > 0]
+        if not entries:
+            return None
+        e2 = np.array([e.e2 for e in entries])[::-1].cumsum()[::-1]
+        dof = np.array([e.dof for e in entries], dtype=float)[::-1].cumsum()[::-1]
+        if self.scale == 'given':
+            pvals = special.chdtrc(dof, e2)
+        else:
+            rest = self.rss - e2
+            rest_dof = self.dof - dof
+            ok = rest_dof >= 1
+            if not np.any(ok):
+                return None
+            ratio = np.where(ok, (e2 / dof) / np.maximum(rest, _TINY) * np.maximum(rest_dof, 1),
+                             0.0)
+            pvals = np.where(ok, special.fdtrc(dof, np.maximum(rest_dof, 1), ratio), 1.0)
+        j = int(np.argmin(pvals))
+        if pvals[j] < self.ALPHA / len(entries):
+            return entries[j].label
+        return None
+
+    def _changed(self, label: int, action: Action, start: int) -> Estimate:
+        """Restart the estimate from the pair labelled ``start`` (a detected change)."""
+        n, m = self.n, self.m
+        kept = [e for e in self._window if e.label >= start]
+        self._restart_segment()
+        self.q = self.std = self.covariance = None
+        for i, e in enumerate(kept):
+            e.start = e.start or i == 0
+            e.ident = False
+            self._count(e)
+            self._window.append(e)
+            self._linearise(e, np.zeros(n + m), self._q0, np.zeros(n))
+        self.h = kept[0].label
+        self.steps_in_cycle = len(kept)
+        self._chain()
+        z = self._solve_lin(self.R, self.b)
+        for _ in range(3):  # Gauss–Newton over the kept pairs
+            self._relinearise(z)
+            z = self._solve_lin(self.R, self.b)
+        self._z_lin, self._q_lin = z, self._q_of(z)
+        self.change = start
+        dim, gap = self._dim()
+        self._identified = False
+        self.uncertified('weights changed: restarted')
+        return self.record(label, action, dim=dim, gap=gap,
+                           reason=f'change detected: restarted from step {start}')
