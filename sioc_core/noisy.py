@@ -200,7 +200,7 @@ def _linearizer(model: Model) -> _Linearizer:
 class _Pair:
     """One pair of the window: its data, linearisation point and post-step factor."""
 
-    __slots__ = ('R', 'b', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident', 'interior',
+    __slots__ = ('Rb', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident', 'interior',
                  'label', 'lam', 'point', 'q', 'start', 'w', 'y')
 
     def __init__(self, y: Array, w: Array, interior: bool, start: bool, label: int,
@@ -211,23 +211,29 @@ class _Pair:
         self.q = np.zeros(0)  # q̂ of the linearisation
         self.lam = np.zeros(y.shape[0])  # λ̂_{k+1} of the linearisation
         self.point: _Point | None = None
-        self.R = np.zeros((0, 0))
-        self.b = np.zeros(0)
+        self.Rb = np.zeros((0, 1))  # [R | b] after this pair
         self.elim = np.zeros((0, 0))
         self.f = np.zeros(y.shape[0])
         self.e2 = 0.0
         self.dof = 0
         self.ident = False
 
+    @property
+    def R(self) -> Array:
+        return self.Rb[:, :-1]
+
+    @property
+    def b(self) -> Array:
+        return self.Rb[:, -1]
+
 
 class _Prior:
     """The factor at the start of the window (everything older, marginalised)."""
 
-    __slots__ = ('R', 'b', 'e2', 'f')
+    __slots__ = ('Rb', 'e2', 'f')
 
     def __init__(self, c: int) -> None:
-        self.R = np.zeros((0, c))
-        self.b = np.zeros(0)
+        self.Rb = np.zeros((0, c + 1))
         self.f: Array | None = None  # f at the last marginalised pair: x of the first
         self.e2 = 0.0  # innovations of the marginalised pairs
 
@@ -362,12 +368,20 @@ class NoisyPMP(EstimatorBase):
 
     #: pairs kept raw (re-linearised); older ones live in the prior
     WINDOW: ClassVar[int] = 20
-    #: re-filter the window when the estimate moved this many stds from its linearisation
-    RELIN: ClassVar[float] = 0.2
+    #: re-filter the window when that is predicted to move the estimate by this many stds
+    RELIN: ClassVar[float] = 0.1
+    #: ... or when the estimate is this many stds from the window's linearisation
+    RELIN_MAX: ClassVar[float] = 3.0
+    #: bounds [RHO_MIN, 1/RHO_MIN] of the observed Gauss–Newton contraction
+    RHO_MIN: ClassVar[float] = 0.05
     #: before identification: re-filter when the estimate moved by this fraction
     RELIN_REL: ClassVar[float] = 0.1
     #: at most this many re-filters per pair
     MAX_RELIN: ClassVar[int] = 2
+    #: a re-filter whose residual exceeds MERIT times the old one (plus 3 stds of χ²) is
+    #: refused: the linearisation broke down
+    MERIT: ClassVar[float] = 1.5
+    LIN_NEW: ClassVar[str] = 'redo'
     #: std, in units of the known element, of the prior that only sets the linearisation
     KAPPA: ClassVar[float] = 10.0
     #: weight of the whitened constraint rows (the weighting method)
@@ -412,8 +426,12 @@ class NoisyPMP(EstimatorBase):
             self._a_q = float(normalization.norm or 1.0) / math.sqrt(n_f)
             q0 = np.full(n_f, self._a_q)
         self._q0 = q0
+        self._free_ix = np.ix_(self._free, self._free)
         self.p = self._free.shape[0]
         self.c = 2 * n + self.p
+        self.n, self.m, self.n_f = n, model.m, n_f
+        self._setup()
+        self._fu_norm = float(np.linalg.norm(self._diag.B)) if self._diag is not None else 0.0
         super().__init__(model, normalization, box)
 
     # ------------------------------------------------------------------ construction
@@ -441,8 +459,8 @@ class NoisyPMP(EstimatorBase):
         c = self.c
         self._prior = _Prior(c)
         self._window: deque[_Pair] = deque()
-        self.R = np.zeros((0, c))
-        self.b = np.zeros(0)
+        self._runs: deque[list[Any]] = deque()  # [q of the linearisation, pairs using it]
+        self.Rb = np.zeros((0, c + 1))
         self._z_lin = np.zeros(c)  # linearisation solution (shrunk)
         self._z_lin[2 * self.n:] = self._q0[self._free] if self._known is not None \
             else self._q0
@@ -455,6 +473,8 @@ class NoisyPMP(EstimatorBase):
         self.rss = 0.0
         self.dof = 0
         self.s = 1.0
+        self._rho = 1.0  # observed contraction of a re-filter (see _moved)
+        self._distance = 0.0
         self._identified = False
         # the pairs are linearised at their measurements until the weights are known to
         # SETTLE (relative rms std): a state moved by a poor q̂ would cost exactness
@@ -469,6 +489,16 @@ class NoisyPMP(EstimatorBase):
         """
         self._start_next = True
 
+    @property
+    def R(self) -> Array:
+        """Square-root information of the separator (r, c); read only."""
+        return self.Rb[:, :-1]
+
+    @property
+    def b(self) -> Array:
+        """Its right-hand side (r,); read only."""
+        return self.Rb[:, -1]
+
     # ------------------------------------------------------------------ the step
     def _point(self, e: _Pair, dz: Array, q: Array, lam: Array) -> _Point:
         n = self.n
@@ -477,27 +507,143 @@ class NoisyPMP(EstimatorBase):
             return lin.point(e.y + dz[:n], e.w + dz[n:], q)
         return lin.at(e.cache, dz, q, lam)
 
-    def _step(self, R: Array, b: Array, f_prev: Array | None, e: _Pair) -> None:
-        """Process pair ``e`` on the prior ``(R, b)`` at its linearisation point."""
+    def _setup(self) -> None:
+        """Constant blocks of :meth:`_step` (and its linear-diagonal fast path)."""
         n, m, c, p = self.n, self.m, self.c, self.p
+        cols = n + m + c + 1
+        X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
+        lin = self._lin
+        self._diag = lin if isinstance(lin, _LinearDiagonal) and not isinstance(
+            lin, _LinearFull) else None
+        self._mask_c = np.triu(np.ones((c, c + 1)))
+        self._meas = np.zeros((n + m, cols))
+        self._meas[np.arange(n + m), np.arange(n + m)] = 1.0
+        G = np.zeros((c + 1, cols))
+        G[np.arange(n), X + np.arange(n)] = 1.0  # the prior's ε_ξ is the new ε_x (+ shift)
+        G[2 * n + np.arange(p), TH + np.arange(p)] = 1.0  # θ
+        G[c, -1] = 1.0  # b
+        self._G0 = G
+        if self._diag is None:
+            return
+        A, B = self._diag.A, self._diag.B
         sx, su = self.sigma_x, self.sigma_u
+        G[n:2 * n, LAM:TH] = A.T  # λ_k = Aᵀλ' + …
+        D = np.zeros((n, cols - 1))
+        D[:, X:U] = -A * sx
+        D[:, U:XI] = -B * su
+        D[np.arange(n), XI + np.arange(n)] = sx
+        self._Dscale = self.HARD / np.sqrt(np.einsum('ij,ij->i', D, D))
+        self._Dc = D * self._Dscale[:, None]
+        self._AT = A.T.copy()
+        # a row without noise (q̂_u = 0) is whitened as if its noise were 1e-10 of its size
+        self._qs_floor = 1e-10 * np.sqrt(np.einsum('ij,ij->j', B, B)) + _TINY
+        S = np.zeros((m, cols))
+        S[:, LAM:TH] = B.T
+        self._S0 = S
+        col = np.full(self.n_f, -1, dtype=np.intp)  # θ column of feature j (−1: known)
+        col[self._free] = np.arange(p)
+        col_x, col_u = col[:n], col[n:]
+        self._fx_free = np.flatnonzero(col_x >= 0)
+        self._fu_free = np.flatnonzero(col_u >= 0)
+        self._iu = np.arange(m)
+        self._iu_cols = U + np.arange(m)
+        self._fu_cols = TH + col_u[self._fu_free]
+        k = self._known
+        self._known_x = k if k is not None and k < n else None
+        self._known_u = k - n if k is not None and k >= n else None
+        lam = n + np.arange(n)
+        fx = self._fx_free
+        self._G_idx = np.concatenate((lam * cols + X + np.arange(n),  # q_x σ_x
+                                      (n + fx) * cols + TH + col_x[fx],  # x̂ (Fxᵀq)
+                                      np.arange(n) * cols + cols - 1,  # −shift
+                                      lam * cols + cols - 1))  # q_x ⊙ Δx
+
+    def _step(self, Rb: Array, f_prev: Array | None, e: _Pair) -> None:
+        """Process pair ``e`` on the prior ``Rb = [R | b]`` at its linearisation point.
+
+        Rows (columns ``[ε_x, ε_u | ε_ξ', λ', θ | rhs]``): stationarity (eq. 7, interior
+        pairs), dynamics, the prior with ``λ_k`` of eq. (6) substituted, the measurements.
+        The prior's rows are mapped by one product ``[R | b] · G``: ``G`` sends the
+        prior's ``ε_ξ`` to ``ε_x`` (shifted by ``(y − f_prev)/σ_x``) and its ``λ_k`` to
+        ``Hxx σ_x ε_x + Hux σ_u ε_u + fxᵀλ' + Fxᵀq`` (+ constants).
+        """
+        n, m, c = self.n, self.m, self.c
+        cols = n + m + c + 1
+        LAM, TH = 2 * n + m, 3 * n + m
+        if e.start:  # no state or costate prior: only θ's rows (upper-triangular factor)
+            Rb = Rb[2 * n:]
+        elif not e.interior and Rb.shape[0]:  # eq. (18): λ_k is not linked to λ_{k+1}
+            Rb = self._marginalise_lam(Rb)
+        r = Rb.shape[0]
+        ms = m if e.interior else 0
+        rows = ms + n + r + n + m
+        A = np.empty((rows, cols), order='F')
+        G = self._G0.copy()
+        shift = (np.zeros(n) if f_prev is None or e.start
+                 else (e.y - f_prev) / self.sigma_x)
+        if self._diag is not None:
+            self._blocks_diag(e, shift, A, G, ms)
+        else:
+            self._blocks(e, shift, A, G, ms)
+        if r:
+            np.matmul(Rb, G, out=A[ms + n:ms + n + r])
+        A[ms + n + r:] = self._meas
+        del LAM, TH
+        qr = lapack.dgeqrf(A, overwrite_a=1)[0]
+        XI = n + m
+        e.elim = qr[:XI]  # upper triangle (dtrtrs reads only that) and the rest of its rows
+        k = min(rows, XI + c) - XI
+        e.Rb = qr[XI:XI + k, XI:] * self._mask_c[:k]
+        if rows > XI + c:
+            e.e2 = float(qr[XI + c, -1] ** 2)
+            e.dof = rows - (XI + c)
+        else:
+            e.e2, e.dof = 0.0, 0
+
+    def _blocks_diag(self, e: _Pair, shift: Array, A: Array, G: Array, ms: int) -> None:
+        """Stationarity, dynamics and ``G`` of ``x⁺ = Ax + Bu``, ``F = ½[x², u²]``.
+
+        Closed forms: ``Hxx = diag(q̂_x)``, ``Huu = diag(q̂_u)``, ``Hxu = 0``,
+        ``Fxᵀq = x ⊙ q_x``, ``Fuᵀq = u ⊙ q_u``.
+        """
+        n, m = self.n, self.m
+        lin = self._diag
+        assert lin is not None
+        dzx, dzu = e.dz[:n], e.dz[n:]
+        xh, uh, q = e.y + dzx, e.w + dzu, e.q
+        if ms:  # q_u ⊙ u + Bᵀλ' = 0, its noise q_u σ_u per row
+            qs = q[n:] * self.sigma_u
+            rhs = q[n:] * dzu
+            if self._known_u is not None:
+                rhs[self._known_u] -= uh[self._known_u] * self._value
+            S = A[:m]
+            S[:] = self._S0
+            S[self._iu, self._iu_cols] = qs
+            S[self._fu_free, self._fu_cols] = uh[self._fu_free]
+            S[:, -1] = rhs
+            S *= (self.HARD / np.maximum(np.abs(qs), self._qs_floor))[:, None]
+        A[ms:ms + n, :-1] = self._Dc  # dynamics (constant but for the rhs)
+        A[ms:ms + n, -1] = -self._Dscale * (lin.A @ dzx + lin.B @ dzu)
+        # G: λ_k → Hxx σ_x ε_x + Aᵀλ' + x ⊙ q_x (θ columns) + constants
+        vals = np.concatenate((q[:n] * self.sigma_x, xh[self._fx_free], -shift,
+                               q[:n] * dzx))
+        G.flat[self._G_idx] = vals
+        if self._known_x is not None:
+            G[self.n + self._known_x, -1] -= xh[self._known_x] * self._value
+
+    def _blocks(self, e: _Pair, shift: Array, A: Array, G: Array, ms: int) -> None:
+        """Stationarity, dynamics and ``G`` of a general model from its :class:`_Point`."""
+        n, m, c = self.n, self.m, self.c
+        X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
         pt = e.point
         assert pt is not None
+        sx, su = self.sigma_x, self.sigma_u
         free = self._free
         ox = -e.dz[:n] / sx  # (y − x̂)/σ_x
         ou = -e.dz[n:] / su
-        cols = n + m + c + 1
-        X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
-        if e.start:  # no state or costate prior: only θ's rows (upper-triangular factor)
-            R, b = R[2 * n:], b[2 * n:]
-        elif not e.interior and R.shape[0]:  # eq. (18): λ_k is not linked to λ_{k+1}
-            R, b = self._marginalise_lam(R, b)
-        r = R.shape[0]
-        rows = (m if e.interior else 0) + n + r + n + m
-        A = np.zeros((rows, cols), order='F')
-        i = 0
-        if e.interior:  # stationarity, eq. (7)
+        if ms:  # stationarity, eq. (7)
             S = A[:m]
+            S[:] = 0.0
             S[:, X:U] = pt.Hux * sx
             S[:, U:XI] = pt.Huu * su
             S[:, LAM:TH] = pt.fu.T
@@ -509,58 +655,37 @@ class NoisyPMP(EstimatorBase):
             noise = np.sqrt(np.einsum('ij,ij->i', S[:, :XI], S[:, :XI]))
             whole = np.sqrt(np.einsum('ij,ij->i', S[:, :-1], S[:, :-1]))
             S *= (self.HARD / np.maximum(noise, 1e-10 * whole + _TINY))[:, None]
-            i = m
-        D = A[i:i + n]  # dynamics: x_{k+1} = f(x̂, û) + fx Δx + fu Δu
+        D = A[ms:ms + n]  # dynamics: x_{k+1} = f(x̂, û) + fx Δx + fu Δu
+        D[:] = 0.0
         D[:, X:U] = -pt.fx * sx
         D[:, U:XI] = -pt.fu * su
         D[np.arange(n), XI + np.arange(n)] = sx
         D[:, -1] = pt.fx @ (sx * ox) + pt.fu @ (su * ou)
         D *= (self.HARD / np.sqrt(np.einsum('ij,ij->i', D[:, :LAM], D[:, :LAM])))[:, None]
-        i += n
-        if r:
-            P = A[i:i + r]
-            Rxi, Rl, Rt = R[:, :n], R[:, n:2 * n], R[:, 2 * n:]
-            rhs = b.copy()
-            if f_prev is not None and not e.start:
-                rhs -= Rxi @ ((e.y - f_prev) / sx)  # ε_ξ = ε_x + (y − f_prev)/σ_x
-            P[:, X:U] = Rxi
-            P[:, TH:-1] = Rt
-            if e.interior and not e.start:  # costate, eq. (6), substituted for λ_k
-                RlH = Rl @ pt.Hxx * sx
-                RlHu = Rl @ pt.Hux.T * su
-                P[:, X:U] += RlH
-                P[:, U:XI] = RlHu
-                P[:, LAM:TH] = Rl @ pt.fx.T
-                P[:, TH:-1] += Rl @ pt.FxT[:, free]
-                rhs -= RlH @ ox + RlHu @ ou
-                if self._known is not None:
-                    rhs -= Rl @ pt.FxT[:, self._known] * self._value
-            P[:, -1] = rhs
-            i += r
-        A[i + np.arange(n + m), np.arange(n + m)] = 1.0  # measurements
-        T = _triangle(A)
-        e.elim = T[:n + m]
-        new = T[n + m:n + m + c]
-        e.R = new[:, XI:-1].copy()
-        e.b = new[:, -1].copy()
-        e.f = pt.f
-        if rows > n + m + c:
-            e.e2 = float(T[n + m + c, -1] ** 2)
-            e.dof = rows - (n + m + c)
-        else:
-            e.e2, e.dof = 0.0, 0
-        del p
+        lam = slice(n, 2 * n)  # G rows of the prior's λ_k; columns as A's
+        HxxS = pt.Hxx * sx
+        HxuS = pt.Hux.T * su
+        G[lam, X:U] = HxxS
+        G[lam, U:XI] = HxuS
+        G[lam, LAM:TH] = pt.fx.T
+        G[lam, TH:-1] = pt.FxT[:, free]
+        const = -(HxxS @ ox + HxuS @ ou)
+        if self._known is not None:
+            const -= pt.FxT[:, self._known] * self._value
+        G[lam, -1] = const
+        G[:n, -1] = -shift
+        del c
 
-    def _marginalise_lam(self, R: Array, b: Array) -> tuple[Array, Array]:
-        """Factor of the prior with ``λ`` integrated out (columns zero)."""
+    def _marginalise_lam(self, Rb: Array) -> Array:
+        """``[R | b]`` of the prior with ``λ`` integrated out (its columns zero)."""
         n, c = self.n, self.c
-        A = np.hstack((R[:, n:2 * n], R[:, :n], R[:, 2 * n:], b[:, None]))
+        A = np.hstack((Rb[:, n:2 * n], Rb[:, :n], Rb[:, 2 * n:]))
         T = _triangle(np.asfortranarray(A))
         rest = T[n:]
-        out = np.zeros((rest.shape[0], c))
+        out = np.zeros((rest.shape[0], c + 1))
         out[:, :n] = rest[:, n:2 * n]
-        out[:, 2 * n:] = rest[:, 2 * n:c]
-        return out, rest[:, c].copy()
+        out[:, 2 * n:] = rest[:, 2 * n:]
+        return out
 
     # ------------------------------------------------------------------ solves
     def _q_of(self, z: Array) -> Array:
@@ -683,15 +808,20 @@ class NoisyPMP(EstimatorBase):
     # ------------------------------------------------------------------ window passes
     def _linearise(self, e: _Pair, dz: Array, q: Array, lam: Array) -> None:
         e.dz, e.q, e.lam = dz, q, lam
+        if self._diag is not None:  # closed form in _step_diag
+            n = self.n
+            e.f = self._diag.A @ (e.y + dz[:n]) + self._diag.B @ (e.w + dz[n:])
+            return
         e.point = self._point(e, dz, q, lam)
+        e.f = e.point.f
 
     def _chain(self) -> None:
         """Re-run every window pair from the prior at its linearisation point."""
-        R, b, f = self._prior.R, self._prior.b, self._prior.f
+        Rb, f = self._prior.Rb, self._prior.f
         for e in self._window:
-            self._step(R, b, f, e)
-            R, b, f = e.R, e.b, e.f
-        self.R, self.b = R, b
+            self._step(Rb, f, e)
+            Rb, f = e.Rb, e.f
+        self.Rb = Rb
 
     def _smooth(self, z: Array) -> list[tuple[Array, Array]]:
         """Smoothed ``(Δz, λ̂_{k+1})`` of every window pair given the separator ``z``.
@@ -719,42 +849,96 @@ class NoisyPMP(EstimatorBase):
             else:
                 prev[:n] = eps[:n] + (e.y - before.f) / sx
                 if e.interior:  # eq. (6) at the pair's linearisation
-                    pt = e.point
-                    assert pt is not None
                     q = self._q_of(sep)
                     off = dz - e.dz  # smoothed − linearisation point
-                    prev[n:2 * n] = (pt.FxT @ q + pt.fx.T @ sep[n:2 * n] + pt.Hxx @ off[:n]
-                                     + pt.Hux.T @ off[n:])
+                    if self._diag is not None:
+                        prev[n:2 * n] = ((e.y + e.dz[:n]) * q[:n] + self._AT @ sep[n:2 * n]
+                                         + e.q[:n] * off[:n])
+                    else:
+                        pt = e.point
+                        assert pt is not None
+                        prev[n:2 * n] = (pt.FxT @ q + pt.fx.T @ sep[n:2 * n]
+                                         + pt.Hxx @ off[:n] + pt.Hux.T @ off[n:])
                 else:  # active pair: λ_k given (ξ_k, θ) from the earlier pairs
                     prev[n:2 * n] = _conditional(before.R, before.b, prev, n, 2 * n)
             sep = prev
         out.reverse()
         return out
 
+    def _use_lin(self, q: Array) -> None:
+        """A new window pair is linearised at ``q``."""
+        runs = self._runs
+        if runs and runs[-1][0] is q:
+            runs[-1][1] += 1
+        else:
+            runs.append([q, 1])
+
+    def _drop_lin(self) -> None:
+        """The oldest window pair leaves."""
+        runs = self._runs
+        runs[0][1] -= 1
+        if runs[0][1] == 0:
+            runs.popleft()
+
     def _relinearise(self, z: Array) -> None:
         """One Gauss–Newton pass: every window pair at its smoothed values and ``q̂(z)``."""
         q = self._q_of(z)
+        self._runs = deque([[q, len(self._window)]])
         settled = self._settled
         for e, (dz, lam) in zip(self._window, self._smooth(z), strict=True):
             self._linearise(e, dz if settled else np.zeros_like(dz), q, lam)
         self._chain()
 
-    def _moved(self, z: Array) -> float:
-        """How far ``θ̂`` is from the window's linearisation points, in units of RELIN.
+    def _merit(self, z: Array) -> float:
+        """Squared whitened residual of the window's linearised problem at ``z``."""
+        resid = self.R @ z - self.b
+        return sum(e.e2 for e in self._window) + float(resid @ resid)
 
-        Identified: the largest Mahalanobis distance (stds of ``θ̂``) over RELIN. Before:
-        the largest relative change over :attr:`RELIN_REL` (the information is not yet a
-        usable metric).
+    def _dof_window(self) -> int:
+        return max(sum(e.dof for e in self._window), 1)
+
+    _SAVED = ('dz', 'q', 'lam', 'point', 'f', 'elim', 'Rb', 'e2', 'dof')
+
+    def _snapshot(self) -> tuple[list[tuple[Any, ...]], Array, deque[list[Any]]]:
+        return ([tuple(getattr(e, a) for a in self._SAVED) for e in self._window], self.Rb,
+                deque([list(r) for r in self._runs]))
+
+    def _restore(self, kept: tuple[list[tuple[Any, ...]], Array, deque[list[Any]]]) -> None:
+        fields, self.Rb, self._runs = kept
+        for e, vals in zip(self._window, fields, strict=True):
+            for a, v in zip(self._SAVED, vals, strict=True):
+                setattr(e, a, v)
+
+    def _moved(self, z: Array) -> float:
+        """Predicted effect of re-filtering, in units of its threshold (> 1: re-filter).
+
+        Identified: the largest Mahalanobis distance ``d`` (stds of ``θ̂``) of ``θ̂`` from
+        the window's linearisation points, times the observed contraction ``ρ`` of the
+        Gauss–Newton pass (how much a re-filter moved the estimate per std the
+        linearisation moved), over :attr:`RELIN`; or ``d`` over :attr:`RELIN_MAX`,
+        whichever is larger. Before: the largest relative change over :attr:`RELIN_REL`
+        (the information is not yet a usable metric).
         """
         n = self.n
         R = self.R
         theta = z[2 * n:]
-        lins = np.array([e.q[self._free] for e in self._window]) - theta
+        lins = np.array([r[0][self._free] for r in self._runs]) - theta
         if not self._identified or R.shape[0] <= 2 * n:
             big = float(np.sqrt(np.max(np.einsum('ij,ij->i', lins, lins))))
+            self._distance = 0.0
             return big / (self.RELIN_REL * max(float(np.linalg.norm(theta)), _TINY))
         d = lins @ R[2 * n:, 2 * n:].T
-        return float(np.sqrt(np.max(np.einsum('ij,ij->i', d, d)))) / (self.s * self.RELIN)
+        self._distance = float(np.sqrt(np.max(np.einsum('ij,ij->i', d, d)))) / self.s
+        return max(self._rho * self._distance / self.RELIN, self._distance / self.RELIN_MAX)
+
+    def _contraction(self, z: Array, z_new: Array) -> None:
+        """Update ``ρ`` from a re-filter that moved ``θ̂`` from ``z`` to ``z_new``."""
+        n = self.n
+        if not self._identified or self._distance <= 0.05 or self.R.shape[0] <= 2 * n:
+            return
+        d = (z_new[2 * n:] - z[2 * n:]) @ self.R[2 * n:, 2 * n:].T
+        ratio = float(np.linalg.norm(d)) / self.s / self._distance
+        self._rho = min(max(ratio, 0.5 * self._rho, self.RHO_MIN), 1.0 / self.RHO_MIN)
 
     # ------------------------------------------------------------------ per pair
     def _check(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
@@ -792,6 +976,17 @@ class NoisyPMP(EstimatorBase):
         self._lam_run += 1
         self._free_params += min(n, m * self._lam_run) - before  # the run's last costate
 
+    def _lam_scale(self, e: _Pair) -> None:
+        """Grow the scale of ``λ`` in ``dim``: ``|value| · ‖Fu‖ / ‖fu‖`` at this pair."""
+        if self._diag is not None:
+            fu_norm, Fu_norm = self._fu_norm, float(np.linalg.norm(e.w))
+        else:
+            pt = e.point
+            assert pt is not None
+            fu_norm, Fu_norm = float(np.linalg.norm(pt.fu)), float(np.linalg.norm(pt.FuT))
+        if fu_norm > 0.0:
+            self._a_lam = max(self._a_lam, self._a_q * Fu_norm / fu_norm)
+
     def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
         """Process the pair ``(x_k, u_k)`` (measured) and return what it produced.
 
@@ -807,68 +1002,96 @@ class NoisyPMP(EstimatorBase):
         n, m, c = self.n, self.m, self.c
         e = _Pair(xa, ua, self._interior(ua), self._start_next, label, cache)
         self._start_next = False
-        e.ident = self._identified
+        e.ident = self._settled  # its innovation is tested for a change (see _change_test)
         if self.h is None:
             self.h = label
         self._count(e)
         f_prev = self._window[-1].f if self._window else self._prior.f
-        R0, b0 = self.R, self.b
+        Rb0 = self.Rb
         # first pass at the measurement, then again at the filtered pair
-        self._linearise(e, np.zeros(n + m), self._q_lin, self._z_lin[n:2 * n])
-        self._step(R0, b0, f_prev, e)
-        pt = e.point
-        assert pt is not None
-        fu_norm = float(np.linalg.norm(pt.fu))
-        if fu_norm > 0.0:
-            self._a_lam = max(self._a_lam, self._a_q * float(np.linalg.norm(pt.FuT)) / fu_norm)
-        if self._settled:  # again at the filtered pair (see _settled)
+        dz0 = np.zeros(n + m)
+        if self._settled and self.LIN_NEW == 'predict' and f_prev is not None and not e.start:
+            dz0[:n] = f_prev + self.sigma_x * self._z_lin[:n] - xa
+        self._linearise(e, dz0, self._q_lin, self._z_lin[n:2 * n])
+        self._step(Rb0, f_prev, e)
+        self._lam_scale(e)
+        if self._settled and self.LIN_NEW == 'redo':  # again at the filtered pair
             z1 = self._point_of(e.R, e.b)
             el = e.elim
             eps = lapack.dtrtrs(el[:, :n + m], el[:, -1] - el[:, n + m:n + m + c] @ z1)[0]
             self._linearise(e, np.concatenate((self.sigma_x * eps[:n],
                                                self.sigma_u * eps[n:])),
                             self._q_lin, z1[n:2 * n])
-            self._step(R0, b0, f_prev, e)
+            self._step(Rb0, f_prev, e)
         self._window.append(e)
-        self.R, self.b = e.R, e.b
+        self._use_lin(e.q)
+        self.Rb = e.Rb
         self.steps_in_cycle += 1
         z = self._point_of(self.R, self.b)
         moved = self._moved(z)
         for _ in range(self.MAX_RELIN):
             if moved <= 1.0:
                 break
+            kept = self._snapshot()
+            before = self._merit(z)
             self._relinearise(z)
-            z = self._point_of(self.R, self.b)
+            z_new = self._point_of(self.R, self.b)
+            if self._merit(z_new) > self.MERIT * before + 3.0 * math.sqrt(2.0 * self._dof_window()):
+                self._restore(kept)  # the linearisation broke down: keep the old one
+                z = self._point_of(self.R, self.b)
+                moved = 0.0
+                break
+            self._contraction(z, z_new)
+            z = z_new
             moved = self._moved(z)
         self._z_lin, self._q_lin = z, self._q_of(z)
         if len(self._window) > self.WINDOW:  # marginalise the oldest pair into the prior
             old = self._window.popleft()
+            self._drop_lin()
             prior = self._prior
-            prior.R, prior.b, prior.f = old.R, old.b, old.f
+            prior.Rb, prior.f = old.Rb, old.f
             prior.e2 += old.e2
         return self._output(label, e, moved)
 
     # ------------------------------------------------------------------ what a pair gives
     def _dim(self) -> tuple[int, float]:
-        """``1 +`` the undetermined directions of ``[λ; θ]``, and the smallest scaled
-        singular value (see the class notes)."""
+        """``1 +`` the undetermined directions of ``[λ; θ]``, and ``gap``.
+
+        ``M``: the square-root information of ``[λ; θ]`` (``ξ`` marginalised: the
+        triangle's lower rows) in scaled coordinates. ``gap = 1/‖M⁻¹‖_F``, a lower bound
+        on its smallest singular value (the scaled std of the weakest direction is at most
+        ``1/gap``); when ``gap ≥ 1/DIM_STD`` every direction is determined, else the
+        singular values are counted.
+        """
         n, c = self.n, self.c
         R = self.R
-        rows = R[n:, n:] if R.shape[0] > n else np.zeros((0, c - n))
         a_lam = self._a_lam if self._a_lam > 0.0 else self._a_q
+        width = c - n if self._known is not None else c - n - 1
+        if R.shape[0] == c:
+            rows = R[n:, n:]
+            if self._known is not None:
+                M = rows * np.concatenate((np.full(n, a_lam), np.full(self.p, self._a_q)))
+                Mi, info = lapack.dtrtri(M)
+                if info == 0:
+                    fro = float(np.sqrt(np.einsum('ij,ij->', Mi, Mi))) * self.s
+                    if math.isfinite(fro) and fro > 0.0 and fro <= self.DIM_STD:
+                        return 1, 1.0 / fro
+        rows = R[n:, n:] if R.shape[0] > n else np.zeros((0, c - n))
         if self._known is not None:
             M = rows * np.concatenate((np.full(n, a_lam), np.full(self.p, self._a_q)))
         else:
             U = self._tangent(self._q_lin)
             M = np.hstack((rows[:, :n] * a_lam, (rows[:, n:] @ U) * self._a_q))
-        width = M.shape[1]
         sv = np.zeros(width)
         if M.shape[0]:
             vals = lapack.dgesdd(np.asfortranarray(M), compute_uv=0)[1]
             sv[:vals.shape[0]] = vals
         sv /= self.s
         undetermined = int(np.count_nonzero(sv < 1.0 / self.DIM_STD))
-        return 1 + undetermined, float(sv.min())
+        inv = sv[sv > 0.0]
+        gap = (0.0 if undetermined or inv.shape[0] < width
+               else 1.0 / float(np.sqrt(np.sum(1.0 / (inv * inv)))))
+        return 1 + undetermined, gap
 
     def _covariance(self, z: Array) -> Array | None:
         """Covariance of ``q̂`` (n_f, n_f), scaled by ``ŝ²``."""
@@ -879,7 +1102,7 @@ class NoisyPMP(EstimatorBase):
             if info != 0 or not np.all(np.isfinite(Ti)):
                 return None
             C = np.zeros((n_f, n_f))
-            C[np.ix_(self._free, self._free)] = Ti @ Ti.T
+            C[self._free_ix] = Ti @ Ti.T
         else:
             q = z[2 * n:]
             U = self._tangent(q)
@@ -918,7 +1141,7 @@ class NoisyPMP(EstimatorBase):
             return self.record(label, action, dim=dim, gap=gap,
                                reason='dimension 1 but the factor is singular')
         self._identified = True
-        change = self._change_test()
+        change = self._change_test() if moved <= 1.0 else None
         if change is not None:
             return self._changed(label, action, change)
         q = self._q_of(z)
@@ -995,6 +1218,7 @@ class NoisyPMP(EstimatorBase):
             self._count(e)
             self._window.append(e)
             self._linearise(e, np.zeros(n + m), self._q0, np.zeros(n))
+            self._use_lin(self._q0)
         self.h = kept[0].label
         self.steps_in_cycle = len(kept)
         self._chain()
