@@ -385,7 +385,7 @@ class NoisyPMP(EstimatorBase):
     #: std, in units of the known element, of the prior that only sets the linearisation
     KAPPA: ClassVar[float] = 10.0
     #: weight of the whitened constraint rows (the weighting method)
-    HARD: ClassVar[float] = 1e6
+    HARD: ClassVar[float] = 1e4
     #: a control within this many σ_u of a bound is active
     ACTIVE: ClassVar[float] = 5.0
     #: a direction counts as undetermined when its scaled std exceeds this: the data say
