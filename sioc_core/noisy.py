@@ -200,8 +200,7 @@ def _linearizer(model: Model) -> _Linearizer:
 class _Pair:
     """One pair of the window: its data, linearisation point and post-step factor."""
 
-    __slots__ = ('Rb', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident', 'interior',
-                 'label', 'lam', 'point', 'q', 'start', 'w', 'y')
+    __slots__ = ('Rb', 'a2', 'adof', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident', 'interior', 'label', 'lam', 'point', 'q', 'start', 'w', 'y')
 
     def __init__(self, y: Array, w: Array, interior: bool, start: bool, label: int,
                  cache: Any) -> None:
@@ -216,6 +215,8 @@ class _Pair:
         self.f = np.zeros(y.shape[0])
         self.e2 = 0.0
         self.dof = 0
+        self.a2 = 0.0  # the innovation as the pair arrived (the change test's)
+        self.adof = 0
         self.ident = False
 
     @property
@@ -378,14 +379,13 @@ class NoisyPMP(EstimatorBase):
     RELIN_REL: ClassVar[float] = 0.1
     #: at most this many re-filters per pair
     MAX_RELIN: ClassVar[int] = 2
-    #: a re-filter whose residual exceeds MERIT times the old one (plus 3 stds of χ²) is
-    #: refused: the linearisation broke down
-    MERIT: ClassVar[float] = 1.5
     LIN_NEW: ClassVar[str] = 'redo'
     #: std, in units of the known element, of the prior that only sets the linearisation
     KAPPA: ClassVar[float] = 10.0
     #: weight of the whitened constraint rows (the weighting method)
     HARD: ClassVar[float] = 1e4
+    #: a state this many σ_x (rms) off the predicted one starts a new sequence
+    JUMP: ClassVar[float] = 100.0
     #: a control within this many σ_u of a bound is active
     ACTIVE: ClassVar[float] = 5.0
     #: a direction counts as undetermined when its scaled std exceeds this: the data say
@@ -466,6 +466,8 @@ class NoisyPMP(EstimatorBase):
             else self._q0
         self._q_lin = self._q0.copy()
         self._start_next = True
+        self._jumped = False
+        self._f_meas: Array | None = None  # f(y, w) of the last pair
         self._a_lam = 0.0  # scale of λ in dim (max ‖Fu‖/‖fu‖ · a_q)
         self._soft = 0  # scalar measurements of the segment
         self._free_params = self.p  # parameters fitted (see scale)
@@ -889,9 +891,12 @@ class NoisyPMP(EstimatorBase):
             self._linearise(e, dz if settled else np.zeros_like(dz), q, lam)
         self._chain()
 
-    def _merit(self, z: Array) -> float:
-        """Squared whitened residual of the window's linearised problem at ``z``."""
-        resid = self.R @ z - self.b
+    def _profile(self) -> float:
+        """Residual of the window at its own linearisation point ``q_lin``: the exact
+        profile (``q`` fixed, the pairs and costates optimal) for a linear model."""
+        n = self.n
+        theta = self._runs[0][0][self._free] if self._runs else self._q_lin[self._free]
+        resid = self.R[2 * n:, 2 * n:] @ theta - self.b[2 * n:]
         return sum(e.e2 for e in self._window) + float(resid @ resid)
 
     def _dof_window(self) -> int:
@@ -1000,13 +1005,19 @@ class NoisyPMP(EstimatorBase):
         self.change = None
         label = self.label(step)
         n, m, c = self.n, self.m, self.c
-        e = _Pair(xa, ua, self._interior(ua), self._start_next, label, cache)
+        f_prev = self._window[-1].f if self._window else self._prior.f
+        start = self._start_next
+        jump = False
+        if not start and self._f_meas is not None:  # a state off the dynamics: new sequence
+            d = (xa - self._f_meas) / (self.s * self.sigma_x)
+            jump = float(d @ d) > self.JUMP * self.JUMP * n
+        self._jumped = jump
+        e = _Pair(xa, ua, self._interior(ua), start or jump, label, cache)
         self._start_next = False
         e.ident = self._settled  # its innovation is tested for a change (see _change_test)
         if self.h is None:
             self.h = label
         self._count(e)
-        f_prev = self._window[-1].f if self._window else self._prior.f
         Rb0 = self.Rb
         # first pass at the measurement, then again at the filtered pair
         dz0 = np.zeros(n + m)
@@ -1023,28 +1034,34 @@ class NoisyPMP(EstimatorBase):
                                                self.sigma_u * eps[n:])),
                             self._q_lin, z1[n:2 * n])
             self._step(Rb0, f_prev, e)
+        e.a2, e.adof = e.e2, e.dof
+        self._f_meas = (self._diag.A @ xa + self._diag.B @ ua if self._diag is not None
+                        else np.asarray(self.model.f(xa, ua), dtype=float))
         self._window.append(e)
         self._use_lin(e.q)
         self.Rb = e.Rb
         self.steps_in_cycle += 1
         z = self._point_of(self.R, self.b)
         moved = self._moved(z)
+        refused = False
         for _ in range(self.MAX_RELIN):
             if moved <= 1.0:
                 break
             kept = self._snapshot()
-            before = self._merit(z)
+            before = self._profile()
             self._relinearise(z)
-            z_new = self._point_of(self.R, self.b)
-            if self._merit(z_new) > self.MERIT * before + 3.0 * math.sqrt(2.0 * self._dof_window()):
-                self._restore(kept)  # the linearisation broke down: keep the old one
-                z = self._point_of(self.R, self.b)
-                moved = 0.0
+            if self._profile() > before + math.sqrt(2.0 * self._dof_window()):
+                self._restore(kept)  # a worse fit at the new point: keep the old one
+                refused = True
                 break
+            z_new = self._point_of(self.R, self.b)
             self._contraction(z, z_new)
             z = z_new
             moved = self._moved(z)
-        self._z_lin, self._q_lin = z, self._q_of(z)
+        self._z_lin = z
+        # new pairs are linearised at the estimate, unless a re-filter there was refused
+        self._q_lin = self._runs[-1][0] if refused else self._q_of(z)
+        self._refused = refused
         if len(self._window) > self.WINDOW:  # marginalise the oldest pair into the prior
             old = self._window.popleft()
             self._drop_lin()
@@ -1127,7 +1144,8 @@ class NoisyPMP(EstimatorBase):
         if self.scale == 'estimate' and self.dof >= 1:
             self.s = math.sqrt(max(self.rss, _TINY) / self.dof)
         action: Action = 'reinit' if e.start else 'intersect' if e.interior else 'skip'
-        why = ('first pair of a sequence' if e.start else
+        why = ('state off the dynamics: a new sequence' if self._jumped else
+               'first pair of a sequence' if e.start else
                'u_k on a constraint: no stationarity, costate link dropped'
                if not e.interior else '')
         dim, gap = self._dim()
@@ -1141,7 +1159,7 @@ class NoisyPMP(EstimatorBase):
             return self.record(label, action, dim=dim, gap=gap,
                                reason='dimension 1 but the factor is singular')
         self._identified = True
-        change = self._change_test() if moved <= 1.0 else None
+        change = self._change_test()
         if change is not None:
             return self._changed(label, action, change)
         q = self._q_of(z)
@@ -1185,32 +1203,44 @@ class NoisyPMP(EstimatorBase):
         ``F`` test against the other pairs' scale when it is estimated; an alarm when the
         smallest is below :attr:`ALPHA` over the number of starts.
         """
-        entries = [e for e in self._window if e.ident and e.dof > 0]
+        entries = [e for e in self._window if e.ident and e.adof > 0]
         if not entries:
             return None
-        e2 = np.array([e.e2 for e in entries])[::-1].cumsum()[::-1]
-        dof = np.array([e.dof for e in entries], dtype=float)[::-1].cumsum()[::-1]
+        e2 = np.array([e.a2 for e in entries])[::-1].cumsum()[::-1]
+        dof = np.array([e.adof for e in entries], dtype=float)[::-1].cumsum()[::-1]
         if self.scale == 'given':
-            pvals = special.chdtrc(dof, e2)
+            scaled = e2 / (self.s * self.s)
+            pvals = special.chdtrc(dof, scaled)
         else:
             rest = self.rss - e2
             rest_dof = self.dof - dof
-            ok = rest_dof >= 1
+            ok = (rest_dof >= 1) & (rest > 0.0)
             if not np.any(ok):
                 return None
-            ratio = np.where(ok, (e2 / dof) / np.maximum(rest, _TINY) * np.maximum(rest_dof, 1),
-                             0.0)
-            pvals = np.where(ok, special.fdtrc(dof, np.maximum(rest_dof, 1), ratio), 1.0)
-        j = int(np.argmin(pvals))
-        if pvals[j] < self.ALPHA / len(entries):
-            return entries[j].label
-        return None
+            s2 = np.where(ok, rest / np.maximum(rest_dof, 1.0), 1.0)
+            scaled = e2 / s2
+            pvals = np.where(ok, special.fdtrc(dof, np.maximum(rest_dof, 1.0), scaled / dof),
+                             1.0)
+        if not float(pvals.min()) < self.ALPHA / len(entries):
+            return None
+        # the change point: the start with the largest likelihood ratio of a larger noise
+        # from there on, S − D − D·ln(S/D) (S: scaled innovations, D: their dof)
+        excess = np.where(scaled > dof, scaled - dof - dof * np.log(np.maximum(scaled, _TINY)
+                                                                    / dof), 0.0)
+        start = entries[int(np.argmax(excess))]
+        window = list(self._window)
+        i = window.index(start)
+        while i > 0 and not window[i].start and not (window[i - 1].ident and window[i - 1].adof):
+            i -= 1  # back over the untested pairs that begin its sequence
+        return window[i].label
 
     def _changed(self, label: int, action: Action, start: int) -> Estimate:
         """Restart the estimate from the pair labelled ``start`` (a detected change)."""
         n, m = self.n, self.m
         kept = [e for e in self._window if e.label >= start]
+        f_meas = self._f_meas
         self._restart_segment()
+        self._start_next, self._f_meas = False, f_meas  # the next pair follows the kept ones
         self.q = self.std = self.covariance = None
         for i, e in enumerate(kept):
             e.start = e.start or i == 0
