@@ -64,6 +64,7 @@ from scipy.linalg import lapack
 
 from sioc_core.base import EstimatorBase
 from sioc_core.certificate import Verdict
+from sioc_core.errors import ConfigError
 from sioc_core.models import LinearModel, quadratic_weights
 
 if TYPE_CHECKING:
@@ -87,7 +88,7 @@ _TINY = float(np.finfo(float).tiny)
 class _Point:
     """The model at one linearisation point: Jacobians, Hessian of the Hamiltonian, f."""
 
-    __slots__ = ('FuT', 'FxT', 'Hux', 'Huu', 'Hxx', 'f', 'fu', 'fx')
+    __slots__ = ('FuT', 'FxT', 'Huu', 'Hux', 'Hxx', 'f', 'fu', 'fx')
 
     def __init__(self, fx: Array, fu: Array, FxT: Array, FuT: Array, Hxx: Array,
                  Hux: Array, Huu: Array, f: Array) -> None:
@@ -135,8 +136,8 @@ class _Linearizer:
         f0 = np.asarray(model.f(y, w), dtype=float)
         return (Jf, JF, dJf, dJF, f0)
 
-    def at(self, cache: Any, dz: Array, q: Array, lam: Array) -> _Point:
-        """The linearisation at ``measurement + dz`` (``dz = [Δx; Δu]``)."""
+    def at(self, cache: Any, y: Array, w: Array, dz: Array, q: Array, lam: Array) -> _Point:
+        """The linearisation at ``(y, w) + dz`` (``dz = [Δx; Δu]``) for ``q̂``, ``λ̂``."""
         Jf, JF, dJf, dJF, f0 = cache
         n = self.n
         Jf_at = Jf + np.tensordot(dz, dJf, axes=(0, 0))
@@ -149,41 +150,26 @@ class _Linearizer:
                       JF_at[:, n:].T.copy(), H[:n, :n], H[n:, :n], H[n:, n:], f)
 
 
-class _LinearDiagonal(_Linearizer):
-    """``x⁺ = Ax + Bu``, ``F = ½[x², u²]``: everything in closed form."""
+class _Linear(_Linearizer):
+    """``x⁺ = Ax + Bu`` with quadratic features: everything in closed form.
+
+    (The estimator's fast path builds the rows of the ``diagonal`` features directly from
+    ``A``, ``B`` and ``q̂``; :meth:`at` serves the ``full`` ones.)
+    """
 
     nonlinear = False
 
     def __init__(self, model: LinearModel) -> None:
         super().__init__(model)
         self.A, self.B = model.A, model.B
-        self._ix = np.arange(self.n)
+        self._model = model
 
     def prepare(self, y: Array, w: Array) -> Any:
         return None
 
-    def at(self, cache: Any, dz: Array, q: Array, lam: Array) -> _Point:
-        raise NotImplementedError  # the caller uses point() with the absolute values
-
-    def point(self, x: Array, u: Array, q: Array) -> _Point:
-        n, m = self.n, self.m
-        FxT = np.zeros((n, self.n_f))
-        FxT[self._ix, self._ix] = x
-        FuT = np.zeros((m, self.n_f))
-        FuT[np.arange(m), n + np.arange(m)] = u
-        return _Point(self.A, self.B, FxT, FuT, np.diag(q[:n]), np.zeros((m, n)),
-                      np.diag(q[n:]), self.A @ x + self.B @ u)
-
-
-class _LinearFull(_LinearDiagonal):
-    """``x⁺ = Ax + Bu`` with the ``full`` quadratic features."""
-
-    def __init__(self, model: LinearModel) -> None:
-        super().__init__(model)
-        self._model = model
-
-    def point(self, x: Array, u: Array, q: Array) -> _Point:
+    def at(self, cache: Any, y: Array, w: Array, dz: Array, q: Array, lam: Array) -> _Point:
         n = self.n
+        x, u = y + dz[:n], w + dz[n:]
         fx, fu, Fx, Fu = self._model.jacobians(x, u)
         Q, R = quadratic_weights(q, n, self.m, self._model.kind)
         return _Point(fx, fu, np.asarray(Fx).T.copy(), np.asarray(Fu).T.copy(), Q,
@@ -191,16 +177,15 @@ class _LinearFull(_LinearDiagonal):
 
 
 def _linearizer(model: Model) -> _Linearizer:
-    if isinstance(model, LinearModel):
-        return _LinearDiagonal(model) if model.kind == 'diagonal' else _LinearFull(model)
-    return _Linearizer(model)
+    return _Linear(model) if isinstance(model, LinearModel) else _Linearizer(model)
 
 
 # --------------------------------------------------------------------------- window entries
 class _Pair:
     """One pair of the window: its data, linearisation point and post-step factor."""
 
-    __slots__ = ('Rb', 'a2', 'adof', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident', 'interior', 'label', 'lam', 'point', 'q', 'start', 'w', 'y')
+    __slots__ = ('Rb', 'a2', 'adof', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident',
+                 'interior', 'label', 'lam', 'point', 'q', 'start', 'w', 'y')
 
     def __init__(self, y: Array, w: Array, interior: bool, start: bool, label: int,
                  cache: Any) -> None:
@@ -379,7 +364,6 @@ class NoisyPMP(EstimatorBase):
     RELIN_REL: ClassVar[float] = 0.1
     #: at most this many re-filters per pair
     MAX_RELIN: ClassVar[int] = 2
-    LIN_NEW: ClassVar[str] = 'redo'
     #: std, in units of the known element, of the prior that only sets the linearisation
     KAPPA: ClassVar[float] = 10.0
     #: weight of the whitened constraint rows (the weighting method)
@@ -438,16 +422,27 @@ class NoisyPMP(EstimatorBase):
     @classmethod
     def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
                     params: Mapping[str, Any]) -> NoisyPMP:
-        """From ``noise.state_std``, ``noise.control_std`` (one value or one per
-        coordinate) and ``noise.scale`` (``given`` | ``estimate``)."""
-        state, control = params.get('noise.state_std'), params.get('noise.control_std')
-        if state is None or control is None:
-            key = 'noise.state_std' if state is None else 'noise.control_std'
-            msg = f'{key}: missing (the noisy estimator needs the noise stds)'
-            raise ValueError(msg)
+        """From a validated mapping: ``noise.state_std``, ``noise.control_std``, ``noise.scale``.
+
+        The stds are one value or one per coordinate; ``noise.scale`` is ``given``
+        (default) or ``estimate``. A missing or bad value raises :class:`ConfigError`
+        naming its key.
+        """
+        values = {}
+        for key, size in (('noise.state_std', model.n), ('noise.control_std', model.m)):
+            value = params.get(key)
+            if value is None:
+                raise ConfigError(key, 'missing (the noisy-data estimator needs the noise stds)')
+            try:
+                values[key] = _as_stds(key, value, size)
+            except ValueError as exc:
+                raise ConfigError(key, str(exc).removeprefix(f'{key} ')) from None
         scale = params.get('noise.scale') or 'given'
-        return cls(model, normalization, box, state_std=state, control_std=control,
-                   scale=scale)
+        if scale not in ('given', 'estimate'):
+            raise ConfigError('noise.scale', f"expected 'given' or 'estimate', got {scale!r}")
+        return cls(model, normalization, box, state_std=values['noise.state_std'],
+                   control_std=values['noise.control_std'],
+                   scale='estimate' if scale == 'estimate' else 'given')
 
     def reset(self) -> None:
         """Forget everything: pairs, prior and the latest estimate."""
@@ -502,12 +497,12 @@ class NoisyPMP(EstimatorBase):
         return self.Rb[:, -1]
 
     # ------------------------------------------------------------------ the step
-    def _point(self, e: _Pair, dz: Array, q: Array, lam: Array) -> _Point:
-        n = self.n
-        lin = self._lin
-        if isinstance(lin, _LinearDiagonal):
-            return lin.point(e.y + dz[:n], e.w + dz[n:], q)
-        return lin.at(e.cache, dz, q, lam)
+    def _pt(self, e: _Pair) -> _Point:
+        """The pair's linearisation (general models; set by :meth:`_linearise`)."""
+        if e.point is None:  # pragma: no cover - the fast path never asks
+            msg = 'pair not linearised'
+            raise RuntimeError(msg)
+        return e.point
 
     def _setup(self) -> None:
         """Constant blocks of :meth:`_step` (and its linear-diagonal fast path)."""
@@ -515,8 +510,9 @@ class NoisyPMP(EstimatorBase):
         cols = n + m + c + 1
         X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
         lin = self._lin
-        self._diag = lin if isinstance(lin, _LinearDiagonal) and not isinstance(
-            lin, _LinearFull) else None
+        mdl = lin.model
+        self._diag = (lin if isinstance(lin, _Linear) and isinstance(mdl, LinearModel)
+                      and mdl.kind == 'diagonal' else None)
         self._mask_c = np.triu(np.ones((c, c + 1)))
         self._meas = np.zeros((n + m, cols))
         self._meas[np.arange(n + m), np.arange(n + m)] = 1.0
@@ -610,7 +606,8 @@ class NoisyPMP(EstimatorBase):
         """
         n, m = self.n, self.m
         lin = self._diag
-        assert lin is not None
+        if lin is None:  # pragma: no cover - only called on the fast path
+            return
         dzx, dzu = e.dz[:n], e.dz[n:]
         xh, uh, q = e.y + dzx, e.w + dzu, e.q
         if ms:  # q_u ⊙ u + Bᵀλ' = 0, its noise q_u σ_u per row
@@ -637,8 +634,7 @@ class NoisyPMP(EstimatorBase):
         """Stationarity, dynamics and ``G`` of a general model from its :class:`_Point`."""
         n, m, c = self.n, self.m, self.c
         X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
-        pt = e.point
-        assert pt is not None
+        pt = self._pt(e)
         sx, su = self.sigma_x, self.sigma_u
         free = self._free
         ox = -e.dz[:n] / sx  # (y − x̂)/σ_x
@@ -744,7 +740,9 @@ class NoisyPMP(EstimatorBase):
             return None
         if self._known is not None:
             z, info = lapack.dtrtrs(R, b)[:2]
-            return np.asarray(z, dtype=float) if info == 0 and np.all(np.isfinite(z)) else None
+            if info != 0 or not np.all(np.isfinite(z)):
+                return None
+            return np.asarray(z, dtype=float)
         q = self._sphere(R[2 * n:, 2 * n:], b[2 * n:])
         if q is None:
             return None
@@ -778,9 +776,8 @@ class NoisyPMP(EstimatorBase):
             rest = norm * norm - float(other @ other)
             if rest >= 0.0:
                 other[-1] = math.sqrt(rest)
-                q = Vt.T @ other
-                lin = self._q_lin
-                return -q if float(q @ lin) < 0.0 else q
+                q = np.asarray(Vt.T @ other, dtype=float)
+                return -q if float(q @ self._q_lin) < 0.0 else q
         mu_lo = lo_s2 - scale / norm
         mu_hi = lo_s2
         mu = mu_lo
@@ -814,7 +811,7 @@ class NoisyPMP(EstimatorBase):
             n = self.n
             e.f = self._diag.A @ (e.y + dz[:n]) + self._diag.B @ (e.w + dz[n:])
             return
-        e.point = self._point(e, dz, q, lam)
+        e.point = self._lin.at(e.cache, e.y, e.w, dz, q, lam)
         e.f = e.point.f
 
     def _chain(self) -> None:
@@ -857,8 +854,7 @@ class NoisyPMP(EstimatorBase):
                         prev[n:2 * n] = ((e.y + e.dz[:n]) * q[:n] + self._AT @ sep[n:2 * n]
                                          + e.q[:n] * off[:n])
                     else:
-                        pt = e.point
-                        assert pt is not None
+                        pt = self._pt(e)
                         prev[n:2 * n] = (pt.FxT @ q + pt.fx.T @ sep[n:2 * n]
                                          + pt.Hxx @ off[:n] + pt.Hux.T @ off[n:])
                 else:  # active pair: λ_k given (ξ_k, θ) from the earlier pairs
@@ -892,8 +888,11 @@ class NoisyPMP(EstimatorBase):
         self._chain()
 
     def _profile(self) -> float:
-        """Residual of the window at its own linearisation point ``q_lin``: the exact
-        profile (``q`` fixed, the pairs and costates optimal) for a linear model."""
+        """Residual of the window at its own linearisation point ``q_lin``.
+
+        For a linear model this is the exact profile (``q`` fixed, the pairs and costates
+        optimal): the merit of a Gauss–Newton pass.
+        """
         n = self.n
         theta = self._runs[0][0][self._free] if self._runs else self._q_lin[self._free]
         resid = self.R[2 * n:, 2 * n:] @ theta - self.b[2 * n:]
@@ -986,8 +985,7 @@ class NoisyPMP(EstimatorBase):
         if self._diag is not None:
             fu_norm, Fu_norm = self._fu_norm, float(np.linalg.norm(e.w))
         else:
-            pt = e.point
-            assert pt is not None
+            pt = self._pt(e)
             fu_norm, Fu_norm = float(np.linalg.norm(pt.fu)), float(np.linalg.norm(pt.FuT))
         if fu_norm > 0.0:
             self._a_lam = max(self._a_lam, self._a_q * Fu_norm / fu_norm)
@@ -1004,29 +1002,50 @@ class NoisyPMP(EstimatorBase):
         cache = self._lin.prepare(xa, ua)
         self.change = None
         label = self.label(step)
-        n, m, c = self.n, self.m, self.c
-        f_prev = self._window[-1].f if self._window else self._prior.f
+        e = self._new_pair(xa, ua, label, cache)
+        self._add(e)
+        moved = self._converge()
+        if len(self._window) > self.WINDOW:  # marginalise the oldest pair into the prior
+            old = self._window.popleft()
+            self._drop_lin()
+            prior = self._prior
+            prior.Rb, prior.f = old.Rb, old.f
+            prior.e2 += old.e2
+        return self._output(label, e, moved)
+
+    def _new_pair(self, x: Array, u: Array, label: int, cache: Any) -> _Pair:
+        """The window entry of a pair: interior (eq. 18), and whether it starts a sequence.
+
+        A state more than :attr:`JUMP` noise stds (rms) off ``f`` of the previous
+        measured pair is a re-excitation or a missing step: a new sequence (state and
+        costate start afresh; what is known of ``q`` is kept).
+        """
         start = self._start_next
         jump = False
-        if not start and self._f_meas is not None:  # a state off the dynamics: new sequence
-            d = (xa - self._f_meas) / (self.s * self.sigma_x)
-            jump = float(d @ d) > self.JUMP * self.JUMP * n
+        if not start and self._f_meas is not None:
+            d = (x - self._f_meas) / (self.s * self.sigma_x)
+            jump = float(d @ d) > self.JUMP * self.JUMP * self.n
         self._jumped = jump
-        e = _Pair(xa, ua, self._interior(ua), start or jump, label, cache)
+        e = _Pair(x, u, self._interior(u), start or jump, label, cache)
         self._start_next = False
         e.ident = self._settled  # its innovation is tested for a change (see _change_test)
         if self.h is None:
             self.h = label
         self._count(e)
+        return e
+
+    def _add(self, e: _Pair) -> None:
+        """Step the new pair at the measurement, then (once settled) at its filtered value.
+
+        Its innovation then is the change test's.
+        """
+        n, m, c = self.n, self.m, self.c
+        f_prev = self._window[-1].f if self._window else self._prior.f
         Rb0 = self.Rb
-        # first pass at the measurement, then again at the filtered pair
-        dz0 = np.zeros(n + m)
-        if self._settled and self.LIN_NEW == 'predict' and f_prev is not None and not e.start:
-            dz0[:n] = f_prev + self.sigma_x * self._z_lin[:n] - xa
-        self._linearise(e, dz0, self._q_lin, self._z_lin[n:2 * n])
+        self._linearise(e, np.zeros(n + m), self._q_lin, self._z_lin[n:2 * n])
         self._step(Rb0, f_prev, e)
         self._lam_scale(e)
-        if self._settled and self.LIN_NEW == 'redo':  # again at the filtered pair
+        if self._settled:
             z1 = self._point_of(e.R, e.b)
             el = e.elim
             eps = lapack.dtrtrs(el[:, :n + m], el[:, -1] - el[:, n + m:n + m + c] @ z1)[0]
@@ -1035,12 +1054,20 @@ class NoisyPMP(EstimatorBase):
                             self._q_lin, z1[n:2 * n])
             self._step(Rb0, f_prev, e)
         e.a2, e.adof = e.e2, e.dof
-        self._f_meas = (self._diag.A @ xa + self._diag.B @ ua if self._diag is not None
-                        else np.asarray(self.model.f(xa, ua), dtype=float))
+        self._f_meas = (self._diag.A @ e.y + self._diag.B @ e.w if self._diag is not None
+                        else np.asarray(self.model.f(e.y, e.w), dtype=float))
         self._window.append(e)
         self._use_lin(e.q)
         self.Rb = e.Rb
         self.steps_in_cycle += 1
+
+    def _converge(self) -> float:
+        """Re-filter the window (Gauss–Newton) while that is predicted to matter.
+
+        A re-filter that fits worse at its own linearisation point (the profile residual
+        up by more than one std of its χ²) is undone. Returns the predicted effect of a
+        further re-filter (see :meth:`_moved`).
+        """
         z = self._point_of(self.R, self.b)
         moved = self._moved(z)
         refused = False
@@ -1051,7 +1078,7 @@ class NoisyPMP(EstimatorBase):
             before = self._profile()
             self._relinearise(z)
             if self._profile() > before + math.sqrt(2.0 * self._dof_window()):
-                self._restore(kept)  # a worse fit at the new point: keep the old one
+                self._restore(kept)
                 refused = True
                 break
             z_new = self._point_of(self.R, self.b)
@@ -1061,14 +1088,7 @@ class NoisyPMP(EstimatorBase):
         self._z_lin = z
         # new pairs are linearised at the estimate, unless a re-filter there was refused
         self._q_lin = self._runs[-1][0] if refused else self._q_of(z)
-        self._refused = refused
-        if len(self._window) > self.WINDOW:  # marginalise the oldest pair into the prior
-            old = self._window.popleft()
-            self._drop_lin()
-            prior = self._prior
-            prior.Rb, prior.f = old.Rb, old.f
-            prior.e2 += old.e2
-        return self._output(label, e, moved)
+        return moved
 
     # ------------------------------------------------------------------ what a pair gives
     def _dim(self) -> tuple[int, float]:
