@@ -240,6 +240,26 @@ def _conditional(R: Array, b: Array, z: Array, lo: int, hi: int) -> Array:
     return np.asarray(sol, dtype=float)
 
 
+def _control_pivot(model: Model) -> int:
+    """The feature fixed to 1 internally under a known norm: a control weight.
+
+    The feature with the largest curvature in ``u`` (``‖∂²F_i/∂u²‖`` by central
+    differences of ``Fu`` at the origin): its weight cannot be 0 in a non-degenerate
+    problem (the stationarity would not determine ``u``).
+    """
+    n, m = model.n, model.m
+    x, u = np.zeros(n), np.zeros(m)
+    h = model.fd_step
+    curv = np.zeros(model.n_f)
+    for j in range(m):
+        up, um = u.copy(), u.copy()
+        up[j] += h
+        um[j] -= h
+        d = (np.asarray(model.Fu(x, up), dtype=float) - np.asarray(model.Fu(x, um), dtype=float))
+        curv += np.abs(d[:, j]) / (2.0 * h)
+    return int(np.argmax(curv))
+
+
 def _as_stds(name: str, value: ArrayLike, size: int) -> Array:
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
@@ -370,6 +390,8 @@ class NoisyPMP(EstimatorBase):
     HARD: ClassVar[float] = 1e4
     #: a state this many σ_x (rms) off the predicted one starts a new sequence
     JUMP: ClassVar[float] = 100.0
+    #: ∂²H/∂u² counts as positive definite above this fraction of its largest eigenvalue
+    CONVEX: ClassVar[float] = 1e-3
     #: a control within this many σ_u of a bound is active
     ACTIVE: ClassVar[float] = 5.0
     #: a direction counts as undetermined when its scaled std exceeds this: the data say
@@ -395,20 +417,18 @@ class NoisyPMP(EstimatorBase):
         self.scale: Scale = scale
         self._lin = _linearizer(model)
         n, n_f = model.n, model.n_f
-        self._known = normalization.index
-        if self._known is not None:
-            if not 0 <= self._known < n_f:
-                msg = f'normalization index {self._known} out of range 0..{n_f - 1}'
-                raise ValueError(msg)
-            self._free = np.array([i for i in range(n_f) if i != self._known], dtype=np.intp)
-            self._value = float(normalization.value)
-            self._a_q = abs(self._value)
-            q0 = np.full(n_f, self._value)
-        else:
-            self._free = np.arange(n_f, dtype=np.intp)
-            self._value = 0.0
-            self._a_q = float(normalization.norm or 1.0) / math.sqrt(n_f)
-            q0 = np.full(n_f, self._a_q)
+        index = normalization.index
+        if index is not None and not 0 <= index < n_f:
+            msg = f'normalization index {index} out of range 0..{n_f - 1}'
+            raise ValueError(msg)
+        # a known norm is solved in the chart q_pivot = 1 of a control weight (a zero there
+        # is degenerate anyway) and rescaled on output (the conditions are homogeneous)
+        self._norm = None if normalization.norm is None else float(normalization.norm)
+        self._known = index if index is not None else _control_pivot(model)
+        self._free = np.array([i for i in range(n_f) if i != self._known], dtype=np.intp)
+        self._value = float(normalization.value) if index is not None else 1.0
+        self._a_q = abs(self._value)
+        q0 = np.full(n_f, self._value)
         self._q0 = q0
         self._free_ix = np.ix_(self._free, self._free)
         self.p = self._free.shape[0]
@@ -457,8 +477,7 @@ class NoisyPMP(EstimatorBase):
         self._runs: deque[list[Any]] = deque()  # [q of the linearisation, pairs using it]
         self.Rb = np.zeros((0, c + 1))
         self._z_lin = np.zeros(c)  # linearisation solution (shrunk)
-        self._z_lin[2 * self.n:] = self._q0[self._free] if self._known is not None \
-            else self._q0
+        self._z_lin[2 * self.n:] = self._q0[self._free]
         self._q_lin = self._q0.copy()
         self._start_next = True
         self._jumped = False
@@ -647,8 +666,7 @@ class NoisyPMP(EstimatorBase):
             S[:, LAM:TH] = pt.fu.T
             S[:, TH:-1] = pt.FuT[:, free]
             rhs = -(S[:, X:U] @ ox + S[:, U:XI] @ ou)
-            if self._known is not None:
-                rhs -= pt.FuT[:, self._known] * self._value
+            rhs -= pt.FuT[:, self._known] * self._value
             S[:, -1] = rhs
             noise = np.sqrt(np.einsum('ij,ij->i', S[:, :XI], S[:, :XI]))
             whole = np.sqrt(np.einsum('ij,ij->i', S[:, :-1], S[:, :-1]))
@@ -668,8 +686,7 @@ class NoisyPMP(EstimatorBase):
         G[lam, LAM:TH] = pt.fx.T
         G[lam, TH:-1] = pt.FxT[:, free]
         const = -(HxxS @ ox + HxuS @ ou)
-        if self._known is not None:
-            const -= pt.FxT[:, self._known] * self._value
+        const -= pt.FxT[:, self._known] * self._value
         G[lam, -1] = const
         G[:n, -1] = -shift
         del c
@@ -687,9 +704,7 @@ class NoisyPMP(EstimatorBase):
 
     # ------------------------------------------------------------------ solves
     def _q_of(self, z: Array) -> Array:
-        """Full ``q`` from a separator solution ``z = (ε_ξ, λ, θ)``."""
-        if self._known is None:
-            return z[2 * self.n:].copy()
+        """Full ``q`` (internal chart) from a separator solution ``z = (ε_ξ, λ, θ)``."""
         q = np.empty(self.n_f)
         q[self._known] = self._value
         q[self._free] = z[2 * self.n:]
@@ -716,93 +731,46 @@ class NoisyPMP(EstimatorBase):
         A[r + 2 * n + jdx, c] = wq * self._q0[self._free]
         T = _triangle(A)
         z = lapack.dtrtrs(T[:c, :c], T[:c, c])[0]
-        if self._known is None:  # on the sphere: (λ, q) scale together (homogeneous)
-            norm = float(np.linalg.norm(z[2 * n:]))
-            if norm > 0.0 and math.isfinite(norm):
-                z[n:] *= float(self.normalization.norm or 1.0) / norm
-            else:
-                z[n:2 * n] = 0.0
-                z[2 * n:] = self._q0
         return np.asarray(z, dtype=float)
 
     def _point_of(self, R: Array, b: Array) -> Array:
-        """Where to linearise: the estimate itself once settled, else :meth:`_solve_lin`."""
+        """Where to linearise: the estimate itself once settled, else :meth:`_solve_lin`.
+
+        An estimate whose control Hessian is not positive definite (:meth:`_convex`) is
+        never a linearisation point.
+        """
         if self._settled:
             z = self._solve(R, b)
-            if z is not None:
+            if z is not None and self._convex(z):
                 return z
         return self._solve_lin(R, b)
 
+    def _convex(self, z: Array) -> bool:
+        """``∂²H/∂u² ≻ 0`` at the newest pair for ``q(z)``.
+
+        Then the stationarity (eq. 7) determines ``u`` (a minimum). Weights where it fails
+        (e.g. a control weight 0) explain any control and are degenerate. Positive
+        definite: smallest eigenvalue above :attr:`CONVEX` times the largest.
+        """
+        if not self._window:
+            return True
+        q = self._q_of(z)
+        if self._diag is not None:
+            Huu = np.diag(q[self.n:])
+        else:
+            e = self._window[-1]
+            Huu = self._lin.at(e.cache, e.y, e.w, e.dz, q, z[self.n:2 * self.n]).Huu
+        eig = np.linalg.eigvalsh(0.5 * (Huu + Huu.T))
+        return bool(eig[0] > self.CONVEX * max(float(np.abs(eig).max()), _TINY))
+
     def _solve(self, R: Array, b: Array) -> Array | None:
         """The maximum-likelihood separator (``None`` while ``R`` is rank-deficient)."""
-        n, c = self.n, self.c
-        if R.shape[0] < c:
+        if R.shape[0] < self.c:
             return None
-        if self._known is not None:
-            z, info = lapack.dtrtrs(R, b)[:2]
-            if info != 0 or not np.all(np.isfinite(z)):
-                return None
-            return np.asarray(z, dtype=float)
-        q = self._sphere(R[2 * n:, 2 * n:], b[2 * n:])
-        if q is None:
+        z, info = lapack.dtrtrs(R, b)[:2]
+        if info != 0 or not np.all(np.isfinite(z)):
             return None
-        top, info = lapack.dtrtrs(R[:2 * n, :2 * n], b[:2 * n] - R[:2 * n, 2 * n:] @ q)[:2]
-        if info != 0:
-            return None
-        return np.concatenate((top, q))
-
-    def _sphere(self, T: Array, beta: Array) -> Array | None:
-        """``argmin ‖T q − β‖`` on ``‖q‖ = norm`` (a trust-region boundary problem).
-
-        ``q = V y``, ``y_i = s_i β̃_i / (s_i² − μ)`` with ``μ < s_min²`` from the secular
-        equation ``‖y(μ)‖ = norm``; in the hard case (``β̃`` orthogonal to the smallest
-        singular vector) the rest is filled along that vector, with the sign of the
-        linearisation point.
-        """
-        norm = float(self.normalization.norm or 1.0)
-        try:
-            U, s, Vt = np.linalg.svd(T)
-        except np.linalg.LinAlgError:
-            return None
-        bt = U.T @ beta
-        sb = s * bt
-        s2 = s * s
-        lo_s2 = s2[-1]
-        scale = float(np.linalg.norm(sb))
-        if abs(sb[-1]) <= 1e-13 * max(scale, _TINY) or scale == 0.0:
-            other = np.zeros_like(s)
-            keep = s2 > lo_s2 * (1.0 + 1e-12)
-            other[keep] = sb[keep] / (s2[keep] - lo_s2)
-            rest = norm * norm - float(other @ other)
-            if rest >= 0.0:
-                other[-1] = math.sqrt(rest)
-                q = np.asarray(Vt.T @ other, dtype=float)
-                return -q if float(q @ self._q_lin) < 0.0 else q
-        mu_lo = lo_s2 - scale / norm
-        mu_hi = lo_s2
-        mu = mu_lo
-        for _ in range(100):  # Newton on 1/‖y‖ − 1/norm (nearly linear in μ), safeguarded
-            d = s2 - mu
-            y = sb / d
-            ny = float(np.linalg.norm(y))
-            phi = 1.0 / ny - 1.0 / norm
-            if abs(phi) <= 1e-14 / norm:
-                break
-            if phi > 0.0:
-                mu_lo = mu
-            else:
-                mu_hi = mu
-            dphi = -float(y @ (y / d)) / ny ** 3
-            step = mu - phi / dphi
-            mu = step if mu_lo < step < mu_hi else 0.5 * (mu_lo + mu_hi)
-        y = sb / (s2 - mu)
-        q = Vt.T @ y
-        return np.asarray(q * (norm / float(np.linalg.norm(q))), dtype=float)
-
-    def _tangent(self, q: Array) -> Array:
-        """Orthonormal basis of ``q^⊥`` (n_f, n_f − 1)."""
-        Q, _r = np.linalg.qr(np.column_stack((q, np.eye(q.shape[0]))))
-        return np.asarray(Q[:, 1:q.shape[0]], dtype=float)
+        return np.asarray(z, dtype=float)
 
     # ------------------------------------------------------------------ window passes
     def _linearise(self, e: _Pair, dz: Array, q: Array, lam: Array) -> None:
@@ -1103,22 +1071,16 @@ class NoisyPMP(EstimatorBase):
         n, c = self.n, self.c
         R = self.R
         a_lam = self._a_lam if self._a_lam > 0.0 else self._a_q
-        width = c - n if self._known is not None else c - n - 1
+        width = c - n
+        scales = np.concatenate((np.full(n, a_lam), np.full(self.p, self._a_q)))
         if R.shape[0] == c:
-            rows = R[n:, n:]
-            if self._known is not None:
-                M = rows * np.concatenate((np.full(n, a_lam), np.full(self.p, self._a_q)))
-                Mi, info = lapack.dtrtri(M)
-                if info == 0:
-                    fro = float(np.sqrt(np.einsum('ij,ij->', Mi, Mi))) * self.s
-                    if math.isfinite(fro) and fro > 0.0 and fro <= self.DIM_STD:
-                        return 1, 1.0 / fro
-        rows = R[n:, n:] if R.shape[0] > n else np.zeros((0, c - n))
-        if self._known is not None:
-            M = rows * np.concatenate((np.full(n, a_lam), np.full(self.p, self._a_q)))
-        else:
-            U = self._tangent(self._q_lin)
-            M = np.hstack((rows[:, :n] * a_lam, (rows[:, n:] @ U) * self._a_q))
+            M = R[n:, n:] * scales
+            Mi, info = lapack.dtrtri(M)
+            if info == 0:
+                fro = float(np.sqrt(np.einsum('ij,ij->', Mi, Mi))) * self.s
+                if math.isfinite(fro) and fro > 0.0 and fro <= self.DIM_STD:
+                    return 1, 1.0 / fro
+        M = (R[n:, n:] if R.shape[0] > n else np.zeros((0, width))) * scales
         sv = np.zeros(width)
         if M.shape[0]:
             vals = lapack.dgesdd(np.asfortranarray(M), compute_uv=0)[1]
@@ -1130,30 +1092,33 @@ class NoisyPMP(EstimatorBase):
                else 1.0 / float(np.sqrt(np.sum(1.0 / (inv * inv)))))
         return 1 + undetermined, gap
 
-    def _covariance(self, z: Array) -> Array | None:
-        """Covariance of ``q̂`` (n_f, n_f), scaled by ``ŝ²``."""
+    def _covariance(self) -> Array | None:
+        """Covariance of ``q̂`` (n_f, n_f) in the internal chart, scaled by ``ŝ²``."""
         n, n_f = self.n, self.n_f
-        T = self.R[2 * n:, 2 * n:]
-        if self._known is not None:
-            Ti, info = lapack.dtrtri(T)
-            if info != 0 or not np.all(np.isfinite(Ti)):
-                return None
-            C = np.zeros((n_f, n_f))
-            C[self._free_ix] = Ti @ Ti.T
-        else:
-            q = z[2 * n:]
-            U = self._tangent(q)
-            resid = T @ q - self.b[2 * n:]
-            mu = float(q @ (T.T @ resid)) / float(q @ q)
-            H = U.T @ (T.T @ T) @ U
-            Hm = H - mu * np.eye(H.shape[0])
-            if np.all(np.linalg.eigvalsh(Hm) > 0.0):
-                H = Hm
-            try:
-                C = U @ np.linalg.solve(H, U.T)
-            except np.linalg.LinAlgError:
-                return None
-        return np.asarray(0.5 * (C + C.T) * (self.s * self.s), dtype=float)
+        Ti, info = lapack.dtrtri(self.R[2 * n:, 2 * n:])
+        if info != 0 or not np.all(np.isfinite(Ti)):
+            return None
+        C = np.zeros((n_f, n_f))
+        C[self._free_ix] = Ti @ Ti.T
+        return np.asarray(C * (self.s * self.s), dtype=float)
+
+    def _published(self, q: Array, C: Array, e: _Pair) -> tuple[Array, Array]:
+        """``(q̂, C)`` in the user's normalisation (eq. 17).
+
+        Known norm: ``q̂ = ± norm · q/‖q‖`` with the sign of a non-negative stage cost, and
+        ``C`` mapped by its Jacobian ``(norm/‖q‖)(I − ûûᵀ)``: the covariance projected on
+        the sphere's tangent space.
+        """
+        if self._norm is None:
+            return q, C
+        size = float(np.linalg.norm(q))
+        unit = q / size
+        J = (np.eye(self.n_f) - np.outer(unit, unit)) * (self._norm / size)
+        out = self._norm * unit
+        cost = float(out @ np.asarray(self.model.F(e.y, e.w), dtype=float))
+        if cost < 0.0 or (cost == 0.0 and out[np.argmax(np.abs(out))] < 0.0):
+            out = -out
+        return out, J @ C @ J.T
 
     def _output(self, label: int, e: _Pair, moved: float) -> Estimate:
         n = self.n
@@ -1174,19 +1139,18 @@ class NoisyPMP(EstimatorBase):
             return self.record(label, action, dim=dim, gap=gap,
                                reason=why or f'{dim - 1} direction(s) not yet determined')
         z = self._solve(self.R, self.b)
-        C = None if z is None else self._covariance(z)
+        C = None if z is None else self._covariance()
         if z is None or C is None:
             return self.record(label, action, dim=dim, gap=gap,
                                reason='dimension 1 but the factor is singular')
+        if not self._convex(z):
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason='degenerate weights: d2H/du2 not positive definite')
         self._identified = True
         change = self._change_test()
         if change is not None:
             return self._changed(label, action, change)
-        q = self._q_of(z)
-        if self._known is None:  # sign of eq. (17): a non-negative stage cost
-            cost = float(q @ np.asarray(self.model.F(e.y, e.w), dtype=float))
-            if cost < 0.0 or (cost == 0.0 and q[np.argmax(np.abs(q))] < 0.0):
-                q = -q
+        q, C = self._published(self._q_of(z), C, e)
         std = np.sqrt(np.clip(np.diag(C), 0.0, None))
         rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
         self.publish(q, std, C)
