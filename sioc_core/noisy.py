@@ -506,6 +506,11 @@ class NoisyPMP(EstimatorBase):
         self._start_next = True
 
     @property
+    def kept(self) -> int:
+        """Raw pairs held in the window (at most :attr:`WINDOW`)."""
+        return len(self._window)
+
+    @property
     def R(self) -> Array:
         """Square-root information of the separator (r, c); read only."""
         return self.Rb[:, :-1]

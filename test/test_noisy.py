@@ -300,7 +300,7 @@ def test_bounded_memory_and_state_unchanged_by_a_bad_pair() -> None:
     for _ in range(3):
         est.batch(xn, un)
         est.break_sequence()
-    assert len(est._window) <= NoisyPMP.WINDOW
+    assert est.kept == NoisyPMP.WINDOW
     k, R = est.k, est.R.copy()
     with pytest.raises(ValueError, match='len'):
         est.update(np.ones(2), np.ones(2))
