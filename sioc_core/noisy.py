@@ -36,20 +36,33 @@ pair (its χ² contribution); the first ``n + m`` rows give the pair's smoothed 
 back substitution.
 
 The constraints are bilinear (``Fx(x)ᵀq``: the noisy pairs multiply the unknown weights):
-linearised at a poor point, the information of a pair is wrong. So the last
-:attr:`WINDOW` raw pairs are kept with the prior of the window's start, and whenever the
-estimate has moved by more than :attr:`RELIN` standard deviations from where the window was
-linearised it is re-filtered (Gauss–Newton over the window), each pair at its smoothed
-``(x̂, û, λ̂)`` and the current ``q̂``; the oldest pair is then marginalised into the
-prior. Before the weights are determined, the linearisation point is the estimate under a
-weak prior (``q`` = the known element's value in every weight, std :attr:`KAPPA` times
-it), used for nothing else.
+linearised at a poor point, the information of a pair is wrong, and a Jacobian taken at
+the noisy measurement of a pair below the noise biases ``q̂``. So the last :attr:`WINDOW`
+raw pairs are kept with the prior of the window's start and re-filtered (one Gauss–Newton
+pass over the window: every pair at its smoothed ``(x̂, û, λ̂)`` and the current ``q̂``)
+whenever that is predicted to move the estimate by more than :attr:`RELIN` of its std (the
+estimate's distance from the window's linearisation in stds, times the contraction the
+last re-filters showed). A re-filter that fits worse at its own point is undone. The
+oldest pair is then marginalised into the prior. The pairs stay linearised at their
+measurements (which keeps noise-free data exact for any ``q̂``) until the relative rms
+std is below :attr:`SETTLE`; before the weights are determined, ``q̂`` of the
+linearisation is the estimate under a weak prior (every weight the known element's value,
+std :attr:`KAPPA` times it), used for nothing else. Weights with ``∂²H/∂u²`` not positive
+definite (a control weight 0: the stationarity then no longer determines ``u`` and such a
+model explains any control) are never linearised at nor published.
 
-Control box (eq. 18): a pair whose control is within ``max(tolerance,`` :attr:`ACTIVE` ``σ_u)``
-of a bound gives no stationarity rows, and its costate equation is not used either (on
-data of a clipped controller it does not hold across clipped steps): its ``λ_k`` is
-marginalised, as SIOC restarts there. The dynamics and everything learnt about ``q``
-carry on. A missing step (:meth:`NoisyPMP.break_sequence`) marginalises state and costate.
+Control box (eq. 18): a pair whose control is within ``max(tolerance,`` :attr:`ACTIVE`
+``σ_u)`` of a bound gives no stationarity rows, and its costate equation is not used
+either (on data of a clipped controller it does not hold across clipped steps): its
+``λ_k`` is marginalised, as SIOC restarts there. The dynamics and everything learnt about
+``q`` carry on. A missing step (:meth:`NoisyPMP.break_sequence`), or a state more than
+:attr:`JUMP` noise stds off the dynamics (a re-excitation), starts a new sequence: state
+and costate are marginalised, ``q``'s information is kept.
+
+Known norm (eq. 17): solved in the chart ``q_i = 1`` of a control weight (the feature with
+the most curvature in ``u``, whose weight cannot be 0 in a non-degenerate problem) and
+rescaled on output; the PMP conditions are homogeneous in ``(λ, q)``, and the covariance
+is mapped by the Jacobian of the rescaling, i.e. projected on the sphere's tangent space.
 """
 
 from __future__ import annotations
@@ -341,33 +354,39 @@ class NoisyPMP(EstimatorBase):
     Notes
     -----
     ``dim`` is ``1 +`` the number of directions of ``[λ_{k+1}; θ]`` that the data do not
-    yet determine to within the noise: in coordinates scaled by the size of the known
-    element (``q``) and by ``|value| · max ‖Fu‖/‖fu‖`` (``λ``, the size stationarity
-    implies), the directions whose standard deviation exceeds 1 (:attr:`DIM_STD`), i.e.
-    whose sign is not yet known. On noise-free data the undetermined directions have no
-    information at all, so ``dim`` falls exactly as SIOC's does. ``dim == 1`` is an
-    identification: ``weights`` is published with ``std`` and ``covariance`` at every such
-    pair. ``gap`` is the smallest singular value of that scaled square-root information
-    (``≥ 1`` when identified: the weakest direction's size over its std); ``residual`` is
-    ``RSS / dof`` (about 1 when the noise model holds); ``error_bound`` is the relative rms
-    standard error ``sqrt(tr C_q)/‖q̂‖``.
+    determine at all: in coordinates scaled by the size of the known element (``θ``) and by
+    ``|value| · max ‖Fu‖/‖fu‖`` over the segment (``λ``, the size stationarity implies),
+    the directions whose standard deviation exceeds :attr:`DIM_STD` ``= 10⁴``. On
+    noise-free data the undetermined directions have no information at all, so ``dim``
+    falls as SIOC's does (with a declared noise far below ``10⁻⁴`` of the data); with
+    noise, a direction determined only to worse than ``10⁴`` times its size counts as
+    undetermined. ``dim == 1`` is an identification: ``weights`` is published with
+    ``std`` and ``covariance`` at every such pair (however large the std: ``certified``
+    says whether it is useful). ``gap`` is ``1/‖M⁻¹‖_F`` of that scaled square-root
+    information ``M``, a lower bound on its smallest singular value (the weakest
+    direction's size over its std, ``≥ 10⁻⁴`` when identified); ``residual`` is
+    ``RSS / dof`` (about 1 when the noise model holds); ``error_bound`` is the relative
+    rms standard error ``sqrt(tr C_q)/‖q̂‖``; ``steps_in_cycle`` the pairs of the segment.
 
-    ``certified`` (every condition, the first failed one in :attr:`certificate`):
+    ``certified`` (every condition; the first failed one in :attr:`certificate`):
     identified; ``4 · sqrt(tr C_q)/‖q̂‖ ≤ 0.1`` (:attr:`CERT_RMS`), so an error above 0.1
-    would be a four-standard-deviation event; the linearisation has converged (the
-    estimate within :attr:`RELIN` standard deviations of the point the window was
-    linearised at); the residuals are consistent with the noise model: the change test
-    below passes and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile
-    of ``χ²_dof``.
+    would be a four-standard-deviation event; the linearisation has converged (a
+    re-filter is predicted to move the estimate by at most :attr:`RELIN` std); the
+    residuals are consistent with the noise model: no change is detected and, with
+    ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``.
 
-    Change detection: at every identified pair, for every start ``j`` among the window's
-    identified pairs, the innovations from ``j`` to now are tested against the noise
-    model (``χ²`` with their degrees of freedom; with ``scale='estimate'`` an ``F`` test
-    against the scale of the other pairs), at level :attr:`ALPHA` divided by the number of
-    starts: under the model the chance that a pair raises a false alarm is at most
-    ``ALPHA = 1e-4``. On an alarm the estimate restarts from the most significant start
-    (the estimated change point), re-fitting the window's pairs from there; the record says
-    ``change detected`` in ``reason`` and :attr:`change` holds that label.
+    Change detection: each pair's innovation is kept as it arrived (whitened residual of
+    the pair given all earlier pairs: ``χ²`` with its degrees of freedom under the noise
+    model). At every identified pair, for every start ``j`` among the window's pairs that
+    arrived settled, the innovations from ``j`` to now are tested (``χ²``; with
+    ``scale='estimate'`` an ``F`` test against the scale of the other pairs) at level
+    :attr:`ALPHA` over the number of starts: under the model the chance that a pair raises
+    a false alarm is at most ``ALPHA = 10⁻⁴``. The change point is the start with the
+    largest likelihood ratio of a larger noise from there on (``S − D − D ln(S/D)``),
+    moved back over the untested first pairs of its sequence. The estimate restarts from
+    there, re-fitting the window's pairs from that point (the pairs before it are dropped,
+    the published weights withdrawn); the record's ``reason`` is ``change detected:
+    restarted from step j`` and :attr:`change` holds ``j`` on that record.
     """
 
     method = 'noisy'
