@@ -358,9 +358,9 @@ class NoisyPMP(EstimatorBase):
     ``|value| · max ‖Fu‖/‖fu‖`` over the segment (``λ``, the size stationarity implies),
     the directions whose standard deviation exceeds :attr:`DIM_STD` ``= 10⁴``. On
     noise-free data the undetermined directions have no information at all, so ``dim``
-    falls as SIOC's does (with a declared noise far below ``10⁻⁴`` of the data); with
-    noise, a direction determined only to worse than ``10⁴`` times its size counts as
-    undetermined. ``dim == 1`` is an identification: ``weights`` is published with
+    falls as SIOC's does, unless a direction SIOC resolves is itself weaker than that at
+    the declared noise (sim 2 at σ = 10⁻³: one pair later); with noise, a direction
+    determined only to worse than ``10⁴`` times its size counts as undetermined. ``dim == 1`` is an identification: ``weights`` is published with
     ``std`` and ``covariance`` at every such pair (however large the std: ``certified``
     says whether it is useful). ``gap`` is ``1/‖M⁻¹‖_F`` of that scaled square-root
     information ``M``, a lower bound on its smallest singular value (the weakest
