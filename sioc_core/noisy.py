@@ -117,8 +117,6 @@ class _Linearizer:
     (``O(σ²)`` errors, exact at the measurement itself).
     """
 
-    nonlinear = True
-
     def __init__(self, model: Model) -> None:
         self.model = model
         self.n, self.m, self.n_f = model.n, model.m, model.n_f
@@ -169,8 +167,6 @@ class _Linear(_Linearizer):
     (The estimator's fast path builds the rows of the ``diagonal`` features directly from
     ``A``, ``B`` and ``q̂``; :meth:`at` serves the ``full`` ones.)
     """
-
-    nonlinear = False
 
     def __init__(self, model: LinearModel) -> None:
         super().__init__(model)
@@ -360,8 +356,9 @@ class NoisyPMP(EstimatorBase):
     noise-free data the undetermined directions have no information at all, so ``dim``
     falls as SIOC's does, unless a direction SIOC resolves is itself weaker than that at
     the declared noise (sim 2 at σ = 10⁻³: one pair later); with noise, a direction
-    determined only to worse than ``10⁴`` times its size counts as undetermined. ``dim == 1`` is an identification: ``weights`` is published with
-    ``std`` and ``covariance`` at every such pair (however large the std: ``certified``
+    determined only to worse than ``10⁴`` times its size counts as undetermined.
+    ``dim == 1`` is an identification: ``weights`` is published with ``std`` and
+    ``covariance`` at every such pair (however large the std: ``certified``
     says whether it is useful). ``gap`` is ``1/‖M⁻¹‖_F`` of that scaled square-root
     information ``M``, a lower bound on its smallest singular value (the weakest
     direction's size over its std, ``≥ 10⁻⁴`` when identified); ``residual`` is
@@ -610,7 +607,6 @@ class NoisyPMP(EstimatorBase):
         """
         n, m, c = self.n, self.m, self.c
         cols = n + m + c + 1
-        LAM, TH = 2 * n + m, 3 * n + m
         if e.start:  # no state or costate prior: only θ's rows (upper-triangular factor)
             Rb = Rb[2 * n:]
         elif not e.interior and Rb.shape[0]:  # eq. (18): λ_k is not linked to λ_{k+1}
@@ -629,7 +625,6 @@ class NoisyPMP(EstimatorBase):
         if r:
             np.matmul(Rb, G, out=A[ms + n:ms + n + r])
         A[ms + n + r:] = self._meas
-        del LAM, TH
         qr = lapack.dgeqrf(A, overwrite_a=1)[0]
         XI = n + m
         e.elim = qr[:XI]  # upper triangle (dtrtrs reads only that) and the rest of its rows
@@ -675,7 +670,7 @@ class NoisyPMP(EstimatorBase):
 
     def _blocks(self, e: _Pair, shift: Array, A: Array, G: Array, ms: int) -> None:
         """Stationarity, dynamics and ``G`` of a general model from its :class:`_Point`."""
-        n, m, c = self.n, self.m, self.c
+        n, m = self.n, self.m
         X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
         pt = self._pt(e)
         sx, su = self.sigma_x, self.sigma_u
@@ -713,7 +708,6 @@ class NoisyPMP(EstimatorBase):
         const -= pt.FxT[:, self._known] * self._value
         G[lam, -1] = const
         G[:n, -1] = -shift
-        del c
 
     def _marginalise_lam(self, Rb: Array) -> Array:
         """``[R | b]`` of the prior with ``λ`` integrated out (its columns zero)."""
@@ -1145,7 +1139,7 @@ class NoisyPMP(EstimatorBase):
         return out, J @ C @ J.T
 
     def _output(self, label: int, e: _Pair, moved: float) -> Estimate:
-        n = self.n
+        """The record of a pair: dim, and at an identification the estimate (published)."""
         self.rss = self._prior.e2 + sum(w.e2 for w in self._window)
         resid = self.R @ self._z_lin - self.b  # energy not yet in the innovations
         self.rss += float(resid @ resid)
@@ -1181,7 +1175,6 @@ class NoisyPMP(EstimatorBase):
         self._settled = rel <= self.SETTLE
         residual = self.rss / self.dof if self.dof > 0 else None
         certified = self._certify(rel, moved)
-        del n
         return self.record(label, action, dim=1, identified=True, gap=gap,
                            residual=residual, error_bound=rel, certified=certified,
                            reason=why or 'identified')
