@@ -177,18 +177,13 @@ class EstimatorBase:
         self.steps_in_cycle = 0
 
     # ------------------------------------------------------------------ per pair
-    def pair(self, x: ArrayLike, u: ArrayLike,
-             rows_finite: bool = False) -> tuple[Array, Array, Array, Array]:
-        """Checked ``(x, u)`` and the model's blocks ``(Mt, S)`` (eqs. 7, 9).
-
-        ``rows_finite``: the caller knows finite pairs give finite blocks (linear
-        models), which saves the check.
+    def check_pair(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
+        """``(x, u)`` as float arrays of the right lengths (views where possible).
 
         Raises
         ------
         ValueError
-            Wrong length, NaN/Inf (or magnitudes whose squares overflow), or
-            non-finite model Jacobians; the estimator state is unchanged.
+            Wrong length, NaN/Inf, or magnitudes whose squares overflow.
         """
         xa = np.asarray(x, dtype=float)
         ua = np.asarray(u, dtype=float)
@@ -202,6 +197,23 @@ class EstimatorBase:
         if not math.isfinite(blas.ddot(xa, xa) + blas.ddot(ua, ua)):
             msg = 'pair contains NaN, Inf or a magnitude above 1e154'
             raise ValueError(msg)
+        return xa, ua
+
+    def pair(self, x: ArrayLike, u: ArrayLike,
+             rows_finite: bool = False) -> tuple[Array, Array, Array, Array]:
+        """Checked ``(x, u)`` (:meth:`check_pair`) and the model's blocks (eqs. 7, 9).
+
+        Returns ``(x, u, M_top, S)``: ``M_top = [fxᵀ Fxᵀ]``, the top block row of
+        ``M_k``, and ``S = [fuᵀ Fuᵀ]``. ``rows_finite``: the caller knows finite pairs give
+        finite blocks (linear models), which saves that check.
+
+        Raises
+        ------
+        ValueError
+            As :meth:`check_pair`, or non-finite model Jacobians; the estimator state is
+            unchanged.
+        """
+        xa, ua = self.check_pair(x, u)
         Mt, S = self.model.stage_rows(xa, ua)  # M_k's top rows, eq. (9); S_k, eq. (7)
         if not (rows_finite or math.isfinite(blas.dnrm2(Mt.ravel()) + blas.dnrm2(S.ravel()))):
             msg = 'model Jacobians are not finite at this pair'

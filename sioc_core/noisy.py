@@ -931,18 +931,6 @@ class NoisyPMP(EstimatorBase):
         self._rho = min(max(ratio, 0.5 * self._rho, self.RHO_MIN), 1.0 / self.RHO_MIN)
 
     # ------------------------------------------------------------------ per pair
-    def _check(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
-        xa = np.array(x, dtype=float).reshape(-1)
-        ua = np.array(u, dtype=float).reshape(-1)
-        if xa.shape[0] != self.n or ua.shape[0] != self.m:
-            msg = (f'pair has len(x)={xa.shape[0]}, len(u)={ua.shape[0]}; '
-                   f'expected {self.n} and {self.m}')
-            raise ValueError(msg)
-        if not math.isfinite(float(xa @ xa) + float(ua @ ua)):
-            msg = 'pair contains NaN, Inf or a magnitude above 1e154'
-            raise ValueError(msg)
-        return xa, ua
-
     def _interior(self, u: Array) -> bool:
         """``u ∈ int(U)`` with a margin of :attr:`ACTIVE` noise stds (eq. 18)."""
         box = self.box
@@ -984,7 +972,7 @@ class NoisyPMP(EstimatorBase):
         ValueError
             Wrong length or non-finite values; the estimator state is unchanged.
         """
-        xa, ua = self._check(x, u)
+        xa, ua = (a.copy() for a in self.check_pair(x, u))  # kept raw in the window
         cache = self._lin.prepare(xa, ua)
         self.change = None
         label = self.label(step)
@@ -1263,4 +1251,5 @@ class NoisyPMP(EstimatorBase):
         self._identified = False
         self.uncertified('weights changed: restarted')
         return self.record(label, action, dim=dim, gap=gap,
-                           reason=f'change detected: restarted from step {start}')
+                           reason=f'change detected: restarted from step {start}',
+                           )._replace(change=start)

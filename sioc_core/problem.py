@@ -96,8 +96,11 @@ class Problem:
 
     @property
     def method(self) -> str:
-        """``estimator.method``."""
-        return str(self.params['estimator.method'])
+        """``estimator.method``; when not given, ``noisy`` with a noise section, else ``rows``."""
+        given = self.params.get('estimator.method')
+        if given is not None:
+            return str(given)
+        return 'noisy' if self.noise is not None else 'rows'
 
     @property
     def linear(self) -> LinearModel | None:
@@ -111,7 +114,7 @@ class Problem:
         if cls is None:
             raise ConfigError('estimator.method',
                               f"unknown method {name!r}; expected one of {', '.join(METHODS)}")
-        params = self.params if method is None else {**self.params, 'estimator.method': name}
+        params = {**self.params, 'estimator.method': name}
         return cls.from_params(self.model, self.normalization, self.box, params)
 
     def demo(self) -> Demo:

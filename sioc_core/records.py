@@ -52,6 +52,9 @@ class Estimate(NamedTuple):
         when the method gives no uncertainty.
     covariance : ndarray (n_f, n_f) or None
         Covariance of ``weights``; read only.
+    change : int or None
+        On the record where the method detected that the weights changed: the step its
+        estimate restarted from (``None`` otherwise).
     """
 
     step: int
@@ -67,6 +70,7 @@ class Estimate(NamedTuple):
     reason: str = ''
     std: Array | None = None
     covariance: Array | None = None
+    change: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping (the ``sioc estimate --format jsonl`` record)."""
@@ -85,6 +89,7 @@ class Estimate(NamedTuple):
             'std': _floats(self.std),
             'covariance': (None if self.covariance is None
                            else [[float(v) for v in row] for row in self.covariance]),
+            'change': self.change,
         }
 
 

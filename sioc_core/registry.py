@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from sioc_core.baselines import BatchPMP, Jin2021, Molloy2020
+from sioc_core.noisy import NoisyPMP
 from sioc_core.robust import RobustSIOC
 from sioc_core.sioc import SIOC
 
@@ -25,4 +26,5 @@ METHODS: dict[str, type[EstimatorBase]] = {
     'molloy2020': Molloy2020,
     'jin2021': Jin2021,
     'batch': BatchPMP,
+    'noisy': NoisyPMP,
 }

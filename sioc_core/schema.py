@@ -99,8 +99,10 @@ KEYS: dict[str, Key] = {k.name: k for k in [
        'upper control bounds, length m (.inf: unbounded component)', allow_inf=True),
     Key('constraints.tolerance', 'float', 1e-9,
        'a control within this distance of a bound is active', low=0.0),
-    Key('estimator.method', 'choice', 'rows',
-       'rows, paper: SIOC; robust: SIOC for noisy data; molloy2020, jin2021, batch: peers',
+    Key('estimator.method', 'choice', None,
+       'rows, paper: SIOC (exact data); noisy: errors-in-variables ML for noisy data with '
+       'calibrated std (needs a noise section); robust: SIOC with forgetting; molloy2020, '
+       'jin2021, batch: peers. Default: noisy with a noise section, else rows',
        choices=tuple(METHODS)),
     Key('estimator.max_cycle_steps', 'int', 200,
        'a cycle longer than this restarts (bounds memory and work)', low=1),

@@ -192,7 +192,7 @@ class SIOC(CycleEstimator):
     def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
                     params: Mapping[str, Any]) -> SIOC:
         """``estimator.method`` (rows | paper), the cycle keys and ``estimator.max_error``."""
-        est = cls(model, normalization, box, method=params['estimator.method'],
+        est = cls(model, normalization, box, method=params['estimator.method'] or 'rows',
                   max_error=float(params['estimator.max_error']), **cls.cycle_params(params))
         if params.get('estimator.data_precision') is not None:
             est.certificate_rule = est.certificate_rule.with_precision(
