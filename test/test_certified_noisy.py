@@ -3,7 +3,8 @@
 Sim 1 and a random n = 4 system, observations with Gaussian noise of 1e-3 relative (per
 signal, of its RMS), and no ``noise`` section in the problem (the estimator is not told):
 no method may mark an estimate certified whose relative error exceeds 0.1, on a dozen
-seeds each.
+seeds each. The noisy-data estimator needs the noise model: it is told the true stds, ten
+times too small ones (its residual test must then refuse) and ten times too large ones.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def noisy_episodes(problem: Problem, seed: int):
 
 
 @pytest.mark.parametrize('name', sorted(PROBLEMS))
-@pytest.mark.parametrize('method', sorted(METHODS))
+@pytest.mark.parametrize('method', sorted(set(METHODS) - {'noisy'}))
 def test_no_certified_wrong_estimate_on_noisy_data(name, method):
     problem = PROBLEMS[name]()
     assert problem.noise is None  # no noise section: the estimator is not told
@@ -76,6 +77,49 @@ def test_the_noisy_data_do_mislead(name):
     wrong = [est for _, est, _ in found if rel_err(est.weights, q) > 0.1]
     assert len(wrong) > len(found) / 2 > 10
     assert {reason.split(':')[0] for _, est, reason in found} == {'numerics'}
+
+
+def with_noise(problem: Problem, factor: float) -> tuple[Problem, np.ndarray, np.ndarray]:
+    """The problem with a ``noise`` section of ``factor`` × the true absolute stds."""
+    model = problem.linear
+    xs, us = simulate_lqr(model, dlqr_gain(model, problem.demo().q_true),
+                          np.full(model.n, 2.0), STEPS, problem.box)
+    sx = NOISE * np.sqrt(np.mean(xs**2, axis=0))
+    su = NOISE * np.sqrt(np.mean(us**2, axis=0))
+    flat = {k: v.tolist() if isinstance(v, np.ndarray) else v
+            for k, v in problem.params.items() if v is not None and k != 'estimator.method'}
+    flat.update({'noise.state_std': (factor * sx).tolist(),
+                 'noise.control_std': (factor * su).tolist()})
+    return problem_from_params(flat), sx, su
+
+
+@pytest.mark.parametrize('name', sorted(PROBLEMS))
+@pytest.mark.parametrize('factor', [1.0, 0.1, 10.0])
+def test_the_noisy_estimator_is_never_certified_and_wrong(name, factor):
+    problem, sx, su = with_noise(PROBLEMS[name](), factor)
+    assert problem.method == 'noisy'
+    q = problem.demo().q_true
+    model = problem.linear
+    gain = dlqr_gain(model, q)
+    certified, wrong = 0, []
+    for seed in SEEDS:
+        rng = np.random.default_rng(100 + seed)
+        estimator = problem.estimator()
+        for _ in range(EPISODES):
+            xs, us = simulate_lqr(model, gain, rng.normal(size=model.n) * 2.0, STEPS,
+                                  problem.box)
+            xs = xs + rng.normal(size=xs.shape) * sx
+            us = us + rng.normal(size=us.shape) * su
+            estimator.break_sequence()
+            for k, (x, u) in enumerate(zip(xs, us, strict=True)):
+                est = estimator.update(x, u, step=k)
+                if est.identified and est.certified:
+                    certified += 1
+                    if rel_err(est.weights, q) > 0.1:
+                        wrong.append((seed, k, rel_err(est.weights, q)))
+    assert not wrong, wrong[:5]
+    if factor == 0.1:  # the noise is ten times what it was told: the residuals say so
+        assert certified == 0
 
 
 def identifications(problem: Problem, method: str):
