@@ -68,6 +68,7 @@ is mapped by the Jacobian of the rescaling, i.e. projected on the sphere's tange
 from __future__ import annotations
 
 import math
+import operator
 from collections import deque
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
@@ -145,20 +146,36 @@ class _Linearizer:
             dJf[j] = (fp - fm) / (2.0 * h)
             dJF[j] = (Fp - Fm) / (2.0 * h)
         f0 = np.asarray(model.f(y, w), dtype=float)
-        return (Jf, JF, dJf, dJF, f0)
+        # the derivatives with the contracted axis last, for the Hessian's products (the
+        # arrays np.tensordot(dJ, v, axes=(1, 0)) would build on every call)
+        dJf_t = dJf.transpose(0, 2, 1).reshape(size * size, n)
+        dJF_t = dJF.transpose(0, 2, 1).reshape(size * size, self.n_f)
+        return (Jf, JF, dJf, dJF, f0, dJf_t, dJF_t)
 
     def at(self, cache: Any, y: Array, w: Array, dz: Array, q: Array, lam: Array) -> _Point:
         """The linearisation at ``(y, w) + dz`` (``dz = [Δx; Δu]``) for ``q̂``, ``λ̂``."""
-        Jf, JF, dJf, dJF, f0 = cache
-        n = self.n
-        Jf_at = Jf + np.tensordot(dz, dJf, axes=(0, 0))
-        JF_at = JF + np.tensordot(dz, dJF, axes=(0, 0))
-        # Hessian of qᵀF + λᵀf: ∂/∂z_j of its gradient J_Fᵀq + J_fᵀλ
-        Hc = np.tensordot(dJF, q, axes=(1, 0)) + np.tensordot(dJf, lam, axes=(1, 0))
-        H = 0.5 * (Hc + Hc.T)
-        f = f0 + Jf @ dz + 0.5 * np.tensordot(dz, dJf, axes=(0, 0)) @ dz
+        Jf, JF, dJf, dJF, f0 = cache[:5]
+        n, size = self.n, dz.shape[0]
+        row = dz.reshape(1, size)  # Σ_j Δz_j ∂J/∂z_j (np.tensordot(dz, dJ, axes=(0, 0)))
+        dJf_dz = np.dot(row, dJf.reshape(size, -1)).reshape(n, size)
+        Jf_at = Jf + dJf_dz
+        JF_at = JF + np.dot(row, dJF.reshape(size, -1)).reshape(self.n_f, size)
+        H = self._hessian(cache, q, lam)
+        f = f0 + Jf @ dz + 0.5 * dJf_dz @ dz
         return _Point(Jf_at[:, :n], Jf_at[:, n:], JF_at[:, :n].T.copy(),
                       JF_at[:, n:].T.copy(), H[:n, :n], H[n:, :n], H[n:, n:], f)
+
+    def huu(self, cache: Any, q: Array, lam: Array) -> Array:
+        """``∂²H/∂u²`` of :meth:`at` (it does not depend on ``Δz``)."""
+        return self._hessian(cache, q, lam)[self.n:, self.n:]
+
+    def _hessian(self, cache: Any, q: Array, lam: Array) -> Array:
+        """Hessian of ``qᵀF + λᵀf``: ``∂/∂z_j`` of its gradient ``J_Fᵀq + J_fᵀλ``."""
+        dJf_t, dJF_t = cache[5], cache[6]
+        size = self.n + self.m
+        Hc = (np.dot(dJF_t, q.reshape(-1, 1)).reshape(size, size)
+              + np.dot(dJf_t, lam.reshape(-1, 1)).reshape(size, size))
+        return np.asarray(0.5 * (Hc + Hc.T), dtype=float)
 
 
 class _Linear(_Linearizer):
@@ -184,6 +201,9 @@ class _Linear(_Linearizer):
         return _Point(fx, fu, np.asarray(Fx).T.copy(), np.asarray(Fu).T.copy(), Q,
                       np.zeros((self.m, n)), R, self.A @ x + self.B @ u)
 
+    def huu(self, cache: Any, q: Array, lam: Array) -> Array:
+        return quadratic_weights(q, self.n, self.m, self._model.kind)[1]
+
 
 def _linearizer(model: Model) -> _Linearizer:
     return _Linear(model) if isinstance(model, LinearModel) else _Linearizer(model)
@@ -194,12 +214,13 @@ class _Pair:
     """One pair of the window: its data, linearisation point and post-step factor."""
 
     __slots__ = ('Rb', 'a2', 'adof', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident',
-                 'interior', 'label', 'lam', 'point', 'q', 'start', 'w', 'y')
+                 'interior', 'label', 'lam', 'point', 'q', 'start', 'w', 'y', 'yw')
 
     def __init__(self, y: Array, w: Array, interior: bool, start: bool, label: int,
                  cache: Any) -> None:
         self.y, self.w, self.interior, self.start, self.label = y, w, interior, start, label
         self.cache = cache
+        self.yw = np.concatenate((y, w))
         self.dz = np.zeros(y.shape[0] + w.shape[0])  # linearisation point − measurement
         self.q = np.zeros(0)  # q̂ of the linearisation
         self.lam = np.zeros(y.shape[0])  # λ̂_{k+1} of the linearisation
@@ -548,7 +569,7 @@ class NoisyPMP(EstimatorBase):
         """Constant blocks of :meth:`_step` (and its linear-diagonal fast path)."""
         n, m, c, p = self.n, self.m, self.c, self.p
         cols = n + m + c + 1
-        X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
+        X, LAM, TH = 0, 2 * n + m, 3 * n + m
         lin = self._lin
         mdl = lin.model
         self._diag = (lin if isinstance(lin, _Linear) and isinstance(mdl, LinearModel)
@@ -561,16 +582,35 @@ class NoisyPMP(EstimatorBase):
         G[2 * n + np.arange(p), TH + np.arange(p)] = 1.0  # θ
         G[c, -1] = 1.0  # b
         self._G0 = G
-        if self._diag is None:
+        # _solve_lin's weak prior on θ (rows 2n…) and the places of its ridge on (ε_ξ, λ)
+        wq = 1.0 / (self.KAPPA * self._a_q)
+        L = np.zeros((c, c + 1))
+        L[2 * n + np.arange(p), 2 * n + np.arange(p)] = wq
+        L[2 * n + np.arange(p), c] = wq * self._q0[self._free]
+        self._lin_prior = L
+        self._ridge_ix = np.arange(2 * n)
+        self._dim_scales = np.full(n + p, self._a_q)  # _dim's: [a_λ (n), a_q (p)]
+        self._sxu = np.concatenate((self.sigma_x, self.sigma_u))
+        if self._diag is not None:
+            G[n:2 * n, LAM:TH] = self._diag.A.T  # λ_k = Aᵀλ' + …
+            self._setup_diag()
+        self._G = G.copy()  # the step's G: every entry that varies is rewritten per pair
+
+    def _setup_diag(self) -> None:
+        """Constant blocks and index maps of the fast path (:meth:`_blocks_diag`)."""
+        if self._diag is None:  # pragma: no cover - only called on the fast path
             return
+        n, m, c, p = self.n, self.m, self.c, self.p
+        cols = n + m + c + 1
+        X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
         A, B = self._diag.A, self._diag.B
         sx, su = self.sigma_x, self.sigma_u
-        G[n:2 * n, LAM:TH] = A.T  # λ_k = Aᵀλ' + …
         D = np.zeros((n, cols - 1))
         D[:, X:U] = -A * sx
         D[:, U:XI] = -B * su
         D[np.arange(n), XI + np.arange(n)] = sx
         self._Dscale = self.HARD / np.sqrt(np.einsum('ij,ij->i', D, D))
+        self._Dneg = -self._Dscale
         self._Dc = D * self._Dscale[:, None]
         self._AT = A.T.copy()
         # a row without noise (q̂_u = 0) is whitened as if its noise were 1e-10 of its size
@@ -583,18 +623,28 @@ class NoisyPMP(EstimatorBase):
         col_x, col_u = col[:n], col[n:]
         self._fx_free = np.flatnonzero(col_x >= 0)
         self._fu_free = np.flatnonzero(col_u >= 0)
-        self._iu = np.arange(m)
-        self._iu_cols = U + np.arange(m)
-        self._fu_cols = TH + col_u[self._fu_free]
+        iu = np.arange(m)
+        # flat indices into S0 (m, cols) of q_u σ_u, û (Fuᵀq), rhs, and where their values
+        # are in _blocks_diag's source vector [q ⊙ σ | ẑ | q ⊙ Δz | −shift] (4 blocks)
+        nm = n + m
+        self._S_idx = np.concatenate((iu * cols + U + iu,
+                                      self._fu_free * cols + TH + col_u[self._fu_free],
+                                      iu * cols + cols - 1))
+        self._S_src = np.concatenate((n + iu, nm + n + self._fu_free, 2 * nm + n + iu))
         k = self._known
         self._known_x = k if k is not None and k < n else None
         self._known_u = k - n if k is not None and k >= n else None
+        # a known control weight: (its rhs in the source vector, its û there)
+        self._ku_src = (None if self._known_u is None
+                        else (2 * nm + n + self._known_u, nm + n + self._known_u))
         lam = n + np.arange(n)
         fx = self._fx_free
         self._G_idx = np.concatenate((lam * cols + X + np.arange(n),  # q_x σ_x
                                       (n + fx) * cols + TH + col_x[fx],  # x̂ (Fxᵀq)
                                       np.arange(n) * cols + cols - 1,  # −shift
                                       lam * cols + cols - 1))  # q_x ⊙ Δx
+        ix = np.arange(n)
+        self._G_src = np.concatenate((ix, nm + fx, 3 * nm + ix, 2 * nm + ix))
 
     def _step(self, Rb: Array, f_prev: Array | None, e: _Pair) -> None:
         """Process pair ``e`` on the prior ``Rb = [R | b]`` at its linearisation point.
@@ -615,7 +665,7 @@ class NoisyPMP(EstimatorBase):
         ms = m if e.interior else 0
         rows = ms + n + r + n + m
         A = np.empty((rows, cols), order='F')
-        G = self._G0.copy()
+        G = self._G
         shift = (np.zeros(n) if f_prev is None or e.start
                  else (e.y - f_prev) / self.sigma_x)
         if self._diag is not None:
@@ -646,27 +696,25 @@ class NoisyPMP(EstimatorBase):
         lin = self._diag
         if lin is None:  # pragma: no cover - only called on the fast path
             return
-        dzx, dzu = e.dz[:n], e.dz[n:]
-        xh, uh, q = e.y + dzx, e.w + dzu, e.q
-        if ms:  # q_u ⊙ u + Bᵀλ' = 0, its noise q_u σ_u per row
-            qs = q[n:] * self.sigma_u
-            rhs = q[n:] * dzu
-            if self._known_u is not None:
-                rhs[self._known_u] -= uh[self._known_u] * self._value
-            S = A[:m]
-            S[:] = self._S0
-            S[self._iu, self._iu_cols] = qs
-            S[self._fu_free, self._fu_cols] = uh[self._fu_free]
-            S[:, -1] = rhs
-            S *= (self.HARD / np.maximum(np.abs(qs), self._qs_floor))[:, None]
+        dz, q = e.dz, e.q
+        zh = e.yw + dz  # [x̂; û]
+        src = np.concatenate((q * self._sxu, zh, q * dz, -shift))
+        if ms:  # q_u ⊙ u + Bᵀλ' = 0, its noise q_u σ_u per row; rhs q_u ⊙ Δu (− known)
+            if self._ku_src is not None:
+                rhs_at, u_at = self._ku_src
+                src[rhs_at] -= src[u_at] * self._value
+            S = self._S0.copy()
+            S.flat[self._S_idx] = src[self._S_src]
+            qs = src[n:n + m]
+            np.multiply(S, (self.HARD / np.maximum(np.abs(qs), self._qs_floor))[:, None],
+                        out=A[:m])
         A[ms:ms + n, :-1] = self._Dc  # dynamics (constant but for the rhs)
-        A[ms:ms + n, -1] = -self._Dscale * (lin.A @ dzx + lin.B @ dzu)
-        # G: λ_k → Hxx σ_x ε_x + Aᵀλ' + x ⊙ q_x (θ columns) + constants
-        vals = np.concatenate((q[:n] * self.sigma_x, xh[self._fx_free], -shift,
-                               q[:n] * dzx))
-        G.flat[self._G_idx] = vals
+        np.multiply(self._Dneg, lin.A @ dz[:n] + lin.B @ dz[n:], out=A[ms:ms + n, -1])
+        # G: λ_k → Hxx σ_x ε_x + Aᵀλ' + x ⊙ q_x (θ columns) + constants:
+        # q_x σ_x, x̂ (free features), −shift, q_x ⊙ Δx
+        G.flat[self._G_idx] = src[self._G_src]
         if self._known_x is not None:
-            G[self.n + self._known_x, -1] -= xh[self._known_x] * self._value
+            G[n + self._known_x, -1] -= zh[self._known_x] * self._value
 
     def _blocks(self, e: _Pair, shift: Array, A: Array, G: Array, ms: int) -> None:
         """Stationarity, dynamics and ``G`` of a general model from its :class:`_Point`."""
@@ -735,20 +783,16 @@ class NoisyPMP(EstimatorBase):
         a ridge far below the data on ``(ε_ξ, λ)`` make every direction solvable before the
         data determine it; once they do, its effect is ``O((std / (KAPPA a))²)``.
         """
-        n, c, p = self.n, self.c, self.p
+        c = self.c
         r = R.shape[0]
-        A = np.zeros((r + c, c + 1), order='F')
+        A = np.empty((r + c, c + 1), order='F')
         A[:r, :c] = R
         A[:r, c] = b
-        ridge = 1e-10 * max(float(np.abs(R).max()) if r else 1.0, 1.0)
-        idx = np.arange(2 * n)
-        A[r + idx, idx] = ridge
-        wq = 1.0 / (self.KAPPA * self._a_q)
-        jdx = np.arange(p)
-        A[r + 2 * n + jdx, 2 * n + jdx] = wq
-        A[r + 2 * n + jdx, c] = wq * self._q0[self._free]
-        T = _triangle(A)
-        z = lapack.dtrtrs(T[:c, :c], T[:c, c])[0]
+        A[r:] = self._lin_prior
+        idx = self._ridge_ix
+        A[r + idx, idx] = 1e-10 * max(float(np.abs(R).max()) if r else 1.0, 1.0)
+        qr = lapack.dgeqrf(A, overwrite_a=1)[0]
+        z = lapack.dtrtrs(qr[:c, :c], qr[:c, c])[0]  # reads the upper triangle only
         return np.asarray(z, dtype=float)
 
     def _point_of(self, R: Array, b: Array) -> Array:
@@ -772,12 +816,11 @@ class NoisyPMP(EstimatorBase):
         """
         if not self._window:
             return True
-        q = self._q_of(z)
-        if self._diag is not None:
-            Huu = np.diag(q[self.n:])
-        else:
-            e = self._window[-1]
-            Huu = self._lin.at(e.cache, e.y, e.w, e.dz, q, z[self.n:2 * self.n]).Huu
+        if self._diag is not None:  # Huu = diag(q_u): its eigenvalues are q_u
+            qu = self._q_of(z)[self.n:]
+            return bool(qu.min() > self.CONVEX * max(float(np.abs(qu).max()), _TINY))
+        e = self._window[-1]
+        Huu = self._lin.huu(e.cache, self._q_of(z), z[self.n:2 * self.n])
         eig = np.linalg.eigvalsh(0.5 * (Huu + Huu.T))
         return bool(eig[0] > self.CONVEX * max(float(np.abs(eig).max()), _TINY))
 
@@ -786,7 +829,7 @@ class NoisyPMP(EstimatorBase):
         if R.shape[0] < self.c:
             return None
         z, info = lapack.dtrtrs(R, b)[:2]
-        if info != 0 or not np.all(np.isfinite(z)):
+        if info != 0 or not np.isfinite(z).all():
             return None
         return np.asarray(z, dtype=float)
 
@@ -815,7 +858,7 @@ class NoisyPMP(EstimatorBase):
         one step back follows from eq. (6) at the pair's linearisation.
         """
         n, m, c = self.n, self.m, self.c
-        sx, su = self.sigma_x, self.sigma_u
+        sx = self.sigma_x
         out: list[tuple[Array, Array]] = []
         entries = list(self._window)
         sep = z
@@ -823,7 +866,7 @@ class NoisyPMP(EstimatorBase):
             e = entries[j]
             el = e.elim
             eps = lapack.dtrtrs(el[:, :n + m], el[:, -1] - el[:, n + m:n + m + c] @ sep)[0]
-            dz = np.concatenate((sx * eps[:n], su * eps[n:]))
+            dz = self._sxu * eps
             out.append((dz, sep[n:2 * n].copy()))
             if j == 0:
                 break
@@ -889,9 +932,11 @@ class NoisyPMP(EstimatorBase):
 
     _SAVED = ('dz', 'q', 'lam', 'point', 'f', 'elim', 'Rb', 'e2', 'dof')
 
+    _saved = operator.attrgetter(*_SAVED)
+
     def _snapshot(self) -> tuple[list[tuple[Any, ...]], Array, deque[list[Any]]]:
-        return ([tuple(getattr(e, a) for a in self._SAVED) for e in self._window], self.Rb,
-                deque([list(r) for r in self._runs]))
+        get = self._saved
+        return ([get(e) for e in self._window], self.Rb, deque([list(r) for r in self._runs]))
 
     def _restore(self, kept: tuple[list[tuple[Any, ...]], Array, deque[list[Any]]]) -> None:
         fields, self.Rb, self._runs = kept
@@ -1023,9 +1068,7 @@ class NoisyPMP(EstimatorBase):
             z1 = self._point_of(e.R, e.b)
             el = e.elim
             eps = lapack.dtrtrs(el[:, :n + m], el[:, -1] - el[:, n + m:n + m + c] @ z1)[0]
-            self._linearise(e, np.concatenate((self.sigma_x * eps[:n],
-                                               self.sigma_u * eps[n:])),
-                            self._q_lin, z1[n:2 * n])
+            self._linearise(e, self._sxu * eps, self._q_lin, z1[n:2 * n])
             self._step(Rb0, f_prev, e)
         e.a2, e.adof = e.e2, e.dof
         self._f_meas = (self._diag.A @ e.y + self._diag.B @ e.w if self._diag is not None
@@ -1078,7 +1121,8 @@ class NoisyPMP(EstimatorBase):
         R = self.R
         a_lam = self._a_lam if self._a_lam > 0.0 else self._a_q
         width = c - n
-        scales = np.concatenate((np.full(n, a_lam), np.full(self.p, self._a_q)))
+        scales = self._dim_scales
+        scales[:n] = a_lam
         if R.shape[0] == c:
             M = R[n:, n:] * scales
             Mi, info = lapack.dtrtri(M)
