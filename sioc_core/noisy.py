@@ -911,9 +911,15 @@ class NoisyPMP(EstimatorBase):
         """One Gauss–Newton pass: every window pair at its smoothed values and ``q̂(z)``."""
         q = self._q_of(z)
         self._runs = deque([[q, len(self._window)]])
-        settled = self._settled
-        for e, (dz, lam) in zip(self._window, self._smooth(z), strict=True):
-            self._linearise(e, dz if settled else np.zeros_like(dz), q, lam)
+        if not self._settled and isinstance(self._lin, _Linear):
+            # at the measurements, and a linear model's rows do not depend on λ̂: the
+            # smoothed values would not be used
+            for e in self._window:
+                self._linearise(e, np.zeros(self.n + self.m), q, e.lam)
+        else:
+            settled = self._settled
+            for e, (dz, lam) in zip(self._window, self._smooth(z), strict=True):
+                self._linearise(e, dz if settled else np.zeros_like(dz), q, lam)
         self._chain()
 
     def _profile(self) -> float:
