@@ -213,8 +213,8 @@ def _linearizer(model: Model) -> _Linearizer:
 class _Pair:
     """One pair of the window: its data, linearisation point and post-step factor."""
 
-    __slots__ = ('Rb', 'a2', 'adof', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'ident',
-                 'interior', 'label', 'lam', 'point', 'q', 'start', 'w', 'y', 'yw')
+    __slots__ = ('Rb', 'a2', 'adof', 'cache', 'dof', 'dz', 'e2', 'elim', 'f', 'f0', 'ident',
+                 'interior', 'label', 'lam', 'meas', 'point', 'q', 'start', 'w', 'y', 'yw')
 
     def __init__(self, y: Array, w: Array, interior: bool, start: bool, label: int,
                  cache: Any) -> None:
@@ -222,6 +222,8 @@ class _Pair:
         self.cache = cache
         self.yw = np.concatenate((y, w))
         self.dz = np.zeros(y.shape[0] + w.shape[0])  # linearisation point − measurement
+        self.meas = True  # dz is 0: linearised at the measurement
+        self.f0: Array | None = None  # f at the measurement (linear models, once computed)
         self.q = np.zeros(0)  # q̂ of the linearisation
         self.lam = np.zeros(y.shape[0])  # λ̂_{k+1} of the linearisation
         self.point: _Point | None = None
@@ -612,6 +614,7 @@ class NoisyPMP(EstimatorBase):
         self._Dscale = self.HARD / np.sqrt(np.einsum('ij,ij->i', D, D))
         self._Dneg = -self._Dscale
         self._Dc = D * self._Dscale[:, None]
+        self._Drhs0 = self._Dneg * (A @ np.zeros(n) + B @ np.zeros(m))  # its rhs at Δz = 0
         self._AT = A.T.copy()
         # a row without noise (q̂_u = 0) is whitened as if its noise were 1e-10 of its size
         self._qs_floor = 1e-10 * np.sqrt(np.einsum('ij,ij->j', B, B)) + _TINY
@@ -709,7 +712,10 @@ class NoisyPMP(EstimatorBase):
             np.multiply(S, (self.HARD / np.maximum(np.abs(qs), self._qs_floor))[:, None],
                         out=A[:m])
         A[ms:ms + n, :-1] = self._Dc  # dynamics (constant but for the rhs)
-        np.multiply(self._Dneg, lin.A @ dz[:n] + lin.B @ dz[n:], out=A[ms:ms + n, -1])
+        if e.meas:
+            A[ms:ms + n, -1] = self._Drhs0
+        else:
+            np.multiply(self._Dneg, lin.A @ dz[:n] + lin.B @ dz[n:], out=A[ms:ms + n, -1])
         # G: λ_k → Hxx σ_x ε_x + Aᵀλ' + x ⊙ q_x (θ columns) + constants:
         # q_x σ_x, x̂ (free features), −shift, q_x ⊙ Δx
         G.flat[self._G_idx] = src[self._G_src]
@@ -834,11 +840,18 @@ class NoisyPMP(EstimatorBase):
         return np.asarray(z, dtype=float)
 
     # ------------------------------------------------------------------ window passes
-    def _linearise(self, e: _Pair, dz: Array, q: Array, lam: Array) -> None:
-        e.dz, e.q, e.lam = dz, q, lam
+    def _linearise(self, e: _Pair, dz: Array, q: Array, lam: Array, meas: bool = False
+                   ) -> None:
+        """Set the pair's linearisation point (``meas``: ``dz`` is 0, at the measurement)."""
+        e.dz, e.q, e.lam, e.meas = dz, q, lam, meas
         if self._diag is not None:  # closed form in _step_diag
+            if meas and e.f0 is not None:
+                e.f = e.f0
+                return
             n = self.n
             e.f = self._diag.A @ (e.y + dz[:n]) + self._diag.B @ (e.w + dz[n:])
+            if meas:
+                e.f0 = e.f
             return
         e.point = self._lin.at(e.cache, e.y, e.w, dz, q, lam)
         e.f = e.point.f
@@ -915,11 +928,12 @@ class NoisyPMP(EstimatorBase):
             # at the measurements, and a linear model's rows do not depend on λ̂: the
             # smoothed values would not be used
             for e in self._window:
-                self._linearise(e, np.zeros(self.n + self.m), q, e.lam)
+                self._linearise(e, np.zeros(self.n + self.m), q, e.lam, meas=True)
         else:
             settled = self._settled
             for e, (dz, lam) in zip(self._window, self._smooth(z), strict=True):
-                self._linearise(e, dz if settled else np.zeros_like(dz), q, lam)
+                self._linearise(e, dz if settled else np.zeros_like(dz), q, lam,
+                                meas=not settled)
         self._chain()
 
     def _profile(self) -> float:
@@ -936,7 +950,7 @@ class NoisyPMP(EstimatorBase):
     def _dof_window(self) -> int:
         return max(sum(e.dof for e in self._window), 1)
 
-    _SAVED = ('dz', 'q', 'lam', 'point', 'f', 'elim', 'Rb', 'e2', 'dof')
+    _SAVED = ('dz', 'meas', 'q', 'lam', 'point', 'f', 'elim', 'Rb', 'e2', 'dof')
 
     _saved = operator.attrgetter(*_SAVED)
 
@@ -1067,7 +1081,7 @@ class NoisyPMP(EstimatorBase):
         n, m, c = self.n, self.m, self.c
         f_prev = self._window[-1].f if self._window else self._prior.f
         Rb0 = self.Rb
-        self._linearise(e, np.zeros(n + m), self._q_lin, self._z_lin[n:2 * n])
+        self._linearise(e, np.zeros(n + m), self._q_lin, self._z_lin[n:2 * n], meas=True)
         self._step(Rb0, f_prev, e)
         self._lam_scale(e)
         if self._settled:
@@ -1286,7 +1300,7 @@ class NoisyPMP(EstimatorBase):
             e.ident = False
             self._count(e)
             self._window.append(e)
-            self._linearise(e, np.zeros(n + m), self._q0, np.zeros(n))
+            self._linearise(e, np.zeros(n + m), self._q0, np.zeros(n), meas=True)
             self._use_lin(self._q0)
         self.h = kept[0].label
         self.steps_in_cycle = len(kept)
