@@ -234,6 +234,7 @@ class Run:
     error: float | None  # of the final published estimate; None: nothing published
     covered: list[bool]  # per free weight, when the method publishes std
     us_per_pair: list[float]
+    cpu_us: list[float] = field(default_factory=list)  # thread CPU time per update
     weights: list[float] | None = None
     std: list[float] | None = None
     refused: str | None = None  # the method does not apply (n/a)
@@ -242,16 +243,18 @@ class Run:
 
 def run_online(est: Any, xs: np.ndarray, us: np.ndarray, q: np.ndarray,
                known: int | None) -> Run:
-    clock = time.perf_counter_ns
-    times = []
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    times, cpu_times = [], []
     rec = None
     for x, u in zip(xs, us, strict=True):
+        c0 = cpu()
         t0 = clock()
         rec = est.update(x, u)
         times.append((clock() - t0) * 1e-3)
+        cpu_times.append((cpu() - c0) * 1e-3)
     weights = None if rec is None else rec.weights
     if weights is None or not np.all(np.isfinite(weights)):
-        return Run(None, [], times)
+        return Run(None, [], times, cpu_times)
     w = np.asarray(weights, dtype=float)
     covered: list[bool] = []
     std = getattr(rec, 'std', None)
@@ -259,25 +262,28 @@ def run_online(est: Any, xs: np.ndarray, us: np.ndarray, q: np.ndarray,
         s = np.asarray(std, dtype=float)
         covered = [bool(abs(w[i] - q[i]) <= 1.96 * s[i]) for i in range(q.shape[0])
                    if i != known]
-    return Run(float(np.linalg.norm(w - q) / np.linalg.norm(q)), covered, times,
+    return Run(float(np.linalg.norm(w - q) / np.linalg.norm(q)), covered, times, cpu_times,
                w.tolist(), None if std is None else np.asarray(std, dtype=float).tolist())
 
 
 def run_ml(clean: Clean, xs: np.ndarray, us: np.ndarray, sx: np.ndarray,
            su: np.ndarray) -> Run:
     p = clean.problem
+    c0 = time.thread_time()
     t0 = time.perf_counter()
     robust = RobustSIOC(p.model, p.normalization, p.box, forgetting=1.0)
     start = next((r.weights for r in reversed(robust.batch(xs, us))
                   if r.weights is not None), None)
     fit = fit_output_error(p.model, xs, us, sx, su, p.normalization, p.box, q0=start)
     seconds = time.perf_counter() - t0
+    cpu_seconds = time.thread_time() - c0
     known = p.normalization.index
     q = clean.q
     covered = [bool(abs(fit.q[i] - q[i]) <= 1.96 * fit.std[i]) for i in range(q.shape[0])
                if i != known]
     return Run(float(np.linalg.norm(fit.q - q) / np.linalg.norm(q)), covered,
-               [1e6 * seconds / xs.shape[0]], fit.q.tolist(), fit.std.tolist())
+               [1e6 * seconds / xs.shape[0]], [1e6 * cpu_seconds / xs.shape[0]],
+               fit.q.tolist(), fit.std.tolist())
 
 
 def one_method(name: str, clean: Clean, xn: np.ndarray, un: np.ndarray, sx: np.ndarray,
@@ -365,6 +371,7 @@ def summary(runs: list[Run]) -> dict[str, Any]:
     errs = [r.error for r in applied if r.error is not None]
     cover = [c for r in applied for c in r.covered]
     times = [t for r in applied for t in r.us_per_pair]
+    cpu = [t for r in applied for t in r.cpu_us]
     return {
         'applicable': True, 'runs': len(applied), 'refused': len(runs) - len(applied),
         'failed': sorted({r.failed for r in applied if r.failed is not None}),
@@ -375,6 +382,8 @@ def summary(runs: list[Run]) -> dict[str, Any]:
         'intervals': len(cover),
         'us_median': float(np.median(times)) if times else None,
         'us_mean': float(np.mean(times)) if times else None,
+        'cpu_us_median': float(np.median(cpu)) if cpu else None,
+        'cpu_us_mean': float(np.mean(cpu)) if cpu else None,
         'errors': [r.error for r in runs],
         'weights': [r.weights for r in runs],
         'std': [r.std for r in runs],
@@ -479,6 +488,7 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 'published': r['published'], 'median': r['median'], 'ratio_median': rm,
                 'p90': r['p90'], 'ratio_p90': rp, 'coverage': cov,
                 'us_median': r['us_median'], 'us_mean': r['us_mean'],
+                'cpu_us_median': r['cpu_us_median'], 'cpu_us_mean': r['cpu_us_mean'],
                 'ok_median': rm is not None and rm <= TARGET_RATIO,
                 'ok_p90': rp is not None and rp <= TARGET_RATIO,
                 'ok_coverage': cov is not None and lo <= cov <= hi,
@@ -495,14 +505,15 @@ def print_targets(rows: list[dict[str, Any]]) -> None:
     print(f'\n### Targets of `{TARGET_METHOD}` (×eff ≤ {TARGET_RATIO}, coverage in '
           f"[{lo}, {hi}], ≤ {TARGET_US:.0f} µs/pair at the paper's size)\n")
     print('| system | σ | runs | published | median (×eff) | p90 (×eff) | coverage 95 % | '
-          'µs/pair median / mean |')
-    print('|---|---|---|---|---|---|---|---|')
+          'µs/pair median / mean | CPU µs/pair median / mean |')
+    print('|---|---|---|---|---|---|---|---|---|')
     for t in rows:
         print(f"| {t['system']} | {t['sigma']} | {t['runs']} | {g(t['published'], 3)} | "
               f"{g(t['median'])} ({g(t['ratio_median'], 3)}{mark(t['ok_median'])}) | "
               f"{g(t['p90'])} ({g(t['ratio_p90'], 3)}{mark(t['ok_p90'])}) | "
               f"{g(t['coverage'], 3)}{mark(t['ok_coverage'])} | "
-              f"{g(t['us_median'], 3)} / {g(t['us_mean'], 3)}{mark(t['ok_us'])} |")
+              f"{g(t['us_median'], 3)} / {g(t['us_mean'], 3)}{mark(t['ok_us'])} | "
+              f"{g(t['cpu_us_median'], 3)} / {g(t['cpu_us_mean'], 3)} |")
 
 
 def git_commit() -> str:
@@ -544,7 +555,8 @@ def main(argv: list[str] | None = None) -> int:
                                                         else sys.argv[1:])]),
             'date': time.strftime('%Y-%m-%d'), 'commit': git_commit(), 'seeds': seeds,
             'python': platform.python_version(), 'numpy': np.__version__,
-            'scipy': scipy.__version__, 'methods': list(names)}
+            'scipy': scipy.__version__, 'methods': list(names),
+            'loadavg_start': list(os.getloadavg())}
     results: dict[str, Any] = {'meta': meta, 'systems': {}}
     print(f"noise benchmark: {seeds} seeds, methods {', '.join(names)}")
     for system in systems(seeds, sys_names):
@@ -559,8 +571,11 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr, flush=True)
         results['systems'][system.name] = entry
     meta['seconds'] = time.perf_counter() - t_start
+    meta['loadavg_end'] = list(os.getloadavg())
     print(f"\n{meta['date']}, commit {meta['commit']}, python {meta['python']}, numpy "
-          f"{meta['numpy']}, scipy {meta['scipy']}; {meta['seconds']:.0f} s")
+          f"{meta['numpy']}, scipy {meta['scipy']}; {meta['seconds']:.0f} s; load average "
+          f"{meta['loadavg_start'][0]:.1f} at the start, {meta['loadavg_end'][0]:.1f} at the "
+          f"end (2 cores)")
     for name, entry in results['systems'].items():
         q = f", q = {entry['q']}" if 'q' in entry else ''
         print(f'- {name}: {entry["title"]}{q}')

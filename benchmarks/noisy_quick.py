@@ -52,6 +52,7 @@ from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
+import scipy  # noqa: E402
 
 from sioc_core import crb  # noqa: E402
 from sioc_core.constraints import Box, Normalization  # noqa: E402
@@ -252,20 +253,23 @@ def timing() -> list[dict[str, Any]]:
         X, U, steps, sx, su = episodes(model, q, pairs, 7, 1e-3)
         est = Counting(model, Normalization(index=q.shape[0] - 1), state_std=sx,
                        control_std=su)
-        clock = time.perf_counter_ns
-        times = []
+        clock, cpu = time.perf_counter_ns, time.thread_time_ns
+        times, cpu_times = [], []
         last = None
         for x, u, k in zip(X, U, steps, strict=True):
             if last is not None and k != last + 1:
                 est.break_sequence()
+            c0 = cpu()
             t0 = clock()
             est.update(x, u, step=k)
             times.append((clock() - t0) * 1e-3)
+            cpu_times.append((cpu() - c0) * 1e-3)
             last = k
-        t = np.array(times)
+        t, c = np.array(times), np.array(cpu_times)
         out.append({'system': title, 'n': model.n, 'm': model.m, 'n_f': model.n_f,
                     'pairs': pairs, 'us_median': float(np.median(t)),
                     'us_mean': float(t.mean()), 'us_p90': float(np.percentile(t, 90)),
+                    'cpu_us_median': float(np.median(c)), 'cpu_us_mean': float(c.mean()),
                     'refilters_per_pair': est.refilters / pairs})
     return out
 
@@ -362,8 +366,12 @@ def main(argv: list[str] | None = None) -> int:
     commit = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
                             text=True, check=False).stdout.strip()
     out: dict[str, Any] = {'commit': commit, 'python': platform.python_version(),
-                           'seeds': seeds, 'date': time.strftime('%Y-%m-%d')}
-    print(f'noisy_quick: {seeds} seeds, commit {commit}')
+                           'numpy': np.__version__, 'scipy': scipy.__version__,
+                           'seeds': seeds, 'date': time.strftime('%Y-%m-%d'),
+                           'loadavg_start': list(os.getloadavg())}
+    print(f"noisy_quick: {seeds} seeds, commit {commit}, {out['date']}, python "
+          f"{out['python']}, numpy {out['numpy']}, scipy {out['scipy']}, load average "
+          f"{out['loadavg_start'][0]:.1f} (2 cores)")
     if 'accuracy' in parts:
         rows = []
         print('\n| case | σ | median (×eff) | p90 (×eff) | coverage | certified (wrong) | '
@@ -381,11 +389,13 @@ def main(argv: list[str] | None = None) -> int:
         out['accuracy'] = rows
     if 'timing' in parts:
         rows = timing()
-        print('\n| system | n_f | pairs | µs/update median | mean | p90 | refilters/pair |')
-        print('|---|---|---|---|---|---|---|')
+        print('\n| system | n_f | pairs | µs/update median | mean | p90 | CPU µs median / mean | '
+              'refilters/pair |')
+        print('|---|---|---|---|---|---|---|---|')
         for r in rows:
             print(f"| {r['system']} | {r['n_f']} | {r['pairs']} | {r['us_median']:.0f} | "
-                  f"{r['us_mean']:.0f} | {r['us_p90']:.0f} | {r['refilters_per_pair']:.3f} |")
+                  f"{r['us_mean']:.0f} | {r['us_p90']:.0f} | {r['cpu_us_median']:.0f} / "
+                  f"{r['cpu_us_mean']:.0f} | {r['refilters_per_pair']:.3f} |")
         out['timing'] = rows
     if 'rss' in parts:
         r = rss(10_000 if args.quick else 100_000)
@@ -400,6 +410,8 @@ def main(argv: list[str] | None = None) -> int:
               f" p90 {g(r['final_error_p90'])} (efficient on the post-change pairs: "
               f"{g(r['efficient_post_median'])} / {g(r['efficient_post_p90'])})")
         out['change'] = r
+    out['loadavg_end'] = list(os.getloadavg())
+    print(f"\nload average at the end {out['loadavg_end'][0]:.1f}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1), encoding='utf-8')
     return 0
