@@ -461,8 +461,8 @@ def print_tables(results: dict[str, Any], names: tuple[str, ...]) -> None:
                 pub = g(r['published'], 3)
                 if r['refused']:
                     pub += f" ({r['refused']} refused)"
-                print(f"| {sys_name} | {sigma_key} | {name} | {g(r['median'])} | {g(rm)} | "
-                      f"{g(r['p90'])} | {g(rp)} | {g(r['coverage'], 3)} | {pub} | "
+                print(f"| {sys_name} | {sigma_key} | {name} | {g(r['median'])} | {g(rm, 3)} | "
+                      f"{g(r['p90'])} | {g(rp, 3)} | {g(r['coverage'], 3)} | {pub} | "
                       f"{g(r['us_median'], 3)} | {g(r['us_mean'], 3)} |")
 
 
@@ -516,6 +516,18 @@ def print_targets(rows: list[dict[str, Any]]) -> None:
               f"{g(t['cpu_us_median'], 3)} / {g(t['cpu_us_mean'], 3)} |")
 
 
+def print_saved(path: Path) -> int:
+    results = json.loads(path.read_text(encoding='utf-8'))
+    meta = results['meta']
+    print(f"{meta['command']}: {meta['date']}, commit {meta['commit']}, python "
+          f"{meta['python']}, numpy {meta['numpy']}, scipy {meta['scipy']}; "
+          f"{meta['seconds']:.0f} s")
+    print_tables(results, tuple(meta['methods']))
+    if results.get('targets'):
+        print_targets(results['targets'])
+    return 0
+
+
 def git_commit() -> str:
     try:
         out = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
@@ -538,7 +550,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--systems', help=f'comma-separated subset of {",".join(SYSTEMS)}')
     parser.add_argument('--json', metavar='OUT', help='write every number (and per-run errors, '
                                                       'estimates and stds)')
+    parser.add_argument('--print', metavar='JSON', dest='saved',
+                        help='print the tables of a run saved with --json (no new run)')
     args = parser.parse_args(argv)
+    if args.saved:
+        return print_saved(Path(args.saved))
     seeds = 6 if args.quick else args.seeds
     if seeds < 1:
         parser.error('--seeds must be 1 or more')
