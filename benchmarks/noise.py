@@ -502,8 +502,8 @@ def print_targets(rows: list[dict[str, Any]]) -> None:
         return '' if ok is None else ' ✓' if ok else ' ✗'
 
     lo, hi = TARGET_COVERAGE
-    print(f'\n### Targets of `{TARGET_METHOD}` (×eff ≤ {TARGET_RATIO}, coverage in '
-          f"[{lo}, {hi}], ≤ {TARGET_US:.0f} µs/pair at the paper's size)\n")
+    print(f'\n### Targets of `{TARGET_METHOD}` (✓: ×eff ≤ {TARGET_RATIO}, coverage in '
+          f"[{lo}, {hi}], median µs/pair ≤ {TARGET_US:.0f} on sim 1, the paper's size)\n")
     print('| system | σ | runs | published | median (×eff) | p90 (×eff) | coverage 95 % | '
           'µs/pair median / mean | CPU µs/pair median / mean |')
     print('|---|---|---|---|---|---|---|---|---|')
