@@ -202,6 +202,7 @@ class _Linear(_Linearizer):
                       np.zeros((self.m, n)), R, self.A @ x + self.B @ u)
 
     def huu(self, cache: Any, q: Array, lam: Array) -> Array:
+        """``R`` of ``q``: the (constant) control block of the Hessian."""
         return quadratic_weights(q, self.n, self.m, self._model.kind)[1]
 
 
