@@ -15,7 +15,7 @@
           0.056, 0.028]
     features: {kind: diagonal}
     normalization: {index: 4, value: 1.0}
-    estimator: {method: rows, max_cycle_steps: 200}
+    estimator: {max_cycle_steps: 200}
     input:
       mode: stamped            # stamped (JointState, header.stamp) | array (Float64MultiArray)
       slop: 0.0                # exact stamp match

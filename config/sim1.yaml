@@ -14,6 +14,6 @@
           0.056, 0.028]
     features: {kind: diagonal}
     normalization: {index: 4, value: 1.0}
-    estimator: {method: rows, max_cycle_steps: 200}
+    estimator: {max_cycle_steps: 200}
     demo: {q_true: [1.0, 4.0, 2.0, 3.0, 1.0], x0: [1.0, 1.0, 1.0], steps: 50,
            noise_std: 0.0, seed: 0}

@@ -16,7 +16,7 @@
       target: [0.4, 0.2, 0.5]
     # the known weight: tau:shoulder_pan_joint^2
     normalization: {index: 12, value: 0.05}
-    estimator: {method: rows, max_cycle_steps: 200}
+    estimator: {max_cycle_steps: 200}
     # the estimator reads joint_states as a robot driver publishes it: x = position then
     # velocity, u = effort of the URDF's joints (input.state_joints / control_joints
     # default to them), found by name in any order, other joints ignored

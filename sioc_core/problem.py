@@ -43,13 +43,26 @@ def _length(params: Mapping[str, Any], key: str, size: int, what: str) -> Array 
 
 @dataclass(frozen=True)
 class Demo:
-    """The ``demo`` section: what ``simulate`` and the demo publisher generate."""
+    """The ``demo`` section: what ``simulate`` and the demo publisher generate.
+
+    ``q_switch`` (n_f,) and ``switch_step``: from the pair ``switch_step`` on (0-based,
+    counted over the whole run) the data are optimal for ``q_switch`` instead of
+    ``q_true``; both ``None`` when the weights never change.
+    """
 
     q_true: Array
     x0: Array
     steps: int
     noise_std: float
     seed: int
+    q_switch: Array | None = None
+    switch_step: int | None = None
+
+    def weights_at(self, k: int) -> Array:
+        """The true weights of pair ``k``."""
+        if self.q_switch is not None and self.switch_step is not None and k >= self.switch_step:
+            return self.q_switch
+        return self.q_true
 
 
 @dataclass(frozen=True)
@@ -128,8 +141,16 @@ class Problem:
         if x0 is None:
             raise ConfigError('demo.x0', 'missing (required by simulate and the demo)')
         _length(p, 'demo.x0', self.model.n, f'the state dimension n={self.model.n}')
+        q_switch, switch_step = p.get('demo.q_switch'), p.get('demo.switch_step')
+        if (q_switch is None) != (switch_step is None):
+            given, missing = (('demo.q_switch', 'demo.switch_step') if switch_step is None
+                              else ('demo.switch_step', 'demo.q_switch'))
+            raise ConfigError(missing, f'missing ({given} is given: the weights switch to '
+                                       'demo.q_switch at pair demo.switch_step)')
+        _length(p, 'demo.q_switch', self.model.n_f, f'one per feature, n_f={self.model.n_f}')
         return Demo(q_true, x0, int(p['demo.steps']), float(p['demo.noise_std']),
-                    int(p['demo.seed']))
+                    int(p['demo.seed']), q_switch,
+                    None if switch_step is None else int(switch_step))
 
 
 #: Keys that only a URDF model reads.

@@ -150,9 +150,15 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     Key('demo.q_true', 'floats', None, 'true weights used by simulate and the demo publisher'),
     Key('demo.x0', 'floats', None, 'initial state, length n'),
     Key('demo.steps', 'int', 50, 'number of time steps to simulate', low=1),
-    Key('demo.noise_std', 'float', 0.0, 'std of Gaussian noise added to observed x and u',
-       low=0.0),
+    Key('demo.noise_std', 'float', 0.0,
+       'std of Gaussian noise added to observed x and u (a noise section gives the '
+       'stds per coordinate instead)', low=0.0),
     Key('demo.seed', 'int', 0, 'random seed of the noise and of re-excitation'),
+    Key('demo.q_switch', 'floats', None,
+        'weights from demo.switch_step on (one per feature): simulate and demo_lqr switch '
+        'the gain to them mid-run, from the state reached'),
+    Key('demo.switch_step', 'int', None,
+        'the pair (0-based, over the whole run) from which demo.q_switch holds', low=1),
     Key('demo.rate', 'float', 50.0,
        'demo publisher: pairs per second (robot_planner: 1/system.dt unless given)',
        low=0.0, low_open=True),

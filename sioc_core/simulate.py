@@ -65,8 +65,10 @@ def lqr_step(model: LinearModel, K: Array, x: Array, box: Box | None = None,
 
 
 def simulate_lqr(model: LinearModel, K: ArrayLike, x0: ArrayLike, steps: int,
-                 box: Box | None = None, noise_std: float = 0.0,
-                 rng: np.random.Generator | None = None) -> tuple[Array, Array]:
+                 box: Box | None = None, noise_std: float | ArrayLike = 0.0,
+                 rng: np.random.Generator | None = None,
+                 switch: tuple[int, ArrayLike] | None = None,
+                 control_std: float | ArrayLike | None = None) -> tuple[Array, Array]:
     """Closed loop ``x⁺ = A x + B u``, ``u = clip(-K x)``.
 
     Parameters
@@ -78,10 +80,16 @@ def simulate_lqr(model: LinearModel, K: ArrayLike, x0: ArrayLike, steps: int,
         Number of pairs ``(x_k, u_k)``, ``k = 0 … steps-1``.
     box : Box, optional
         Controls are clipped to it.
-    noise_std : float
-        Standard deviation of Gaussian noise added to the *observed* x and u (the
-        system itself evolves noise-free).
+    noise_std : float or array_like (n,)
+        Standard deviation of Gaussian noise added to the *observed* x (and u, unless
+        ``control_std``); the system itself evolves noise-free. The x noise is drawn
+        first, then the u noise.
     rng : numpy.random.Generator, optional
+    switch : (int, array_like (m, n)), optional
+        ``(N, K₂)``: from pair ``N`` on the loop is ``u = clip(-K₂ x)``, from the state
+        reached (weights that change mid-run).
+    control_std : float or array_like (m,), optional
+        Standard deviation of the noise on the observed u (default ``noise_std``).
 
     Returns
     -------
@@ -89,16 +97,21 @@ def simulate_lqr(model: LinearModel, K: ArrayLike, x0: ArrayLike, steps: int,
     us : ndarray (steps, m)
     """
     K = np.asarray(K, dtype=float)
+    K_after, at = (K, steps) if switch is None else (np.asarray(switch[1], dtype=float),
+                                                     int(switch[0]))
     x = np.asarray(x0, dtype=float).copy()
     xs = np.empty((steps, model.n))
     us = np.empty((steps, model.m))
     for k in range(steps):
         xs[k] = x
-        us[k], x = lqr_step(model, K, x, box)
-    if noise_std > 0.0:
+        us[k], x = lqr_step(model, K if k < at else K_after, x, box)
+    sx = np.broadcast_to(np.asarray(noise_std, dtype=float), (model.n,))
+    su = np.broadcast_to(np.asarray(noise_std if control_std is None else control_std,
+                                    dtype=float), (model.m,))
+    if np.any(sx > 0.0) or np.any(su > 0.0):
         rng = rng if rng is not None else np.random.default_rng()
-        xs = xs + rng.normal(0.0, noise_std, xs.shape)
-        us = us + rng.normal(0.0, noise_std, us.shape)
+        xs = xs + rng.normal(0.0, sx, xs.shape)
+        us = us + rng.normal(0.0, su, us.shape)
     return xs, us
 
 

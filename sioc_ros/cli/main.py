@@ -29,7 +29,6 @@ if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
 
     from sioc_core.base import OnlineEstimator
-    from sioc_core.models import Model
     from sioc_core.problem import Problem
     from sioc_core.records import Estimate
 
@@ -57,9 +56,13 @@ def simulate(config: str, out: str, steps: int | None = None,
     A linear system runs the closed loop ``u = clip(-K x)``, ``K`` from ``control.dlqr``;
     a URDF model one Crocoddyl FDDP episode (``sioc_core.robots.plan_episode``); another
     user model the finite-horizon optimum (``sioc_core.simulate.optimal_trajectory``).
+    With ``demo.q_switch`` the weights change at pair ``demo.switch_step``, from the
+    state reached (:func:`sioc_ros.pipeline.demo_data.clean_run`). The observed pairs
+    carry Gaussian noise of the ``noise`` section's stds (else ``demo.noise_std``), the
+    states' drawn first, seed ``demo.seed``.
     """
     from sioc_core.data import write_csv  # noqa: PLC0415
-    from sioc_core.simulate import dlqr_gain, simulate_lqr  # noqa: PLC0415
+    from sioc_ros.pipeline.demo_data import clean_run, measurement_stds  # noqa: PLC0415
 
     problem = load_problem(config)
     demo = problem.demo()
@@ -70,19 +73,15 @@ def simulate(config: str, out: str, steps: int | None = None,
         return _error(f'--steps must be 1 or greater, got {steps}')
     start = demo.x0 if x0 is None else x0
     count = demo.steps if steps is None else steps
-    rng = np.random.default_rng(demo.seed)
-    if problem.linear is not None:
-        gain = dlqr_gain(problem.linear, demo.q_true)
-        xs, us = simulate_lqr(problem.linear, gain, start, count, problem.box,
-                              demo.noise_std, rng)
-    else:
-        try:
-            xs, us = _optimal(model, demo.q_true, start, count)
-        except ValueError as exc:
-            return _error(str(exc))
-        if demo.noise_std > 0.0:
-            xs = xs + rng.normal(0.0, demo.noise_std, xs.shape)
-            us = us + rng.normal(0.0, demo.noise_std, us.shape)
+    try:
+        xs, us, _end = clean_run(problem, start, count)
+    except ValueError as exc:
+        return _error(str(exc))
+    sx, su = measurement_stds(problem)
+    if np.any(sx > 0.0) or np.any(su > 0.0):
+        rng = np.random.default_rng(demo.seed)
+        xs = xs + rng.normal(0.0, sx, xs.shape)
+        us = us + rng.normal(0.0, su, us.shape)
     if is_bag(out):
         from sioc_ros.pipeline import bag  # noqa: PLC0415 - needs rosbags only when asked
 
@@ -91,22 +90,6 @@ def simulate(config: str, out: str, steps: int | None = None,
         write_csv(out, xs, us)
     print(f'wrote {xs.shape[0]} steps to {out}', file=sys.stderr)
     return 0
-
-
-def _optimal(model: Model, q_true: np.ndarray, x0: np.ndarray,
-             steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Optimal pairs of a nonlinear model: FDDP for a URDF model, else shooting."""
-    from sioc_core.robots import URDFModel, plan_episode  # noqa: PLC0415
-    from sioc_core.simulate import optimal_trajectory  # noqa: PLC0415
-
-    if isinstance(model, URDFModel):
-        episode = plan_episode(model, q_true, x0, steps)
-        if not episode.converged:
-            msg = (f'Crocoddyl FDDP did not converge in {episode.iterations} iterations '
-                   f'(stop {episode.stop:.1e}) from x0 = {x0.tolist()}')
-            raise ValueError(msg)
-        return episode.xs, episode.us
-    return optimal_trajectory(model, q_true, x0, steps)
 
 
 def _print_records(records: Iterable[Estimate], fmt: str, labels: Sequence[str]) -> None:

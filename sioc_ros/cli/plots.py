@@ -142,9 +142,52 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
     return paths
 
 
+def _truth_steps(ax: Axes, truths: Sequence[tuple[int, NDArray[np.float64]]], last: int,
+                 labels: Sequence[str]) -> None:
+    """Truths that switch: one thin grey step line per weight (from each truth's step on)."""
+    starts = [max(step, 0) for step, _ in truths] + [last]
+    for i in range(len(labels)):
+        xs: list[float] = []
+        ys: list[float] = []
+        for (_, q), a, b in zip(truths, starts[:-1], starts[1:], strict=True):
+            xs += [a, b]
+            ys += [float(q[i]), float(q[i])]
+        ax.plot(xs, ys, color='0.45', ls=(0, (2, 2)), lw=0.8, zorder=0)
+
+
+def _bands(ax: Axes, steps: NDArray[np.float64], qs: NDArray[np.float64],
+           stds: NDArray[np.float64]) -> None:
+    """±2σ around each weight's estimate, and y limits that the first wide bands do not set."""
+    for i in range(qs.shape[1]):
+        ax.fill_between(steps, qs[:, i] - 2.0 * stds[:, i], qs[:, i] + 2.0 * stds[:, i],
+                        color=weight_style(i)['color'], alpha=0.15, lw=0)
+    tail = qs[len(qs) // 4:]
+    lo, hi = float(np.min(tail)), float(np.max(tail))
+    pad = 0.15 * (hi - lo) + 1e-9
+    ax.set_ylim(lo - pad, hi + pad)
+
+
+def _matched_stds(monitor: DemoMonitor) -> NDArray[np.float64] | None:
+    """One std per identification (paired by index), or ``None`` when the method gave none."""
+    count = len(monitor.identified)
+    std_of = getattr(monitor, 'std_of', None)
+    stds = [None if std_of is None else std_of(i) for i in range(count)]
+    if count == 0 or any(s is None for s in stds):
+        return None
+    return np.array(stds, dtype=float)
+
+
 def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
               title: str = 'sioc live demo: demo_lqr → sioc_estimator over DDS') -> Path:
-    """One PNG: states and controls, dimension per step, weights at identifications, error."""
+    """One PNG: states and controls, dimension per step, weights at identifications, error.
+
+    ``monitor`` is what the demo's listener collected: ``xs``, ``us``, ``dims``,
+    ``identified`` (step, q̂) and ``truth``, and when it has them ``truths`` (step, q) and
+    ``std_of(i)`` (:class:`~sioc_ros.nodes.monitor.DemoMonitor` has all). When the
+    estimates carry a std (the noisy-data estimator), the weights have ±2σ bands and the
+    error panel shows the relative rms std ``‖std‖/‖q‖`` beside the error; truths that
+    switch mid-run (``demo.q_switch``) are drawn as steps.
+    """
     import matplotlib as mpl  # noqa: PLC0415
 
     mpl.use('Agg')
@@ -162,13 +205,27 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
     steps = np.array([s for s, _ in monitor.identified])
     qs = np.array([q for _, q in monitor.identified])
     truth = monitor.truth
+    truths = getattr(monitor, 'truths', [])
+    switches = len(truths) > 1
+    stds = _matched_stds(monitor)
     if qs.size:
-        plot_weights(axes[2], steps, qs, labels, truth)
+        plot_weights(axes[2], steps, qs, labels, None if switches else truth)
+        if switches:
+            _truth_steps(axes[2], truths, len(monitor.dims), labels)
+        if stds is not None:
+            _bands(axes[2], steps, qs, stds)
         axes[2].legend(loc='best', fontsize=7, ncol=3)
         if truth is not None:
-            err = np.linalg.norm(qs - truth, axis=1) / np.linalg.norm(truth)
-            axes[3].semilogy(steps, np.maximum(err, 1e-17), 'o-', ms=3)
-    axes[2].set_ylabel('weights (grey: truth)')
+            want = np.array([_truth_at(monitor, k, truth) for k in steps])
+            err = np.linalg.norm(qs - want, axis=1) / np.linalg.norm(want, axis=1)
+            axes[3].semilogy(steps, np.maximum(err, 1e-17), 'o-', ms=3, label='error')
+        if stds is not None:
+            size = (np.linalg.norm(qs, axis=1) if truth is None else
+                    np.linalg.norm([_truth_at(monitor, k, truth) for k in steps], axis=1))
+            rel = np.linalg.norm(stds, axis=1) / size
+            axes[3].semilogy(steps, rel, '--', color='0.3', label='relative rms std')
+            axes[3].legend(loc='best', fontsize=8)
+    axes[2].set_ylabel('weights (grey: truth' + (', bands ±2σ)' if stds is not None else ')'))
     axes[3].set_ylabel('‖q̂ − q‖ / ‖q‖')
     axes[3].set_xlabel('step k')
     for ax in axes:
@@ -179,3 +236,14 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _truth_at(monitor: DemoMonitor, step: int, truth: NDArray[np.float64],
+              ) -> NDArray[np.float64]:
+    """The truth in force at ``step`` (the latest one published by then; else ``truth``)."""
+    truths = getattr(monitor, 'truths', [])
+    current = truths[0][1] if truths else truth
+    for start, q in truths:
+        if start <= step:
+            current = q
+    return current

@@ -12,15 +12,21 @@ paper's eqs. 19-20), and publishes each pair at ``demo.rate``:
   publishes it: one JointState per step naming every joint of both lists once
   (``position`` [+ ``velocity``] of the state joints, ``effort`` of the control joints,
   NaN where a joint has no such value);
-- ``true_weights`` once, transient-local, laid out as the estimator's ``~/weights``.
+- ``true_weights``, transient-local, laid out as the estimator's ``~/weights``: at
+  the start, and again when the weights switch (``demo.switch_step``).
 
-Optional Gaussian measurement noise (``demo.noise_std``) is added to the published x and
-u only. It re-excites from a new random ``x0`` (norm ``‖demo.x0‖``, seed ``demo.seed``)
-when ``‖x‖ < demo.min_norm`` or every ``demo.episode_steps`` steps. The jump is not a
-step of the dynamics, so the publisher leaves a hole of ``max(2, ⌈gap_factor⌉)``
-silent sample times before it: the estimator sees a missing step and starts a new
-cycle instead of intersecting across the jump. With ``demo.max_steps`` it exits (0)
-after that many pairs, once its reliable messages are acknowledged.
+The pairs are :class:`sioc_ros.pipeline.demo_data.LqrStream`'s (ROS-free, so tests take
+the same stream offline). Optional Gaussian measurement noise is added to the published x
+and u only: the ``noise`` section's stds (``noise.state_std``, ``noise.control_std``:
+the noise the noisy-data estimator is then told), else ``demo.noise_std``. From pair
+``demo.switch_step`` on, the gain is that of ``demo.q_switch`` (from the state reached)
+and ``true_weights`` is published again with them. It re-excites from a new random
+``x0`` (norm ``‖demo.x0‖``, seed ``demo.seed``) when ``‖x‖ < demo.min_norm`` or every
+``demo.episode_steps`` steps. The jump is not a step of the dynamics, so the publisher
+leaves a hole of ``max(2, ⌈gap_factor⌉)`` silent sample times before it: the estimator
+sees a missing step and starts a new cycle instead of intersecting across the jump. With
+``demo.max_steps`` it exits (0) after that many pairs, once its reliable messages are
+acknowledged.
 """
 
 from __future__ import annotations
@@ -38,7 +44,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from sioc_core.errors import ConfigError
-from sioc_core.simulate import dlqr_gain, lqr_step
 from sioc_ros.nodes.common import (
     LATCHED_QOS,
     data_qos,
@@ -46,6 +51,7 @@ from sioc_ros.nodes.common import (
     run,
     weights_message,
 )
+from sioc_ros.pipeline.demo_data import LqrStream, hole_ticks
 from sioc_ros.pipeline.live import InputSettings
 
 if TYPE_CHECKING:
@@ -63,18 +69,15 @@ NODE_NAME = 'demo_lqr'
 LINGER = 0.5
 
 
-def hole_ticks(gap_factor: float) -> int:
-    """Silent sample times before a re-excitation: the stamp gap exceeds ``gap_factor``."""
-    return max(2, math.ceil(gap_factor))
-
-
 class DemoLqrNode(Node):
     """Closed-loop LQR publisher (see the module docstring).
 
     Attributes
     ----------
+    stream : LqrStream
+        The pairs (gain, true state, noise, re-excitation, weight switch).
     K : ndarray (m, n)
-        LQR gain, ``u = clip(−K x)``.
+        LQR gain of the current weights, ``u = clip(−K x)``.
     x : ndarray (n,)
         True (noise-free) state of the next step.
     published : int
@@ -93,48 +96,61 @@ class DemoLqrNode(Node):
         if model is None:
             raise ConfigError('system.model', 'the demo publisher needs a linear system '
                                               '(system.n, m, A, B), not a user model')
-        demo = problem.demo()
         p = problem.params
         InputSettings.from_params(p)  # the input.* rules the estimator applies (joint lists)
-        self.model, self.box = model, problem.box
-        self.K = dlqr_gain(model, demo.q_true)
-        self.q_true = demo.q_true
+        self.model = model
+        self.stream = LqrStream(problem, hole_ticks(float(p['input.gap_factor'])))
+        self.labels = list(model.labels)
         self.mode = str(p['input.mode'])
         self.velocity = bool(p['input.velocity'])
         if self.velocity and model.n % 2:
             raise ConfigError('input.velocity',
                               f'needs an even state dimension n, got n={model.n}')
-        self.noise_std = float(demo.noise_std)
         self.rate = float(p['demo.rate'])
         self.period_ns = round(1e9 / self.rate)
-        self.episode_steps = int(p['demo.episode_steps'])
-        self.min_norm = float(p['demo.min_norm'])
         self.max_steps = int(p['demo.max_steps'])
         self.wait_for = int(p['demo.wait_for_subscribers'])
-        self.hole = hole_ticks(float(p['input.gap_factor']))
-        self.x0_norm = float(np.linalg.norm(demo.x0)) or 1.0
-        self.rng = np.random.default_rng(int(demo.seed))
-        self.noise_rng = np.random.default_rng([int(demo.seed), 1])
-        self.x: Array = np.array(demo.x0, dtype=float)
-        self.published = 0
-        self.episodes = 1
         self.finished = False
         self.exit_code = 0
-        self._in_episode = 0
-        self._silent = 0
         self._tick = 0
         self._t0: int | None = None
         self._done_at: float | None = None
 
         self._data_pubs = self._create_publishers(p, model.n, model.m)
         self.truth_pub = self.create_publisher(Float64MultiArray, 'true_weights', LATCHED_QOS)
-        self.truth_pub.publish(weights_message(self.q_true, model.labels))
+        self._truth = self.stream.q
+        self.truth_pub.publish(weights_message(self._truth, self.labels))
         self.timer = self.create_timer(1.0 / self.rate, self.timer_callback)
         topics = ', '.join(pub.topic_name for pub in self._data_pubs)
+        demo, stream = self.stream.demo, self.stream
+        noise = (f'; noise std x {stream.x_std.tolist()}, u {stream.u_std.tolist()}'
+                 if stream.x_std.any() or stream.u_std.any() else '')
+        switch = (f'; q = {demo.q_switch.tolist()} from pair {demo.switch_step}'
+                  if demo.q_switch is not None else '')
         self.get_logger().info(
             f'LQR demo: {self.mode} pairs at {self.rate:g} Hz on {topics}; '
-            f'q_true = {self.q_true.tolist()}'
+            f'q_true = {demo.q_true.tolist()}{switch}{noise}'
             + (f'; {self.max_steps} steps' if self.max_steps else ''))
+
+    @property
+    def K(self) -> Array:
+        """The gain of the current weights."""
+        return self.stream.K
+
+    @property
+    def x(self) -> Array:
+        """The true state of the next pair."""
+        return self.stream.x
+
+    @property
+    def published(self) -> int:
+        """Pairs published so far."""
+        return self.stream.published
+
+    @property
+    def episodes(self) -> int:
+        """Initial states used so far."""
+        return self.stream.episodes
 
     def _create_publishers(self, p: dict[str, Any], n: int, m: int) -> list[Any]:
         """The data publishers of ``input.mode``, joints named as the estimator reads them."""
@@ -179,32 +195,19 @@ class DemoLqrNode(Node):
             self._t0 = self.get_clock().now().nanoseconds
         stamp = self._t0 + self._tick * self.period_ns
         self._tick += 1
-        if self._silent:
-            self._silent -= 1
+        q = self.stream.q
+        if q is not self._truth:  # the weights switch with this pair: say so first
+            self._truth = q
+            self.truth_pub.publish(weights_message(q, self.labels))
+            self.get_logger().info(f'pair {self.published}: the weights switch to '
+                                   f'{q.tolist()}')
+        pair = self.stream.tick()
+        if pair is None:  # a hole before a re-excitation
             return
-        x = self.x
-        u, self.x = lqr_step(self.model, self.K, x, self.box)  # u = clip(−K x), x⁺ = Ax + Bu
-        x_obs, u_obs = x, u
-        if self.noise_std > 0.0:
-            x_obs = x + self.noise_rng.normal(0.0, self.noise_std, x.shape)
-            u_obs = u + self.noise_rng.normal(0.0, self.noise_std, u.shape)
-        self._publish(stamp, x_obs, u_obs)
-        self.published += 1
-        self._in_episode += 1
+        self._publish(stamp, *pair)
         if self.max_steps and self.published >= self.max_steps:
             self._done_at = time.monotonic()
             self._finish()
-            return
-        if ((self.episode_steps and self._in_episode >= self.episode_steps)
-                or float(np.linalg.norm(self.x)) < self.min_norm):
-            self._reexcite()
-
-    def _reexcite(self) -> None:
-        direction = self.rng.normal(size=self.model.n)
-        self.x = direction * (self.x0_norm / float(np.linalg.norm(direction)))
-        self._in_episode = 0
-        self._silent = self.hole  # a stamp hole: the estimator starts a new cycle
-        self.episodes += 1
 
     def _publish(self, stamp: int, x: Array, u: Array) -> None:
         if self.mode == 'joint_states':

@@ -20,6 +20,11 @@ Publishes
     cycle holds no constraint (first pair, reinitialisation, skip; eq. 18).
     ``~/weights`` (``std_msgs/Float64MultiArray``, transient-local) on every
     identification: the normalised q̂ (eq. 17), one layout label per weight.
+    ``~/weights_std`` and ``~/weights_covariance`` (``Float64MultiArray``,
+    transient-local) with it whenever the estimate carries an uncertainty (the noisy-data
+    estimator): the standard errors in the layout of ``~/weights`` (0 for the known
+    element) and the ``n_f × n_f`` covariance (row-major, layout ``row``, ``column``,
+    then the labels).
     ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) every ``diagnostics.period``:
     statuses ``<node FQN>: input`` and ``<node FQN>: estimate``.
 Service
@@ -38,6 +43,7 @@ import sys
 import time
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -52,6 +58,7 @@ from std_srvs.srv import Trigger
 from sioc_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     LATCHED_QOS,
+    covariance_message,
     data_qos,
     input_qos,
     node_problem,
@@ -72,6 +79,8 @@ if TYPE_CHECKING:
 
     from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo
     from rclpy.subscription import Subscription
+
+    from sioc_core.records import Estimate
 
 __all__ = ['LOG_EVERY', 'NODE_NAME', 'EstimatorNode', 'main']
 
@@ -134,6 +143,10 @@ class EstimatorNode(Node):
                                              data_qos(s.qos_depth))
         # the latest estimate, latched for late subscribers
         self.weights_pub = self.create_publisher(Float64MultiArray, '~/weights', LATCHED_QOS)
+        # its uncertainty (estimators that give one), latched the same way
+        self.std_pub = self.create_publisher(Float64MultiArray, '~/weights_std', LATCHED_QOS)
+        self.covariance_pub = self.create_publisher(Float64MultiArray, '~/weights_covariance',
+                                                    LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      DIAGNOSTICS_QOS)
         self.reset_srv = self.create_service(Trigger, '~/reset', self.reset_callback)
@@ -143,6 +156,8 @@ class EstimatorNode(Node):
                                                    clock=self._steady)
         self._dim = UInt32()
         self._weights = weights_message([0.0] * len(self.labels), self.labels)  # reused
+        self._std = weights_message([0.0] * len(self.labels), self.labels)
+        self._covariance = covariance_message(np.zeros((len(self.labels),) * 2), self.labels)
         self._fqn = self.get_fully_qualified_name()
         self.get_logger().info(
             f"{s.mode} input on {', '.join(sub.topic_name for sub in self.subs)} "
@@ -270,14 +285,28 @@ class EstimatorNode(Node):
             dim = est.dim
             self._dim.data = self.N if dim is None else int(dim)  # as live.published_dim
             self.dim_pub.publish(self._dim)
+            if est.change is not None:
+                self.get_logger().warning(f'step {est.step}: {est.reason}; the weights '
+                                          'are estimated afresh')
             if est.identified and est.weights is not None:
-                self._weights.data = est.weights.tolist()
-                self.weights_pub.publish(self._weights)
-                self.live.mark_identified(time.monotonic())
-                if self._log_every('identified'):
-                    self.get_logger().info(
-                        f'identified q = [{", ".join(f"{w:.6g}" for w in est.weights)}] '
-                        f'(gap {est.gap:.3g}, {est.steps_in_cycle} steps in cycle)')
+                self._publish_estimate(est)
+
+    def _publish_estimate(self, est: Estimate) -> None:
+        """``~/weights``, and its std and covariance first when the estimate has them."""
+        if est.std is not None and est.covariance is not None:
+            self._std.data = est.std.tolist()
+            self._covariance.data = est.covariance.reshape(-1).tolist()
+            self.std_pub.publish(self._std)
+            self.covariance_pub.publish(self._covariance)
+        self._weights.data = est.weights.tolist() if est.weights is not None else []
+        self.weights_pub.publish(self._weights)
+        self.live.mark_identified(time.monotonic())
+        if self._log_every('identified'):
+            q = ', '.join(f'{w:.6g}' for w in self._weights.data)
+            std = ('' if est.std is None else
+                   f' ± [{", ".join(f"{1.96 * s:.2g}" for s in est.std)}] (1.96 std)')
+            self.get_logger().info(f'identified q = [{q}]{std} (gap {est.gap:.3g}, '
+                                   f'{est.steps_in_cycle} steps in cycle)')
 
     def diagnostics_callback(self) -> None:
         """Publish the ``input`` and ``estimate`` statuses, named after the node's FQN."""

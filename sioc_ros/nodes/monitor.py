@@ -11,12 +11,19 @@ import rclpy
 from numpy.typing import NDArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 
-from sioc_ros.nodes.common import LATCHED_QOS, data_qos
+from sioc_ros.nodes.common import LATCHED_QOS, data_qos, matrix_of
 
 __all__ = ['INTERRUPTS', 'DemoMonitor']
+
+#: The estimates, their std and covariance: transient-local as the estimator offers them,
+#: and deep, so that a slow spin never overwrites one before it is read (they are paired
+#: by their index: the estimator publishes one of each per identification).
+ESTIMATES_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: What ends a spin on SIGINT / SIGTERM (Jazzy raises ExternalShutdownException).
 INTERRUPTS = (KeyboardInterrupt, ExternalShutdownException)
@@ -47,11 +54,13 @@ class DemoMonitor:
     """
 
     def __init__(self, n_f: int, mode: str, namespace: str,
-                 joints: list[str] | None = None) -> None:
+                 joints: list[str] | None = None, with_std: bool = False) -> None:
         """``mode``: ``stamped``, ``array`` or ``joint_states`` (needs ``joints``).
 
         In ``joint_states`` mode the states are the position then the velocity of
         ``joints`` (in that order, found by name) and the controls their effort.
+        ``with_std``: the estimator publishes a std with every estimate (the noisy-data
+        method); each estimate's line is printed once its std has arrived too.
         """
         from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
@@ -61,7 +70,15 @@ class DemoMonitor:
         self.node = Node('sioc_demo_monitor', namespace=namespace)
         self.dims: list[int] = []
         self.identified: list[tuple[int, NDArray[np.float64]]] = []  # (step, q̂)
+        self.stds: list[NDArray[np.float64]] = []  # one per identification (noisy methods)
+        self.covariances: list[NDArray[np.float64]] = []
         self.truth: NDArray[np.float64] | None = None
+        self.truths: list[tuple[int, NDArray[np.float64]]] = []  # (from step, q): switches
+        self.with_std = with_std
+        # arrival times (steady clock) of the states and of the estimator's dims: its lag
+        self.input_times: list[float] = []
+        self.dim_times: list[float] = []
+        self._printed = 0  # estimates printed so far
         self.xs: list[list[float]] = []
         self.us: list[list[float]] = []
         self.lines: list[str] = []
@@ -70,7 +87,11 @@ class DemoMonitor:
         self._dim_sub = self.node.create_subscription(
             UInt32, 'sioc_estimator/intersection_dim', self._dim, deep)
         self._weights_sub = self.node.create_subscription(
-            Float64MultiArray, 'sioc_estimator/weights', self._weights, LATCHED_QOS)
+            Float64MultiArray, 'sioc_estimator/weights', self._weights, ESTIMATES_QOS)
+        self.node.create_subscription(Float64MultiArray, 'sioc_estimator/weights_std',
+                                      self._std, ESTIMATES_QOS)
+        self.node.create_subscription(Float64MultiArray, 'sioc_estimator/weights_covariance',
+                                      self._covariance, ESTIMATES_QOS)
         self.node.create_subscription(Float64MultiArray, 'true_weights', self._truth,
                                       LATCHED_QOS)
         self.joints = list(joints or [])
@@ -85,22 +106,54 @@ class DemoMonitor:
                                           deep)
 
     def _dim(self, msg: Any) -> None:
+        self.dim_times.append(time.monotonic())
         self.dims.append(int(msg.data))
         print(f'step {len(self.dims) - 1:4d}  dim {msg.data}', flush=True)
 
     def _weights(self, msg: Any) -> None:
         q = np.array(msg.data, dtype=float)
-        step = len(self.dims) - 1
-        self.identified.append((step, q))
-        err = ''
-        if self.truth is not None and self.truth.shape == q.shape:
-            err = f'  rel.err {np.linalg.norm(q - self.truth) / np.linalg.norm(self.truth):.1e}'
-        print(f'           q̂ = {_fmt(q)}{err}', flush=True)
+        self.identified.append((len(self.dims) - 1, q))
+        self._print_estimates()
+
+    def _std(self, msg: Any) -> None:
+        self.stds.append(np.array(msg.data, dtype=float))
+        self._print_estimates()
+
+    def _covariance(self, msg: Any) -> None:
+        self.covariances.append(matrix_of(msg))
+
+    def _print_estimates(self) -> None:
+        """One line per estimate, in order: q̂, its error and (``with_std``) its std."""
+        ready = len(self.identified)
+        if self.with_std:
+            ready = min(ready, len(self.stds))
+        while self._printed < ready:
+            q = self.identified[self._printed][1]
+            std = self.std_of(self._printed)
+            self._printed += 1
+            err = ''
+            truth = self.truth
+            if truth is not None and truth.shape == q.shape:
+                size = float(np.linalg.norm(truth))
+                err = f'  rel.err {np.linalg.norm(q - truth) / size:.1e}'
+                if std is not None and std.shape == q.shape:
+                    err += f'  rel.std {np.linalg.norm(std) / size:.1e}'
+            print(f'           q̂ = {_fmt(q)}{err}', flush=True)
+
+    def std_of(self, i: int) -> NDArray[np.float64] | None:
+        """The std of the ``i``-th identification (``None`` if the method gave none)."""
+        return self.stds[i] if i < len(self.stds) else None
+
+    def covariance_of(self, i: int) -> NDArray[np.float64] | None:
+        """The covariance of the ``i``-th identification (``None`` if none)."""
+        return self.covariances[i] if i < len(self.covariances) else None
 
     def _truth(self, msg: Any) -> None:
         self.truth = np.array(msg.data, dtype=float)
+        self.truths.append((max(len(self.dims), 0), self.truth))
 
     def _state(self, msg: Any) -> None:
+        self.input_times.append(time.monotonic())
         self.xs.append(list(msg.position) + list(msg.velocity))
 
     def _joint_states(self, msg: Any) -> None:
@@ -108,10 +161,12 @@ class DemoMonitor:
         if not all(j in where for j in self.joints):
             return
         idx = [where[j] for j in self.joints]
+        self.input_times.append(time.monotonic())
         self.xs.append([msg.position[i] for i in idx] + [msg.velocity[i] for i in idx])
         self.us.append([msg.effort[i] for i in idx])
 
     def _state_array(self, msg: Any) -> None:
+        self.input_times.append(time.monotonic())
         self.xs.append(list(msg.data))
 
     def _control(self, msg: Any) -> None:
@@ -119,6 +174,16 @@ class DemoMonitor:
 
     def _control_array(self, msg: Any) -> None:
         self.us.append(list(msg.data))
+
+    def lag(self) -> NDArray[np.float64]:
+        """Seconds from each state's arrival here to its ``~/intersection_dim`` (per pair).
+
+        Both arrive at this node, so the lag is the estimator's: its queue and its work
+        per pair. Pairs are matched by order (the estimator publishes one dim per pair).
+        """
+        count = min(len(self.input_times), len(self.dim_times))
+        return (np.array(self.dim_times[:count], dtype=float)
+                - np.array(self.input_times[:count], dtype=float))
 
     def estimator_matched(self) -> bool:
         """The estimator's outputs are discovered by this node's subscriptions."""

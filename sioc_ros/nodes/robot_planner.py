@@ -48,15 +48,14 @@ from sioc_ros.nodes.common import (
     run,
     weights_message,
 )
-from sioc_ros.nodes.demo_lqr import LINGER, hole_ticks
+from sioc_ros.nodes.demo_lqr import LINGER
+from sioc_ros.pipeline.demo_data import hole_ticks, measurement_stds
 from sioc_ros.pipeline.episodes import EpisodeSource, Planned
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from numpy.typing import NDArray
-
-    from sioc_core.problem import Problem
 
     Array = NDArray[np.float64]
 
@@ -103,6 +102,9 @@ class RobotPlannerNode(Node):
             raise ConfigError('system.urdf', 'the robot planner needs a URDF model '
                                              '(system.urdf), not a linear or user model')
         demo = problem.demo()
+        if demo.q_switch is not None:
+            raise ConfigError('demo.q_switch', 'not supported by the robot planner (demo_lqr '
+                                               'and sioc simulate switch the weights)')
         p = problem.params
         self.model, self.q_true = model, demo.q_true
         self.dt = model.dt
@@ -117,7 +119,7 @@ class RobotPlannerNode(Node):
         clash = sorted(set(self.extra) & set(model.joints))
         if clash:
             raise ConfigError('demo.extra_joints', f'{clash[0]!r} is a joint of the URDF')
-        self.x_std, self.u_std = _noise_stds(problem)
+        self.x_std, self.u_std = measurement_stds(problem)
         self.names_rng = np.random.default_rng([int(demo.seed), 2])
         self.noise_rng = np.random.default_rng([int(demo.seed), 1])
         self.published = 0
@@ -264,15 +266,6 @@ class RobotPlannerNode(Node):
         """Stop the planning process, then destroy the node."""
         self.source.close()
         super().destroy_node()
-
-
-def _noise_stds(problem: Problem) -> tuple[Array, Array]:
-    """Measurement-noise stds of x (n,) and u (m,): the noise section, else demo.noise_std."""
-    model = problem.model
-    if problem.noise is not None:
-        return problem.noise.state_std, problem.noise.control_std
-    std = float(problem.params['demo.noise_std'])
-    return np.full(model.n, std), np.full(model.m, std)
 
 
 def main(args: Sequence[str] | None = None) -> int:

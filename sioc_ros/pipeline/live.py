@@ -232,7 +232,8 @@ class LiveEstimator:
         ``state_messages``, ``control_messages``, ``joint_states_messages`` (every
         message offered, also rejected ones), ``pairs`` (reached the estimator),
         ``identifications``, ``certified``, ``intersect``, ``reinit``, ``skip``,
-        ``resets``.
+        ``resets``, ``changes`` (records on which the estimator detected that the
+        weights changed: ``Estimate.change`` set).
     reader : JointStateReader
         Reads ``x`` and ``u`` from JointState messages as the settings say (joint
         names, velocity); the node and bag estimation both use it.
@@ -241,6 +242,9 @@ class LiveEstimator:
         date by the node); reported as ERROR in the ``input`` status.
     last : Estimate or None
         The latest estimator record (``None`` before the first pair, after a reset).
+    last_change : Estimate or None
+        The record of the latest detected change of the weights (kept across resets,
+        as the ``changes`` counter).
     last_stamp_gap : float or None
         Stamp difference (s) between the last two pairs.
     pairer : StampPairer or ArrivalPairer
@@ -283,6 +287,7 @@ class LiveEstimator:
         self.counts: Counter[str] = Counter()
         self.last: Estimate | None = None
         self.last_identified: Estimate | None = None  # its certificate is in diagnostics
+        self.last_change: Estimate | None = None
         self.last_stamp_gap: float | None = None
         self._rejected: Counter[str] = Counter()
         self._prev_stamp: int | None = None
@@ -356,6 +361,9 @@ class LiveEstimator:
                 continue
             self.counts['pairs'] += 1
             self.counts[est.action] += 1
+            if est.change is not None:
+                self.counts['changes'] += 1
+                self.last_change = est
             if est.identified:
                 self.counts['identifications'] += 1
                 self.counts['certified'] += int(bool(est.certified))
@@ -449,8 +457,6 @@ class LiveEstimator:
             e_summary = ('identified' if identified is not None
                          else 'waiting for the first identification')
         last = self.last
-        weights = '' if last is None or last.weights is None else ' '.join(
-            f'{w:.12g}' for w in last.weights)
         est = [('pairs_processed', str(c['pairs'])),
                ('pairs_since_reset', str(c['pairs'] - c['pairs_at_reset'])),
                ('identifications', str(c['identifications'])),
@@ -464,13 +470,39 @@ class LiveEstimator:
                *_certificate(self.last_identified, self.estimator),
                ('seconds_since_identification',
                 '' if identified is None else f'{since:.3f}'),
-               ('weights', weights), ('labels', ' '.join(self.labels))]
+               *_weights(last), ('labels', ' '.join(self.labels)),
+               *_change(c['changes'], self.last_change),
+               ('reason', '' if last is None else last.reason)]
         return [Status(f'{prefix}: input', level, summary, inputs),
                 Status(f'{prefix}: estimate', e_level, e_summary, est)]
 
 
 def _fmt(value: float | None) -> str:
     return '' if value is None else f'{value:.6g}'
+
+
+def _numbers(values: Array | None) -> str:
+    return '' if values is None else ' '.join(f'{v:.12g}' for v in values)
+
+
+def _weights(last: Estimate | None) -> list[tuple[str, str]]:
+    """``weights`` (the latest estimate, empty when withdrawn) and its ``std``."""
+    if last is None:
+        return [('weights', ''), ('std', '')]
+    return [('weights', _numbers(last.weights)), ('std', _numbers(last.std))]
+
+
+def _change(count: int, est: Estimate | None) -> list[tuple[str, str]]:
+    """Change detection: how many, and the latest one.
+
+    ``last_change``: the step the estimate restarted from (``Estimate.change``);
+    ``last_change_at``: the step whose record detected it; ``last_change_reason``.
+    """
+    if est is None:
+        return [('changes', str(count)), ('last_change', ''), ('last_change_at', ''),
+                ('last_change_reason', '')]
+    return [('changes', str(count)), ('last_change', str(est.change)),
+            ('last_change_at', str(est.step)), ('last_change_reason', est.reason)]
 
 
 def _certificate(est: Estimate | None, estimator: OnlineEstimator) -> list[tuple[str, str]]:
