@@ -51,7 +51,7 @@ if TYPE_CHECKING:
     Array = NDArray[np.float64]
 
 
-__all__ = ['DemoSpec', 'main', 'run_demo']
+__all__ = ['DemoSpec', 'main', 'noise_args', 'noise_params', 'run_demo']
 
 NAMESPACE = '/sioc_demo'
 
@@ -141,7 +141,7 @@ def _report_uncertainty(monitor: DemoMonitor, truth: Array, labels: Sequence[str
     return ok
 
 
-def _noise_args(problem: Problem, sigma: float) -> list[str]:
+def noise_args(problem: Problem, sigma: float) -> list[str]:
     """``-p noise.state_std:=[…] -p noise.control_std:=[…]`` for a relative level ``sigma``."""
     sx, su = relative_stds(problem, sigma)
     return [arg for key, values in (('noise.state_std', sx), ('noise.control_std', su))
@@ -267,7 +267,7 @@ def _method(problem: Problem, extra: Sequence[str]) -> str:
     """The estimator's method with the noise parameters ``extra`` given to the node."""
     if not extra:
         return problem.method
-    return problem_from_params({**problem.params, **_noise_params(extra)}).method
+    return problem_from_params({**problem.params, **noise_params(extra)}).method
 
 
 def run_demo(spec: DemoSpec) -> int:
@@ -276,7 +276,7 @@ def run_demo(spec: DemoSpec) -> int:
     joints = (getattr(problem.model, 'joints', None) if spec.mode == 'joint_states'
               else None)
     rate = _rate(problem, spec.publisher, spec.rate)
-    extra = [] if spec.noise is None else _noise_args(problem, spec.noise)
+    extra = [] if spec.noise is None else noise_args(problem, spec.noise)
     log_dir = tempfile.mkdtemp(prefix='sioc-demo-')
     env = ros_env(spec.domain_id, os.path.join(log_dir, 'ros'))
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
@@ -338,8 +338,8 @@ def _summary(spec: DemoSpec, problem: Problem, monitor: DemoMonitor, run: _Run,
     return ok
 
 
-def _noise_params(extra: Sequence[str]) -> dict[str, list[float]]:
-    """The noise keys of :func:`_noise_args`, as the nodes will read them."""
+def noise_params(extra: Sequence[str]) -> dict[str, list[float]]:
+    """The noise keys of :func:`noise_args`, as the nodes will read them."""
     out = {}
     for arg in extra[1::2]:
         key, value = arg.split(':=', 1)
