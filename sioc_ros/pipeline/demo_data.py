@@ -203,7 +203,7 @@ class LqrStream:
         self.model, self.box = model, problem.box
         self.demo: Demo = problem.demo()
         p = problem.params
-        self.K = dlqr_gain(model, self.demo.q_true)
+        self._K_start = dlqr_gain(model, self.demo.q_true)
         self._K_switch = (None if self.demo.q_switch is None
                           else dlqr_gain(model, self.demo.q_switch))
         self.x_std, self.u_std = measurement_stds(problem)
@@ -212,8 +212,14 @@ class LqrStream:
         self.min_norm = float(p['demo.min_norm'])
         self.hole = int(hole)
         self.x0_norm = float(np.linalg.norm(self.demo.x0)) or 1.0
-        self.rng = np.random.default_rng(int(self.demo.seed))
-        self.noise_rng = np.random.default_rng([int(self.demo.seed), 1])
+        self.restart()
+
+    def restart(self, seed: int | None = None) -> None:
+        """Start the stream afresh from ``demo.x0``, with ``seed`` (default ``demo.seed``)."""
+        seed = int(self.demo.seed) if seed is None else int(seed)
+        self.K = self._K_start
+        self.rng = np.random.default_rng(seed)
+        self.noise_rng = np.random.default_rng([seed, 1])
         self.x: Array = np.array(self.demo.x0, dtype=float)
         self.published = 0
         self.episodes = 1
