@@ -274,3 +274,22 @@ def test_robot_demo_with_noise_keeps_up_and_is_consistent(tmp_path):
     assert line.endswith(': consistent') and 'on 18 free weights' in line
     assert 'estimator lag behind the publisher' in out  # measured, not judged here
     assert Path(tmp_path / 'fig' / 'demo_ur5.png').stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(('module', 'config', 'args', 'key'), [
+    ('robot_planner', CONFIG / 'ur5.yaml',
+     ['-p', 'demo.q_switch:=[' + ', '.join(['1.0'] * 19) + ']', '-p', 'demo.switch_step:=10'],
+     'demo.q_switch'),
+    ('demo_lqr', SIM1, ['-p', 'demo.switch_step:=10'], 'demo.q_switch'),
+    ('demo_lqr', SIM1, ['-p', 'demo.q_switch:=[1.0, 2.0]', '-p', 'demo.switch_step:=10'],
+     'demo.q_switch'),
+    ('estimator', SIM1, ['-p', 'noise.state_std:=[1.0e-3, 2.0e-3]',
+                         '-p', 'noise.control_std:=1.0e-3'], 'noise.state_std'),
+])
+def test_bad_switch_or_noise_parameters_exit_2_naming_the_key(module, config, args, key,
+                                                              tmp_path):
+    proc = spawn(node_cmd(f'nodes.{module}', config, *args), 208, tmp_path)
+    rc, out, err = finish(proc, timeout=60, fail_on_hang=True)
+    assert rc == 2, out + err
+    assert f'bad parameter {key}' in out + err
+    assert 'Traceback' not in out + err

@@ -156,14 +156,18 @@ def _truth_steps(ax: Axes, truths: Sequence[tuple[int, NDArray[np.float64]]], la
 
 
 def _bands(ax: Axes, steps: NDArray[np.float64], qs: NDArray[np.float64],
-           stds: NDArray[np.float64]) -> None:
-    """±2σ around each weight's estimate, and y limits that the first wide bands do not set."""
+           stds: NDArray[np.float64], truths: Sequence[NDArray[np.float64]]) -> None:
+    """±2σ around each weight's estimate, within y limits of the truths and final estimates.
+
+    The first estimates of a noisy run (and of a restart after a change) are far off,
+    with bands as wide: the limits are not theirs.
+    """
     for i in range(qs.shape[1]):
         ax.fill_between(steps, qs[:, i] - 2.0 * stds[:, i], qs[:, i] + 2.0 * stds[:, i],
                         color=weight_style(i)['color'], alpha=0.15, lw=0)
-    tail = qs[len(qs) // 4:]
-    lo, hi = float(np.min(tail)), float(np.max(tail))
-    pad = 0.15 * (hi - lo) + 1e-9
+    values = np.concatenate([qs[-1], *truths])
+    lo, hi = float(np.min(values)), float(np.max(values))
+    pad = 0.25 * (hi - lo) + 1e-9
     ax.set_ylim(lo - pad, hi + pad)
 
 
@@ -213,7 +217,8 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
         if switches:
             _truth_steps(axes[2], truths, len(monitor.dims), labels)
         if stds is not None:
-            _bands(axes[2], steps, qs, stds)
+            _bands(axes[2], steps, qs, stds,
+                   [q for _, q in truths] or ([] if truth is None else [truth]))
         axes[2].legend(loc='best', fontsize=7, ncol=3)
         if truth is not None:
             want = np.array([_truth_at(monitor, k, truth) for k in steps])
