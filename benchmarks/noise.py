@@ -74,7 +74,12 @@ from sioc_core.paper import config_path  # noqa: E402
 from sioc_core.problem import Problem, load_problem, problem_from_params  # noqa: E402
 from sioc_core.registry import METHODS as REGISTRY  # noqa: E402
 from sioc_core.robust import RobustSIOC  # noqa: E402
-from sioc_core.simulate import dlqr_gain, optimal_trajectory, simulate_lqr  # noqa: E402
+from sioc_core.simulate import (  # noqa: E402
+    dlqr_gain,
+    optimal_trajectory,
+    simulate_lqr,
+)
+from sioc_core.simulate import random_system as random_model  # noqa: E402
 
 SIGMAS = (1e-4, 1e-3, 1e-2)
 SYSTEMS = ('sim1', 'sim1_b', 'sim2', 'random4', 'random', 'pendulum')
@@ -130,23 +135,13 @@ class System:
 
 def random_system(seed: int = 4, n: int = 4, m: int = 2,
                   steps: int = 60) -> tuple[dict[str, Any], np.ndarray]:
-    """Problem parameters of a random stable system and its x0 (diagonal features).
+    """Problem parameters of :func:`sioc_core.simulate.random_system` and its x0.
 
-    ``A`` normal, scaled to a spectral radius uniform in [0.6, 0.95] and kept when
-    invertible enough for ``molloy2020``; ``B`` normal; ``q`` uniform in [0.5, 5] with the
-    last weight known (= 1); ``x0 = 2 · normal``.
+    Diagonal features; ``σ_min(A) > 10⁻³ σ_max(A)`` keeps it invertible enough for
+    ``molloy2020``.
     """
-    rng = np.random.default_rng(seed)
-    while True:
-        A = rng.normal(size=(n, n))
-        A *= rng.uniform(0.6, 0.95) / np.max(np.abs(np.linalg.eigvals(A)))
-        s = np.linalg.svd(A, compute_uv=False)
-        if s[-1] > 1e-3 * s[0]:
-            break
-    B = rng.normal(size=(n, m))
-    q = rng.uniform(0.5, 5.0, n + m)
-    q[-1] = 1.0
-    x0 = 2.0 * rng.normal(size=n)
+    model, q, x0 = random_model(seed, n, m)
+    A, B = model.A, model.B
     flat = {'system.n': n, 'system.m': m, 'system.A': A.ravel().tolist(),
             'system.B': B.ravel().tolist(), 'normalization.index': n + m - 1,
             'demo.q_true': q.tolist(), 'demo.x0': x0.tolist(), 'demo.steps': steps}

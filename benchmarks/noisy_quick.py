@@ -9,7 +9,7 @@ Sections:
 
 - ``accuracy``: ``sim1`` (config/sim1.yaml, x0 = [1, 1, 1], 50 pairs), ``sim1_b`` (x0 =
   [-2, 0.5, 1.5]), ``random`` (a new random stable n = 4, m = 2 system per seed, as
-  ``benchmarks/noise.py``'s ``random_system(seed)``, 60 pairs), and for information
+  ``sioc_core.simulate.random_system(seed)``, 60 pairs), and for information
   ``sim2`` (the shipped x0: u_min active on steps 16-34) and ``pendulum`` (finite-horizon
   optimum from x0 = [1.5, 0], 50 pairs); σ ∈ {1e-4, 1e-3}. Noise as
   /work/shared/notes/noise.md: std σ × the per-coordinate std of the clean trajectory
@@ -31,6 +31,9 @@ Sections:
   alarm, the restart point, the final error and its ratio to the CRB rms of the post-change
   pairs; and false alarms on the constant-``q`` runs of the ``accuracy`` section (pairs
   tested, alarms).
+- ``highdim``: n = 20, m = 2 (``random_system(1020 + s)``), 240 pairs of LQR episodes
+  (new x0 every 40 pairs), σ ∈ {1e-4, 1e-3}, min(seeds, 16) streams: the final error,
+  the streams within 0.1, the change alarms (all false: q is constant), certified.
 
 BLAS pinned to one thread. Every number in the table comes from the same run.
 """
@@ -61,7 +64,12 @@ from sioc_core.models import LinearModel, Model  # noqa: E402
 from sioc_core.noisy import NoisyPMP  # noqa: E402
 from sioc_core.paper import config_path  # noqa: E402
 from sioc_core.problem import load_problem  # noqa: E402
-from sioc_core.simulate import dlqr_gain, optimal_trajectory, simulate_lqr  # noqa: E402
+from sioc_core.simulate import (  # noqa: E402
+    dlqr_gain,
+    optimal_trajectory,
+    random_system,
+    simulate_lqr,
+)
 
 SIGMAS = (1e-4, 1e-3)
 TARGET_CASES = ('sim1', 'sim1_b', 'random')
@@ -78,22 +86,6 @@ class Case:
     q: np.ndarray
     xs_all: np.ndarray
     us: np.ndarray
-
-
-def random_system(seed: int, n: int = 4, m: int = 2) -> tuple[LinearModel, np.ndarray,
-                                                               np.ndarray]:
-    """As ``benchmarks/noise.py``: spectral radius U[0.6, 0.95], q U[0.5, 5], last = 1."""
-    rng = np.random.default_rng(seed)
-    while True:
-        A = rng.normal(size=(n, n))
-        A *= rng.uniform(0.6, 0.95) / np.max(np.abs(np.linalg.eigvals(A)))
-        s = np.linalg.svd(A, compute_uv=False)
-        if s[-1] > 1e-3 * s[0]:
-            break
-    B = rng.normal(size=(n, m))
-    q = rng.uniform(0.5, 5.0, n + m)
-    q[-1] = 1.0
-    return LinearModel(A, B), q, 2.0 * rng.normal(size=n)
 
 
 def linear_case(name: str, model: LinearModel, q: np.ndarray, x0: np.ndarray, steps: int,
@@ -346,6 +338,34 @@ def change(seeds: int) -> dict[str, Any]:
             'efficient_post_p90': float(bound.efficient_error()[1])}
 
 
+def highdim(seeds: int, n: int = 20, pairs: int = 240) -> list[dict[str, Any]]:
+    """Long streams of LQR episodes (40 pairs, new x0 each) on ``random_system(1000 + n + s)``."""
+    out = []
+    for sigma in SIGMAS:
+        errs, alarms, certified, wrong = [], 0, 0, 0
+        for s in range(seeds):
+            model, q, _x0 = random_system(1000 + n + s, n=n, m=2)
+            X, U, steps, sx, su = episodes(model, q, pairs, 7, sigma)
+            est = Counting(model, Normalization(index=q.shape[0] - 1), state_std=sx,
+                           control_std=su)
+            rec, last = None, None
+            for x, u, k in zip(X, U, steps, strict=True):
+                if last is not None and k != last + 1:
+                    est.break_sequence()
+                rec, last = est.update(x, u, step=k), k
+            alarms += est.alarms
+            err = (np.inf if rec is None or rec.weights is None else
+                   float(np.linalg.norm(rec.weights - q) / np.linalg.norm(q)))
+            errs.append(err)
+            certified += int(rec is not None and rec.certified)
+            wrong += int(rec is not None and rec.certified and err > 0.1)
+        e = np.array(errs)
+        out.append({'n': n, 'sigma': sigma, 'seeds': seeds, 'pairs': pairs,
+                    'median': float(np.median(e)), 'within_0.1': int((e < 0.1).sum()),
+                    'alarms': alarms, 'certified': certified, 'certified_wrong': wrong})
+    return out
+
+
 def g(v: Any, digits: int = 3) -> str:
     if v is None:
         return '—'
@@ -358,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seeds', type=int, default=96)
     parser.add_argument('--quick', action='store_true', help='12 seeds, 10⁴ pairs of rss')
-    parser.add_argument('--only', default='accuracy,timing,rss,change')
+    parser.add_argument('--only', default='accuracy,timing,rss,change,highdim')
     parser.add_argument('--json', type=Path)
     args = parser.parse_args(argv)
     seeds = 12 if args.quick else args.seeds
@@ -387,6 +407,16 @@ def main(argv: list[str] | None = None) -> int:
                       f"{r['us_median']:.0f} / {r['us_mean']:.0f} | "
                       f"{r['refilters_per_pair']:.2f} |", flush=True)
         out['accuracy'] = rows
+    if 'highdim' in parts:
+        rows = highdim(min(seeds, 16))
+        print('\n| n | σ | streams × pairs | final error median | within 0.1 | change alarms | '
+              'certified (wrong) |')
+        print('|---|---|---|---|---|---|---|')
+        for r in rows:
+            print(f"| {r['n']} | {r['sigma']:g} | {r['seeds']} × {r['pairs']} | "
+                  f"{g(r['median'])} | {r['within_0.1']} | {r['alarms']} | "
+                  f"{r['certified']} ({r['certified_wrong']}) |", flush=True)
+        out['highdim'] = rows
     if 'timing' in parts:
         rows = timing()
         print('\n| system | n_f | pairs | µs/update median | mean | p90 | CPU µs median / mean | '

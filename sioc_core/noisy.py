@@ -43,7 +43,9 @@ pass over the window: every pair at its smoothed ``(x̂, û, λ̂)`` and the cur
 whenever that is predicted to move the estimate by more than :attr:`RELIN` of its std (the
 estimate's distance from the window's linearisation in stds, times the contraction the
 last re-filters showed). A re-filter that fits worse at its own point is undone. The
-oldest pair is then marginalised into the prior. The pairs stay linearised at their
+oldest pair is then marginalised into the prior; until the estimate has settled (below)
+the window grows to :attr:`WINDOW_MAX` pairs instead, so no pair enters the prior
+linearised at an undetermined ``q̂``. The pairs stay linearised at their
 measurements (which keeps noise-free data exact for any ``q̂``) until the relative rms
 std is below :attr:`SETTLE`; before the weights are determined, ``q̂`` of the
 linearisation is the estimate under a weak prior (every weight the known element's value,
@@ -249,12 +251,27 @@ class _Pair:
 class _Prior:
     """The factor at the start of the window (everything older, marginalised)."""
 
-    __slots__ = ('Rb', 'e2', 'f')
+    __slots__ = ('Rb', 'e2', 'f', 'hi', 'lo')
 
     def __init__(self, c: int) -> None:
         self.Rb = np.zeros((0, c + 1))
         self.f: Array | None = None  # f at the last marginalised pair: x of the first
         self.e2 = 0.0  # innovations of the marginalised pairs
+        # the box of the q at which the marginalised pairs were linearised
+        self.lo: Array | None = None
+        self.hi: Array | None = None
+
+    def add(self, q: Array) -> None:
+        """A pair linearised at ``q`` is marginalised."""
+        self.lo = q.copy() if self.lo is None else np.minimum(self.lo, q)
+        self.hi = q.copy() if self.hi is None else np.maximum(self.hi, q)
+
+    def distance(self, q: Array) -> float:
+        """Largest relative distance from ``q`` to the box of linearisation points."""
+        if self.lo is None or self.hi is None:
+            return 0.0
+        far = np.maximum(np.abs(q - self.lo), np.abs(self.hi - q))
+        return float(np.linalg.norm(far) / np.linalg.norm(q))
 
 
 def _triangle(a: Array) -> Array:
@@ -392,9 +409,11 @@ class NoisyPMP(EstimatorBase):
     ``certified`` (every condition; the first failed one in :attr:`certificate`):
     identified; ``4 · sqrt(tr C_q)/‖q̂‖ ≤ 0.1`` (:attr:`CERT_RMS`), so an error above 0.1
     would be a four-standard-deviation event; the linearisation has converged (a
-    re-filter is predicted to move the estimate by at most :attr:`RELIN` std); the
-    residuals are consistent with the noise model: no change is detected and, with
-    ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``.
+    re-filter is predicted to move the estimate by at most :attr:`RELIN` std); the pairs
+    of the prior were linearised within :attr:`CERT_LIN` ``‖q̂‖`` of ``q̂`` (farther, the
+    prior's information is not that of the pairs at ``q̂``); the residuals are consistent
+    with the noise model: no change is detected and, with ``scale='given'``, ``RSS`` is
+    below the ``1 − 10⁻³`` quantile of ``χ²_dof``.
 
     Change detection: each pair's innovation is kept as it arrived (whitened residual of
     the pair given all earlier pairs: ``χ²`` with its degrees of freedom under the noise
@@ -414,6 +433,8 @@ class NoisyPMP(EstimatorBase):
 
     #: pairs kept raw (re-linearised); older ones live in the prior
     WINDOW: ClassVar[int] = 20
+    #: ... and up to this many while the estimate is not settled (see :attr:`SETTLE`)
+    WINDOW_MAX: ClassVar[int] = 100
     #: re-filter the window when that is predicted to move the estimate by this many stds
     RELIN: ClassVar[float] = 0.1
     #: ... or when the estimate is this many stds from the window's linearisation
@@ -445,6 +466,8 @@ class NoisyPMP(EstimatorBase):
     ALPHA: ClassVar[float] = 1e-4
     #: χ² level of the overall residual check of the certificate
     CERT_CHI2: ClassVar[float] = 1e-3
+    #: certified needs the prior's pairs linearised within this relative distance of q̂
+    CERT_LIN: ClassVar[float] = 0.25
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  *, state_std: ArrayLike, control_std: ArrayLike,
@@ -547,7 +570,7 @@ class NoisyPMP(EstimatorBase):
 
     @property
     def kept(self) -> int:
-        """Raw pairs held in the window (at most :attr:`WINDOW`)."""
+        """Raw pairs held in the window (at most :attr:`WINDOW`; :attr:`WINDOW_MAX` unsettled)."""
         return len(self._window)
 
     @property
@@ -1045,10 +1068,12 @@ class NoisyPMP(EstimatorBase):
         e = self._new_pair(xa, ua, label, cache)
         self._add(e)
         moved = self._converge()
-        if len(self._window) > self.WINDOW:  # marginalise the oldest pair into the prior
+        keep = self.WINDOW if self._settled else self.WINDOW_MAX
+        while len(self._window) > keep:  # marginalise the oldest pairs into the prior
             old = self._window.popleft()
-            self._drop_lin()
             prior = self._prior
+            prior.add(self._runs[0][0])
+            self._drop_lin()
             prior.Rb, prior.f = old.Rb, old.f
             prior.e2 += old.e2
         return self._output(label, e, moved)
@@ -1227,17 +1252,20 @@ class NoisyPMP(EstimatorBase):
         self.publish(q, std, C)
         self._settled = rel <= self.SETTLE
         residual = self.rss / self.dof if self.dof > 0 else None
-        certified = self._certify(rel, moved)
+        certified = self._certify(rel, moved, self._prior.distance(self._q_of(z)))
         return self.record(label, action, dim=1, identified=True, gap=gap,
                            residual=residual, error_bound=rel, certified=certified,
                            reason=why or 'identified')
 
-    def _certify(self, rel: float, moved: float) -> bool:
+    def _certify(self, rel: float, moved: float, far: float) -> bool:
         """The certificate of the class notes; the verdict goes to :attr:`certificate`."""
-        if not 4.0 * rel <= 0.1:
+        if not rel <= self.CERT_RMS:
             return self.uncertified(f'relative rms std {rel:.2g} > {self.CERT_RMS}')
         if moved > 1.0:
             return self.uncertified('linearisation not converged')
+        if far > self.CERT_LIN:
+            return self.uncertified(f'older pairs linearised far from the estimate: '
+                                    f'relative distance {far:.2g} > {self.CERT_LIN}')
         if self.scale == 'given':
             if self.dof < 1:
                 return self.uncertified('no degrees of freedom to check the residuals')

@@ -221,6 +221,40 @@ def _solve_ld(a: NDArray[np.longdouble], b: NDArray[np.longdouble]) -> NDArray[n
     return x
 
 
+def random_system(seed: int, n: int = 4, m: int = 2) -> tuple[LinearModel, Array, Array]:
+    """A random stable linear system, its weights and an initial state.
+
+    The random family of the benchmarks and tests: ``A`` normal, scaled to a spectral
+    radius uniform in [0.6, 0.95] and redrawn until ``σ_min(A) > 10⁻³ σ_max(A)``; ``B``
+    normal; ``q`` (diagonal features: ``n`` state weights, then ``m`` control weights)
+    uniform in [0.5, 5] with the last weight ``1`` (the known one); ``x0 = 2 · normal``.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    n, m : int
+        State and control dimensions.
+
+    Returns
+    -------
+    model : LinearModel
+    q : ndarray (n + m,)
+    x0 : ndarray (n,)
+    """
+    rng = np.random.default_rng(seed)
+    while True:
+        A = rng.normal(size=(n, n))
+        A *= rng.uniform(0.6, 0.95) / np.max(np.abs(np.linalg.eigvals(A)))
+        s = np.linalg.svd(A, compute_uv=False)
+        if s[-1] > 1e-3 * s[0]:
+            break
+    B = rng.normal(size=(n, m))
+    q = rng.uniform(0.5, 5.0, n + m)
+    q[-1] = 1.0
+    return LinearModel(A, B), q, 2.0 * rng.normal(size=n)
+
+
 def reference_lqr(model: LinearModel, q: Array, x0: Array, steps: int,
                   box: Box | None = None) -> tuple[Array, Array]:
     """Noiseless closed-loop LQR pairs, optimal for ``q`` to the last bit of float64.

@@ -19,6 +19,7 @@ from sioc_core.examples import pendulum
 from sioc_core.models import LinearModel
 from sioc_core.noisy import NoisyPMP
 from sioc_core.simulate import dlqr_gain, optimal_trajectory, simulate_lqr
+from sioc_core.simulate import random_system as random_system_family
 from sioc_core.sioc import SIOC
 
 Q_SIM = np.array([1.0, 4.0, 2.0, 3.0, 1.0])
@@ -339,3 +340,45 @@ def test_from_params_reads_the_noise_section() -> None:
         bad = {**params, key: value}
         with pytest.raises(ConfigError, match=key.replace('.', r'\.')):
             NoisyPMP.from_params(problem.model, problem.normalization, None, bad)
+
+
+# --------------------------------------------------------------------------- hard cases
+def test_never_certified_and_wrong_where_the_data_barely_determine_q() -> None:
+    """σ = 1e-2 on the random family: where the data pin q down to no better than ±10 %
+    the likelihood can have a second mode with a small local std (seed 63: error 0.98,
+    relative std 0.02). Older pairs then sit in the prior linearised far from it: no
+    certificate."""
+    certified, wrong = 0, []
+    for seed in range(96):
+        model, q, x0 = random_system_family(seed)
+        xs, us = simulate_lqr(model, dlqr_gain(model, q), x0, 61)
+        xn, un, sx, su = noisy(xs, us[:60], 1e-2, seed)
+        _, records = run(model, Normalization(index=5), xn, un, sx, su)
+        for rec in records:
+            if rec.certified:
+                certified += 1
+                if rel_err(rec.weights, q) > 0.1:
+                    wrong.append((seed, rec.step, rel_err(rec.weights, q)))
+    assert not wrong, wrong[:5]
+    assert certified > 500  # most well-determined runs are still certified
+
+
+@pytest.mark.parametrize('seed', range(1020, 1024))
+def test_twenty_states_from_lqr_episodes(seed: int) -> None:
+    """n = 20, m = 2: one 40-pair episode determines q only to ±150 % (its CRB), six
+    reach 0.1 % at σ = 1e-4. The window grows while the estimate is not settled, so no
+    pair enters the prior linearised at an undetermined q."""
+    model, q, _ = random_system_family(seed, n=20, m=2)
+    gain = dlqr_gain(model, q)
+    rng = np.random.default_rng(seed)
+    runs = [simulate_lqr(model, gain, rng.normal(size=20), 40) for _ in range(6)]
+    X, U = np.concatenate([r[0] for r in runs]), np.concatenate([r[1] for r in runs])
+    sx, su = 1e-4 * X.std(axis=0), 1e-4 * U.std(axis=0)
+    est = NoisyPMP(model, Normalization(index=21), state_std=sx, control_std=su)
+    for xs, us in runs:
+        est.break_sequence()
+        for x, u in zip(xs + rng.normal(size=xs.shape) * sx,
+                        us + rng.normal(size=us.shape) * su, strict=True):
+            rec = est.update(x, u)
+    assert rec.weights is not None and rel_err(rec.weights, q) < 0.01
+    assert est.kept <= NoisyPMP.WINDOW_MAX
