@@ -360,7 +360,7 @@ def test_never_certified_and_wrong_where_the_data_barely_determine_q() -> None:
                 if rel_err(rec.weights, q) > 0.1:
                     wrong.append((seed, rec.step, rel_err(rec.weights, q)))
     assert not wrong, wrong[:5]
-    assert certified > 500  # most well-determined runs are still certified
+    assert certified > 1000  # the well-determined runs are still certified (1554 of 5760)
 
 
 @pytest.mark.parametrize('seed', range(1020, 1024))
