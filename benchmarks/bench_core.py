@@ -32,9 +32,10 @@ from sioc_core.problem import load_problem  # noqa: E402
 from sioc_core.simulate import dlqr_gain, simulate_lqr  # noqa: E402
 
 
-def episodes(model: LinearModel, q: np.ndarray, pairs: int, seed: int,
+def episodes(model: LinearModel, q: np.ndarray, pairs: int, seed: int | np.random.Generator,
              length: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """LQR pairs from episodes of ``length`` steps, each from a random x0."""
+    """LQR pairs from episodes of ``length`` steps, each from a random x0 (``seed``: or a
+    generator, which goes on)."""
     rng = np.random.default_rng(seed)
     gain = dlqr_gain(model, q)
     xs, us, steps = [], [], []

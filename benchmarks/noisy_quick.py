@@ -54,6 +54,7 @@ from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
+import bench_core  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
@@ -212,24 +213,15 @@ def accuracy(name: str, sigma: float, seeds: int) -> dict[str, Any]:
 
 
 def episodes(model: LinearModel, q: np.ndarray, pairs: int, seed: int, sigma: float,
-             length: int = 40) -> tuple[np.ndarray, np.ndarray, list[int], np.ndarray,
+             length: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                         np.ndarray]:
-    """LQR episodes from random x0 (a hole between episodes), noise σ × the clean std."""
+    """``bench_core.episodes`` (a hole between episodes), noise σ × the clean std."""
     rng = np.random.default_rng(seed)
-    gain = dlqr_gain(model, q)
-    xs, us, steps = [], [], []
-    k = 0
-    while k < pairs:
-        x, u = simulate_lqr(model, gain, rng.normal(size=model.n), length)
-        xs.append(x)
-        us.append(u)
-        steps += list(range(k + len(steps) // length, k + len(steps) // length + length))
-        k += length
-    X, U = np.concatenate(xs)[:pairs], np.concatenate(us)[:pairs]
+    X, U, steps = bench_core.episodes(model, q, pairs, rng, length)
     sx, su = sigma * X.std(axis=0), sigma * U.std(axis=0)
     X = X + rng.normal(size=X.shape) * sx
     U = U + rng.normal(size=U.shape) * su
-    return X, U, steps[:pairs], sx, su
+    return X, U, steps, sx, su
 
 
 def timing() -> list[dict[str, Any]]:
