@@ -58,7 +58,7 @@ Control box (eq. 18): a pair whose control is within ``max(tolerance,`` :attr:`A
 either (on data of a clipped controller it does not hold across clipped steps): its
 ``λ_k`` is marginalised, as SIOC restarts there. The dynamics and everything learnt about
 ``q`` carry on. A missing step (:meth:`NoisyPMP.break_sequence`), or a state more than
-:attr:`JUMP` noise stds off the dynamics (a re-excitation), starts a new sequence: state
+:attr:`JUMP` stds off the dynamics (a re-excitation), starts a new sequence: state
 and costate are marginalised, ``q``'s information is kept.
 
 Known norm (eq. 17): solved in the chart ``q_i = 1`` of a control weight (the feature with
@@ -474,6 +474,7 @@ class NoisyPMP(EstimatorBase):
                  scale: Scale = 'given') -> None:
         self.sigma_x = _as_stds('state_std', state_std, model.n)
         self.sigma_u = _as_stds('control_std', control_std, model.m)
+        self._var_x, self._var_u = self.sigma_x**2, self.sigma_u**2
         if scale not in ('given', 'estimate'):
             msg = f"scale must be 'given' or 'estimate', got {scale!r}"
             raise ValueError(msg)
@@ -545,6 +546,7 @@ class NoisyPMP(EstimatorBase):
         self._start_next = True
         self._jumped = False
         self._f_meas: Array | None = None  # f(y, w) of the last pair
+        self._f_std = self.sigma_x  # std of the next x − f(y, w) under the noise model
         self._a_lam = 0.0  # scale of λ in dim (max ‖Fu‖/‖fu‖ · a_q)
         self._soft = 0  # scalar measurements of the segment
         self._free_params = self.p  # parameters fitted (see scale)
@@ -1081,14 +1083,16 @@ class NoisyPMP(EstimatorBase):
     def _new_pair(self, x: Array, u: Array, label: int, cache: Any) -> _Pair:
         """The window entry of a pair: interior (eq. 18), and whether it starts a sequence.
 
-        A state more than :attr:`JUMP` noise stds (rms) off ``f`` of the previous
-        measured pair is a re-excitation or a missing step: a new sequence (state and
+        A state more than :attr:`JUMP` stds (rms) off ``f`` of the previous measured pair
+        (the std of ``x_{k+1} − f(y_k, w_k)`` under the noise model: ``x``'s own noise and
+        the noise of ``(y_k, w_k)`` through ``∂f/∂(x, u)``) is a re-excitation or a missing
+        step: a new sequence (state and
         costate start afresh; what is known of ``q`` is kept).
         """
         start = self._start_next
         jump = False
         if not start and self._f_meas is not None:
-            d = (x - self._f_meas) / (self.s * self.sigma_x)
+            d = (x - self._f_meas) / (self.s * self._f_std)
             jump = float(d @ d) > self.JUMP * self.JUMP * self.n
         self._jumped = jump
         e = _Pair(x, u, self._interior(u), start or jump, label, cache)
@@ -1119,6 +1123,9 @@ class NoisyPMP(EstimatorBase):
         e.a2, e.adof = e.e2, e.dof
         self._f_meas = (self._diag.A @ e.y + self._diag.B @ e.w if self._diag is not None
                         else np.asarray(self.model.f(e.y, e.w), dtype=float))
+        pt, vx, vu = e.point, self._var_x, self._var_u  # x's own noise and what f carries
+        if pt is not None:
+            self._f_std = np.sqrt(vx + (pt.fx * pt.fx) @ vx + (pt.fu * pt.fu) @ vu)
         self._window.append(e)
         self._use_lin(e.q)
         self.Rb = e.Rb
@@ -1320,9 +1327,10 @@ class NoisyPMP(EstimatorBase):
         """Restart the estimate from the pair labelled ``start`` (a detected change)."""
         n, m = self.n, self.m
         kept = [e for e in self._window if e.label >= start]
-        f_meas = self._f_meas
+        f_meas, f_std = self._f_meas, self._f_std
         self._restart_segment()
         self._start_next, self._f_meas = False, f_meas  # the next pair follows the kept ones
+        self._f_std = f_std
         self.q = self.std = self.covariance = None
         for i, e in enumerate(kept):
             e.start = e.start or i == 0

@@ -382,3 +382,29 @@ def test_twenty_states_from_lqr_episodes(seed: int) -> None:
             rec = est.update(x, u)
     assert rec.weights is not None and rel_err(rec.weights, q) < 0.01
     assert est.kept <= NoisyPMP.WINDOW_MAX
+
+
+def test_urdf_robot_noise_through_the_dynamics_is_not_a_jump() -> None:
+    """Double pendulum (URDF, dt = 0.01): the control noise reaches the next state through
+    ``∂f/∂u`` (≈ 10⁻³ here against σ_x = 10⁻⁵). The jump rule weighs it in, so one episode
+    is one sequence, and the estimate lands within its std of the truth."""
+    from sioc_core.robots import URDFModel, example_urdf, plan_episode
+
+    model = URDFModel(example_urdf('double_pendulum'), 0.01)
+    q = np.array([1.5, 1.2, 0.3, 0.2, 0.05, 0.02])
+    ep = plan_episode(model, q, np.array([0.6, -0.4, 0.0, 0.0]), 60)
+    assert ep.converged
+    sx, su = np.full(4, 1e-5), np.full(2, 1e-4)
+    z2 = []
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        xn = ep.xs + rng.normal(size=ep.xs.shape) * sx
+        un = ep.us + rng.normal(size=ep.us.shape) * su
+        _, records = run(model, Normalization(index=4, value=0.05), xn, un, sx, su)
+        assert [r.step for r in records if r.action == 'reinit'] == [0]
+        last = records[-1]
+        assert last.identified and last.weights is not None
+        free = [0, 1, 2, 3, 5]
+        d = (last.weights - q)[free]
+        z2.append(float(d @ np.linalg.solve(last.covariance[np.ix_(free, free)], d)))
+    assert np.median(z2) < 15.1  # χ²_5 at 0.99: the errors are those the covariance says
