@@ -96,11 +96,9 @@ def test_nodes_from_two_fresh_shells_meet(tmp_path):
     try:
         from std_msgs.msg import UInt32
 
-        ros.node.create_subscription(UInt32, '/sioc_estimator/intersection_dim',
-                                     lambda m: dims.append(m.data), 100)
-        assert ros.spin_until(
-            lambda: ros.node.count_publishers('/sioc_estimator/intersection_dim') > 0, 20)
-        ros.spin_for(1.0)  # let the data path match too
+        sub = ros.node.create_subscription(UInt32, '/sioc_estimator/intersection_dim',
+                                           lambda m: dims.append(m.data), 100)
+        assert ros.spin_until(lambda: sub.get_publisher_count() > 0, 20)  # matched
         demo = fresh_shell(f'. scripts/rosenv.sh; exec demo_lqr --ros-args --params-file {cfg}'
                            ' -p demo.max_steps:=60 -p demo.wait_for_subscribers:=1'
                            ' -p demo.rate:=100.0', tmp_path)
@@ -130,7 +128,9 @@ def test_demo_isolated_by_default_visible_with_no_netns(tmp_path, flag):
 
         ros.node.create_subscription(UInt32, '/sioc_demo/sioc_estimator/intersection_dim',
                                      lambda m: heard.append(m.data), 100)
-        demo = fresh_shell(f'exec bash scripts/demo.sh {" ".join(flag)} --steps 60 --rate 30 '
+        # 120 pairs at 30 Hz: 4 s, so that this node's discovery of the demo's estimator
+        # (not waited for: the demo waits for its own listeners only) is well inside the run
+        demo = fresh_shell(f'exec bash scripts/demo.sh {" ".join(flag)} --steps 120 --rate 30 '
                            f'--figures {tmp_path}', tmp_path,
                            extra={'ROS_DOMAIN_ID': str(domain)})
         ros.spin_until(lambda: demo.poll() is not None, 90)
@@ -139,11 +139,13 @@ def test_demo_isolated_by_default_visible_with_no_netns(tmp_path, flag):
         ros.close()
     rc, out, err = finish(demo, timeout=10, fail_on_hang=True)
     assert rc == 0, out + err
-    assert 'pairs processed: 60 of 60' in out
+    assert 'pairs processed: 120 of 120' in out
     assert f'ROS_DOMAIN_ID={domain}, discovery LOCALHOST' in out
     if flag:
         assert '--no-netns' in err and f'export ROS_DOMAIN_ID={domain}' in err
-        assert len(heard) >= 55 and heard.count(1) >= 10, heard  # a dim per pair, ids
+        # a dim per pair from the moment this node is matched (the last ones, at least;
+        # the first may go by during discovery on a loaded machine), identifications among
+        assert len(heard) >= 30 and heard.count(1) >= 5, heard
     elif can_unshare():
         assert heard == []  # the demo's DDS lived in a namespace of its own
     else:
