@@ -154,6 +154,60 @@ def diag_values(array, suffix):
     return None, None
 
 
+class Capture:
+    """Everything the estimator (in namespace ``ns``) and the demo publisher put on the wire.
+
+    ``states`` and ``controls`` hold ``(stamp ns, values)``; in ``mode='array'`` the stamp
+    is the middleware's source timestamp.
+    """
+
+    def __init__(self, ros, mode='stamped', ns=''):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray, UInt32
+
+        node = ros.node
+        self.dims, self.weights, self.stds, self.covs = [], [], [], []
+        self.truth, self.diags, self.states, self.controls = [], [], [], []
+        out = f'{ns}/sioc_estimator'
+        self.dim_sub = node.create_subscription(
+            UInt32, f'{out}/intersection_dim', lambda m: self.dims.append(m.data), deep_qos())
+        deep_latched = latched_qos()
+        deep_latched.depth = 10000  # every estimate, not only the latest
+        self.weights_sub = node.create_subscription(
+            Float64MultiArray, f'{out}/weights', self.weights.append, deep_latched)
+        node.create_subscription(Float64MultiArray, f'{out}/weights_std', self.stds.append,
+                                 deep_latched)
+        node.create_subscription(Float64MultiArray, f'{out}/weights_covariance',
+                                 self.covs.append, deep_latched)
+        node.create_subscription(Float64MultiArray, f'{ns}/true_weights', self.truth.append,
+                                 deep_latched)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 100)
+        if mode == 'stamped':
+            node.create_subscription(JointState, f'{ns}/state', lambda m: self.states.append(
+                (stamp_of(m.header), list(m.position))), deep_qos())
+            node.create_subscription(JointState, f'{ns}/control', lambda m: self.controls.append(
+                (stamp_of(m.header), list(m.effort))), deep_qos())
+        else:
+            node.create_subscription(Float64MultiArray, f'{ns}/state', lambda m, i:
+                                     self.states.append((i['source_timestamp'], list(m.data))),
+                                     deep_qos())
+            node.create_subscription(Float64MultiArray, f'{ns}/control', lambda m, i:
+                                     self.controls.append((i['source_timestamp'],
+                                                           list(m.data))), deep_qos())
+
+    def wait_estimator(self, ros, timeout=30):
+        """Until the estimator's outputs are discovered here and its side has matched us
+        too (a diagnostics message arrived): volatile topics lose earlier messages."""
+        return (ros.spin_until(lambda: self.dim_sub.get_publisher_count() >= 1
+                               and self.weights_sub.get_publisher_count() >= 1, timeout)
+                and wait_heard(ros, self.diags, timeout))
+
+    def last_diag(self, suffix):
+        """Key/values and status of the latest diagnostics' status ending with ``suffix``."""
+        return diag_values(self.diags[-1], suffix) if self.diags else (None, None)
+
+
 def rel_err(w, q):
     w, q = np.asarray(w, float), np.asarray(q, float)
     return float(np.linalg.norm(w - q) / np.linalg.norm(q))

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from helpers_nodes import (
     CONFIG,
+    Capture,
     RosNode,
     deep_qos,
-    diag_values,
     finish,
     joint_states,
     latched_qos,
@@ -32,11 +32,10 @@ from sioc_core.simulate import dlqr_gain, simulate_lqr
 
 pytestmark = pytest.mark.ros
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray, UInt32  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 SIM1 = CONFIG / 'sim1.yaml'
@@ -55,46 +54,6 @@ def core_dims(problem, xs, us, steps):
     size = problem.model.n + problem.model.n_f
     return ([size if r.dim is None else r.dim for r in records],
             [r.weights for r in records if r.identified])
-
-
-class Capture:
-    """Everything the estimator (in namespace ``ns``) and the demo publish."""
-
-    def __init__(self, ros, mode='stamped', ns=''):
-        node = ros.node
-        self.dims, self.weights, self.truth, self.diags = [], [], [], []
-        self.states, self.controls = [], []  # (stamp ns, values)
-        self.dim_sub = node.create_subscription(
-            UInt32, f'{ns}/sioc_estimator/intersection_dim', lambda m: self.dims.append(m.data),
-            deep_qos())
-        self.weights_sub = node.create_subscription(
-            Float64MultiArray, f'{ns}/sioc_estimator/weights', self.weights.append,
-            latched_qos())
-        node.create_subscription(Float64MultiArray, f'{ns}/true_weights', self.truth.append,
-                                 latched_qos())
-        node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 100)
-        if mode == 'stamped':
-            node.create_subscription(JointState, f'{ns}/state', lambda m: self.states.append(
-                (stamp_of(m.header), list(m.position))), deep_qos())
-            node.create_subscription(JointState, f'{ns}/control', lambda m: self.controls.append(
-                (stamp_of(m.header), list(m.effort))), deep_qos())
-        else:
-            node.create_subscription(Float64MultiArray, f'{ns}/state', lambda m, i:
-                                     self.states.append((i['source_timestamp'], list(m.data))),
-                                     deep_qos())
-            node.create_subscription(Float64MultiArray, f'{ns}/control', lambda m, i:
-                                     self.controls.append((i['source_timestamp'],
-                                                           list(m.data))), deep_qos())
-
-    def wait_estimator(self, ros, timeout=30):
-        """Until the estimator's outputs are discovered here and its side has matched us
-        too (a diagnostics message arrived): volatile topics lose earlier messages."""
-        return (ros.spin_until(lambda: self.dim_sub.get_publisher_count() >= 1
-                               and self.weights_sub.get_publisher_count() >= 1, timeout)
-                and wait_heard(ros, self.diags, timeout))
-
-    def last_diag(self, suffix):
-        return diag_values(self.diags[-1], suffix) if self.diags else (None, None)
 
 
 def labels_from_gaps(stamps, gap_ns):

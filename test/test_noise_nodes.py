@@ -21,15 +21,11 @@ import pytest
 from helpers_nodes import (
     CONFIG,
     ROOT,
+    Capture,
     RosNode,
-    deep_qos,
-    diag_values,
     finish,
-    latched_qos,
     node_cmd,
     spawn,
-    stamp_of,
-    wait_heard,
 )
 
 from sioc_ros.cli.demo import noise_args, noise_params
@@ -39,46 +35,9 @@ from sioc_ros.pipeline.params import load_problem, problem_from_params
 
 pytestmark = pytest.mark.ros
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray, UInt32  # noqa: E402
 
 SIM1 = CONFIG / 'sim1.yaml'
 Q_SWITCH = [3.0, 1.0, 1.0, 1.0, 1.0]
-
-
-class Capture:
-    """What the estimator and the demo publisher put on the wire."""
-
-    def __init__(self, ros):
-        node = ros.node
-        self.dims, self.weights, self.stds, self.covs = [], [], [], []
-        self.truth, self.diags, self.states, self.controls = [], [], [], []
-        self.dim_sub = node.create_subscription(
-            UInt32, '/sioc_estimator/intersection_dim', lambda m: self.dims.append(m.data),
-            deep_qos())
-        deep_latched = latched_qos()
-        deep_latched.depth = 10000
-        self.weights_sub = node.create_subscription(
-            Float64MultiArray, '/sioc_estimator/weights', self.weights.append, deep_latched)
-        node.create_subscription(Float64MultiArray, '/sioc_estimator/weights_std',
-                                 self.stds.append, deep_latched)
-        node.create_subscription(Float64MultiArray, '/sioc_estimator/weights_covariance',
-                                 self.covs.append, deep_latched)
-        node.create_subscription(Float64MultiArray, '/true_weights', self.truth.append,
-                                 deep_latched)
-        node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 100)
-        node.create_subscription(JointState, '/state', lambda m: self.states.append(
-            (stamp_of(m.header), list(m.position))), deep_qos())
-        node.create_subscription(JointState, '/control', lambda m: self.controls.append(
-            list(m.effort)), deep_qos())
-
-    def wait_estimator(self, ros, timeout=30):
-        return (ros.spin_until(lambda: self.dim_sub.get_publisher_count() >= 1, timeout)
-                and wait_heard(ros, self.diags, timeout))
-
-    def estimate_status(self):
-        return diag_values(self.diags[-1], ': estimate')
 
 
 def labels_from_gaps(stamps, gap_ns):
@@ -119,7 +78,7 @@ def live_run(domain, tmp_path, overrides, steps, rate=100.0):
 def core_records(problem, cap, rate):
     """The core's records on exactly the pairs the node saw (holes as breaks)."""
     xs = np.array([x for _, x in cap.states])
-    us = np.array(cap.controls)
+    us = np.array([u for _, u in cap.controls])
     labels = labels_from_gaps([s for s, _ in cap.states], 1.5e9 / rate)
     est = problem.estimator()
     records, last = [], None
@@ -176,7 +135,7 @@ def test_node_publishes_std_and_covariance_of_the_core_run(tmp_path):
     ok, d2, dof, _limit = consistency(last.weights, problem.demo().q_true, last.covariance)
     assert ok and dof == 4, d2
     # diagnostics: the std of the latest estimate, no change, the record's reason
-    values, status = cap.estimate_status()
+    values, status = cap.last_diag(': estimate')
     np.testing.assert_allclose([float(v) for v in values['std'].split()], records[-1].std,
                                rtol=1e-11)
     np.testing.assert_allclose([float(v) for v in values['weights'].split()],
@@ -216,7 +175,7 @@ def test_a_weight_switch_is_flagged_and_the_new_weights_reached(tmp_path):
     assert ok, (d2, limit)  # the new weights, within their uncertainty
     assert consistency(final, problem.demo().q_true, C)[1] > 1e4 * limit  # not the old ones
     # diagnostics: the count, where it restarted, the record that said so
-    values, _status = cap.estimate_status()
+    values, _status = cap.last_diag(': estimate')
     assert values['changes'] == '1'
     assert values['last_change'] == str(change.change)
     assert values['last_change_at'] == str(change.step)
