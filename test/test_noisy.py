@@ -16,10 +16,8 @@ from sioc_core import crb
 from sioc_core.constraints import Box, Normalization
 from sioc_core.errors import ConfigError
 from sioc_core.examples import pendulum
-from sioc_core.models import LinearModel
 from sioc_core.noisy import NoisyPMP
-from sioc_core.simulate import dlqr_gain, optimal_trajectory, simulate_lqr
-from sioc_core.simulate import random_system as random_system_family
+from sioc_core.simulate import dlqr_gain, optimal_trajectory, random_system, simulate_lqr
 from sioc_core.sioc import SIOC
 
 Q_SIM = np.array([1.0, 4.0, 2.0, 3.0, 1.0])
@@ -39,16 +37,6 @@ def noisy(xs: np.ndarray, us: np.ndarray, sigma: float, seed: int
     xn = xs + rng.normal(size=xs.shape) * sx
     un = us + rng.normal(size=us.shape) * su
     return xn[:us.shape[0]], un, sx, su
-
-
-def random_system(seed: int, n: int, m: int) -> tuple[LinearModel, np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n))
-    A *= rng.uniform(0.6, 0.9) / np.max(np.abs(np.linalg.eigvals(A)))
-    B = rng.normal(size=(n, m))
-    q = rng.uniform(0.5, 5.0, n + m)
-    q[-1] = 1.0
-    return LinearModel(A, B), q, 2.0 * rng.normal(size=n)
 
 
 def run(model, normalization, xs, us, sx, su, box=None, **kw):
@@ -113,7 +101,7 @@ def test_accuracy_near_the_efficient_error_on_sim1() -> None:
 def test_coverage_of_the_95_intervals_over_many_seeds() -> None:
     covered = []
     for seed in range(120):
-        model, q, x0 = random_system(seed, 2, 1)
+        model, q, x0 = random_system(seed, n=2, m=1)
         xs, us = simulate_lqr(model, dlqr_gain(model, q), x0, 31)
         xn, un, sx, su = noisy(xs, us[:30], 1e-3, seed)
         _est, recs = run(model, Normalization(index=2), xn, un, sx, su)
@@ -350,7 +338,7 @@ def test_never_certified_and_wrong_where_the_data_barely_determine_q() -> None:
     certificate."""
     certified, wrong = 0, []
     for seed in range(96):
-        model, q, x0 = random_system_family(seed)
+        model, q, x0 = random_system(seed)
         xs, us = simulate_lqr(model, dlqr_gain(model, q), x0, 61)
         xn, un, sx, su = noisy(xs, us[:60], 1e-2, seed)
         _, records = run(model, Normalization(index=5), xn, un, sx, su)
@@ -368,7 +356,7 @@ def test_twenty_states_from_lqr_episodes(seed: int) -> None:
     """n = 20, m = 2: one 40-pair episode determines q only to ±150 % (its CRB), six
     reach 0.1 % at σ = 1e-4. The window grows while the estimate is not settled, so no
     pair enters the prior linearised at an undetermined q."""
-    model, q, _ = random_system_family(seed, n=20, m=2)
+    model, q, _ = random_system(seed, n=20, m=2)
     gain = dlqr_gain(model, q)
     rng = np.random.default_rng(seed)
     runs = [simulate_lqr(model, gain, rng.normal(size=20), 40) for _ in range(6)]
