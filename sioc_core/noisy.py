@@ -449,7 +449,7 @@ class NoisyPMP(EstimatorBase):
     KAPPA: ClassVar[float] = 10.0
     #: weight of the whitened constraint rows (the weighting method)
     HARD: ClassVar[float] = 1e4
-    #: a state this many σ_x (rms) off the predicted one starts a new sequence
+    #: a state this many stds (rms) of x − f(y, w) off the predicted one starts a new sequence
     JUMP: ClassVar[float] = 100.0
     #: ∂²H/∂u² counts as positive definite above this fraction of its largest eigenvalue
     CONVEX: ClassVar[float] = 1e-3
