@@ -1253,23 +1253,25 @@ class NoisyPMP(EstimatorBase):
         change = self._change_test()
         if change is not None:
             return self._changed(label, action, change)
-        q, C = self._published(self._q_of(z), C, e)
+        q_z = self._q_of(z)
+        q, C = self._published(q_z, C, e)
         std = np.sqrt(np.clip(np.diag(C), 0.0, None))
         rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
         self.publish(q, std, C)
         self._settled = rel <= self.SETTLE
         residual = self.rss / self.dof if self.dof > 0 else None
-        certified = self._certify(rel, moved, self._prior.distance(self._q_of(z)))
+        certified = self._certify(rel, moved, q_z)
         return self.record(label, action, dim=1, identified=True, gap=gap,
                            residual=residual, error_bound=rel, certified=certified,
                            reason=why or 'identified')
 
-    def _certify(self, rel: float, moved: float, far: float) -> bool:
+    def _certify(self, rel: float, moved: float, q_z: Array) -> bool:
         """The certificate of the class notes; the verdict goes to :attr:`certificate`."""
         if not rel <= self.CERT_RMS:
             return self.uncertified(f'relative rms std {rel:.2g} > {self.CERT_RMS}')
         if moved > 1.0:
             return self.uncertified('linearisation not converged')
+        far = self._prior.distance(q_z)
         if far > self.CERT_LIN:
             return self.uncertified(f'older pairs linearised far from the estimate: '
                                     f'relative distance {far:.2g} > {self.CERT_LIN}')
