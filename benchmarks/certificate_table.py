@@ -35,7 +35,7 @@ import numpy as np
 
 from sioc_core import SIOC, Box, LinearModel, Normalization
 from sioc_core.certificate import CertificateRule
-from sioc_core.errors import ConfigError
+from sioc_core.errors import NotApplicableError
 from sioc_core.simulate import dlqr_gain, reference_lqr, simulate_lqr
 
 WRONG = 1e-6
@@ -74,7 +74,7 @@ def run(systems: int, seed: int, data: str, method: str, max_error: float, noise
         model, q, x0, box = random_case(rng)
         try:
             gain = dlqr_gain(model, q)
-        except ConfigError:
+        except NotApplicableError:
             counts['no_dlqr'] += 1
             continue
         if data == 'reference':

@@ -59,6 +59,7 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
 from sioc_core import crb  # noqa: E402
+from sioc_core.active import active_steps  # noqa: E402
 from sioc_core.constraints import Box, Normalization  # noqa: E402
 from sioc_core.examples import pendulum  # noqa: E402
 from sioc_core.models import LinearModel, Model  # noqa: E402
@@ -134,7 +135,7 @@ def efficient_samples(case: Case, sigma: float, draws: int, rng: np.random.Gener
     """``‖e‖/‖q‖`` of ``draws`` samples ``e ~ N(0, C_q)`` (PMP-model CRB of the clean run)."""
     K = case.us.shape[0]
     sx, su = crb.relative_noise(case.xs_all, case.us, sigma)
-    active = crb.active_steps(case.us, case.box) if case.box is not None else None
+    active = active_steps(case.us, case.box) if case.box is not None else None
     bound = crb.crb_pmp(case.model, case.q, case.xs_all[:K], case.us, sx, su,
                         case.normalization, case.box, active=active)
     w, V = np.linalg.eigh(0.5 * (bound.covariance + bound.covariance.T))

@@ -134,9 +134,7 @@ class EstimatorBase:
     def __init__(self, model: Model, normalization: Normalization,
                  box: Box | None = None) -> None:
         n_f = model.n_f
-        if normalization.index is not None and not 0 <= normalization.index < n_f:
-            msg = f'normalization index {normalization.index} out of range 0..{n_f - 1}'
-            raise ValueError(msg)
+        normalization.check(n_f)
         self.model = model
         self.n, self.m, self.n_f = model.n, model.m, n_f
         self.N = model.n + n_f

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sioc_core.errors import SiocError
 from sioc_core.linalg import EPS
 
 if TYPE_CHECKING:
@@ -34,11 +35,26 @@ class Box:
     u_max: Array | None = None
     tolerance: float = 1e-9
 
-    def interior(self, u: Array) -> bool:
-        """``u ∈ int(U)``: strictly inside every given bound by more than the tolerance."""
-        if self.u_min is not None and np.any(u <= self.u_min + self.tolerance):
+    def interior(self, u: Array, margin: Array | float | None = None) -> bool:
+        """``u ∈ int(U)``: inside every given bound by more than ``margin``.
+
+        ``margin`` (scalar or per component) defaults to the tolerance; noisy data use
+        :func:`sioc_core.active.margin`.
+        """
+        within = self.tolerance if margin is None else margin
+        if self.u_min is not None and np.any(u <= self.u_min + within):
             return False
-        return not (self.u_max is not None and np.any(u >= self.u_max - self.tolerance))
+        return not (self.u_max is not None and np.any(u >= self.u_max - within))
+
+    def on_bound(self, us: Array, margin: Array | float | None = None) -> NDArray[np.bool_]:
+        """Per row of ``us`` (K, m): ``True`` where :meth:`interior` is not (vectorised)."""
+        within = self.tolerance if margin is None else margin
+        out = np.zeros(us.shape[0], dtype=bool)
+        if self.u_min is not None:
+            out |= np.any(us <= self.u_min + within, axis=1)
+        if self.u_max is not None:
+            out |= np.any(us >= self.u_max - within, axis=1)
+        return out
 
 
 @dataclass(frozen=True)
@@ -64,6 +80,13 @@ class Normalization:
         if self.index is not None and self.value == 0.0:
             msg = 'value of the known element must be non-zero'
             raise ValueError(msg)
+
+    def check(self, n_f: int) -> None:
+        """Raise :class:`~sioc_core.errors.SiocError` unless the known element is one of ``n_f``."""
+        if self.index is not None and not 0 <= self.index < n_f:
+            msg = (f'normalization index {self.index} out of range: q has {n_f} elements '
+                   f'(0..{n_f - 1})')
+            raise SiocError(msg)
 
     def apply(self, v: Array, features: Array) -> Array | None:
         """Scale the q-part ``v`` of a null vector; ``None`` if it cannot be normalised."""

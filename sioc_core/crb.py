@@ -56,11 +56,14 @@ from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 from scipy.sparse.linalg import SuperLU, splu
 
+from sioc_core.active import active_steps, interior_runs
 from sioc_core.errors import NotApplicableError, SiocError
-from sioc_core.models import LinearModel, quadratic_weights
+from sioc_core.hamiltonian import hessian, linear_hessian, slopes
+from sioc_core.lqr import gain_derivatives, lqr_gain
+from sioc_core.models import LinearModel
+from sioc_core.noise_model import stds
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -157,57 +160,6 @@ def tangent_basis(normalization: Normalization, q: ArrayLike) -> Array:
     return np.asarray(vt[1:].T, dtype=float)
 
 
-def interior_runs(n_steps: int, interior: ArrayLike | None = None,
-                  steps: ArrayLike | None = None) -> list[tuple[int, int]]:
-    """Maximal runs ``[start, stop)`` of interior, consecutive steps.
-
-    Parameters
-    ----------
-    n_steps : int
-        Number of pairs.
-    interior : array_like of bool (n_steps,), optional
-        ``True`` where the control is inside the box (default: every step).
-    steps : array_like of int (n_steps,), optional
-        Step labels; a jump of more than one starts a new run (a missing step).
-    """
-    ok = np.ones(n_steps, dtype=bool) if interior is None else np.asarray(interior, bool)
-    labels = np.arange(n_steps) if steps is None else np.asarray(steps, dtype=np.int64)
-    runs: list[tuple[int, int]] = []
-    start: int | None = None
-    for k in range(n_steps):
-        follows = k > 0 and labels[k] == labels[k - 1] + 1
-        if start is not None and (not ok[k] or not follows):
-            runs.append((start, k))
-            start = None
-        if ok[k] and start is None:
-            start = k
-    if start is not None:
-        runs.append((start, n_steps))
-    return runs
-
-
-def active_steps(us: ArrayLike, box: Box | None, sigma_u: ArrayLike | None = None,
-                 width: float = 3.0) -> Array:
-    """``True`` where a control is on a bound of the box.
-
-    Clean data use the box's tolerance. Noisy data (``sigma_u`` given) count a
-    component as active within ``width · σ_u`` of its bound: a clipped control is the
-    bound plus noise, and taking it as interior would put a false stationarity row in.
-    """
-    ua = np.asarray(us, dtype=float)
-    out = np.zeros(ua.shape[0], dtype=bool)
-    if box is None:
-        return out
-    tol = np.full(ua.shape[1], box.tolerance)
-    if sigma_u is not None:
-        tol = np.maximum(tol, width * np.asarray(sigma_u, dtype=float))
-    if box.u_min is not None:
-        out |= np.any(ua <= box.u_min + tol, axis=1)
-    if box.u_max is not None:
-        out |= np.any(ua >= box.u_max - tol, axis=1)
-    return out
-
-
 def efficient_error(covariance: ArrayLike, q: ArrayLike, quantiles: Sequence[float] = (0.5, 0.9),
                     samples: int = 200_000, seed: int = 0) -> Array:
     """Quantiles of ``‖e‖/‖q‖`` for an efficient estimator, ``e ~ N(0, C_q)``.
@@ -239,16 +191,6 @@ def efficient_error(covariance: ArrayLike, q: ArrayLike, quantiles: Sequence[flo
     z = np.random.default_rng(seed).standard_normal((samples, C.shape[0]))
     rel = np.linalg.norm(z @ root.T, axis=1) / float(np.linalg.norm(qa))
     return np.asarray(np.quantile(rel, list(quantiles)), dtype=float)
-
-
-def _check_sigma(name: str, sigma: ArrayLike, size: int) -> Array:
-    s = np.asarray(sigma, dtype=float).reshape(-1)
-    if s.size == 1:
-        s = np.full(size, float(s[0]))
-    if s.shape[0] != size or not np.all(np.isfinite(s)) or not np.all(s > 0.0):
-        msg = f'{name} must be {size} positive finite stds (or one), got {s.tolist()}'
-        raise SiocError(msg)
-    return s
 
 
 # --------------------------------------------------------------------------- the bound
@@ -411,39 +353,6 @@ class PMPSolution(NamedTuple):
     iterations: int
 
 
-def _hamiltonian_hessian(model: Model, x: Array, u: Array, q: Array, lam: Array,
-                         QR: Array | None) -> Array:
-    """``∇²_{(x,u)}(qᵀF + λᵀf)`` (n+m, n+m): exact for linear models, else central differences."""
-    if QR is not None:
-        return QR
-    n, m = model.n, model.m
-    z = np.concatenate((x, u))
-    size = n + m
-    W = np.empty((size, size))
-
-    def grad(v: Array) -> Array:
-        fx, fu, Fx, Fu = model.jacobians(v[:n], v[n:])
-        return np.concatenate((Fx.T @ q + fx.T @ lam, Fu.T @ q + fu.T @ lam))
-
-    for j in range(size):
-        h = model.fd_step * max(1.0, abs(float(z[j])))
-        zp, zm = z.copy(), z.copy()
-        zp[j] += h
-        zm[j] -= h
-        W[:, j] = (grad(zp) - grad(zm)) / (2.0 * h)
-    return 0.5 * (W + W.T)
-
-
-def _linear_hessian(model: Model, q: Array) -> Array | None:
-    if not isinstance(model, LinearModel):
-        return None
-    Q, R = quadratic_weights(q, model.n, model.m, model.kind)
-    out = np.zeros((model.n + model.m,) * 2)
-    out[:model.n, :model.n] = Q
-    out[model.n:, model.n:] = R
-    return out
-
-
 def pmp_prediction(model: Model, q: ArrayLike, x_start: ArrayLike, lam_end: ArrayLike,
                    length: int, guess: tuple[Array, Array] | None = None,
                    derivatives: bool = True, tol: float = 1e-12,
@@ -486,7 +395,7 @@ def pmp_prediction(model: Model, q: ArrayLike, x_start: ArrayLike, lam_end: Arra
     lam_L = np.asarray(lam_end, dtype=float)
     n, m = model.n, model.m
     L = int(length)
-    QR = _linear_hessian(model, qa)
+    QR = linear_hessian(model, qa) if isinstance(model, LinearModel) else None
     z = _initial_guess(model, qa, x0, lam_L, L, guess)
     z, jac, lu, iterations = _newton(model, qa, x0, lam_L, z, QR, tol, max_iter)
     blocks = z.reshape(L, 2 * n + m)
@@ -632,7 +541,8 @@ def _pmp_jacobian(model: Model, q: Array, xs: Array, us: Array, lams: Array,
         cols.append(cc + c0)
         vals.append(block.reshape(-1))
 
-    W = [_hamiltonian_hessian(model, xs[k], us[k], q, lams[k], QR) for k in range(L)]
+    W = [QR if QR is not None else hessian(slopes(model, xs[k], us[k]), q, lams[k])
+         for k in range(L)]
     for k in range(L):
         fu = jac[k][1]
         r, c = k * b, k * b
@@ -744,11 +654,7 @@ def _fit_nuisance(model: Model, q: Array, seg: _Segment, nuis: Array | None,
 
 def _segments(xs: Array, us: Array, sigma_x: Array, sigma_u: Array, box: Box | None,
               steps: ArrayLike | None, active: ArrayLike | None) -> list[_Segment]:
-    if active is None:
-        interior = (np.ones(xs.shape[0], dtype=bool) if box is None
-                    else np.array([box.interior(u) for u in us], dtype=bool))
-    else:
-        interior = ~np.asarray(active, dtype=bool)
+    interior = ~(active_steps(us, box) if active is None else np.asarray(active, dtype=bool))
     wx, wu = 1.0 / sigma_x, 1.0 / sigma_u
     return [_Segment(a, b, xs[a:b], us[a:b], wx, wu)
             for a, b in interior_runs(xs.shape[0], interior, steps)]
@@ -766,8 +672,8 @@ def _check_data(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayLike,
     if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(ua))):
         msg = 'xs and us must be finite'
         raise SiocError(msg)
-    return (xa, ua, _check_sigma('sigma_x', sigma_x, model.n),
-            _check_sigma('sigma_u', sigma_u, model.m))
+    return (xa, ua, stds('sigma_x', sigma_x, model.n),
+            stds('sigma_u', sigma_u, model.m))
 
 
 def crb_pmp(model: Model, q: ArrayLike, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayLike,
@@ -995,61 +901,6 @@ def fit_pmp(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayLike,
 
 
 # --------------------------------------------------------------------------- LQR model
-def lqr_gain(model: LinearModel, q: ArrayLike) -> tuple[Array, Array]:
-    """``(K, P)``: the infinite-horizon gain (``u = −K x``) and the DARE solution.
-
-    Raises
-    ------
-    NotApplicableError
-        When the Riccati equation has no stabilising solution for these weights.
-    """
-    Q, R = quadratic_weights(q, model.n, model.m, model.kind)
-    A, B = model.A, model.B
-    try:
-        P = solve_discrete_are(A, B, Q, R)
-        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        msg = f'the Riccati equation has no stabilising solution for these weights ({exc})'
-        raise NotApplicableError(msg) from None
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(K))):
-        msg = 'the Riccati equation has no finite solution for these weights'
-        raise NotApplicableError(msg)
-    return np.asarray(K, dtype=float), np.asarray(P, dtype=float)
-
-
-def _gain_derivatives(model: LinearModel, q: Array, K: Array, P: Array) -> Array:
-    """``∂K/∂q_j`` (n_f, m, n) from the differentiated DARE.
-
-    ``dP = A_cᵀ dP A_c + dQ + Kᵀ dR K`` (a discrete Lyapunov equation, ``A_c = A − BK``)
-    and ``dK = S⁻¹(Bᵀ dP A − (dR + Bᵀ dP B) K)``, ``S = R + BᵀPB``.
-    """
-    A, B = model.A, model.B
-    n, m, n_f = model.n, model.m, model.n_f
-    _Q, R = quadratic_weights(q, n, m, model.kind)
-    S = R + B.T @ P @ B
-    Ac = A - B @ K
-    dQs, dRs, rhs = [], [], []
-    for j in range(n_f):
-        e = np.zeros(n_f)
-        e[j] = 1.0
-        dQ, dR = quadratic_weights(e, n, m, model.kind)
-        dQs.append(dQ)
-        dRs.append(dR)
-        rhs.append(dQ + K.T @ dR @ K)
-    if n <= 12:  # one Kronecker system for every weight: vec(dP) = (I − Acᵀ⊗Acᵀ)⁻¹ vec(W)
-        lhs = np.eye(n * n) - np.kron(Ac.T, Ac.T)
-        cols = np.linalg.solve(lhs, np.stack([w.reshape(-1) for w in rhs], axis=1))
-        dPs: list[Array] = [np.asarray(cols[:, j].reshape(n, n), dtype=float)
-                            for j in range(n_f)]
-    else:
-        dPs = [np.asarray(solve_discrete_lyapunov(Ac.T, w), dtype=float) for w in rhs]
-    out = np.empty((n_f, m, n))
-    for j in range(n_f):
-        dP = 0.5 * (dPs[j] + dPs[j].T)
-        out[j] = np.linalg.solve(S, B.T @ dP @ A - (dRs[j] + B.T @ dP @ B) @ K)
-    return out
-
-
 def lqr_prediction(model: LinearModel, q: ArrayLike, x0: ArrayLike, steps: int,
                    box: Box | None = None,
                    derivatives: bool = True) -> tuple[Array, Array, Array, Array]:
@@ -1092,7 +943,7 @@ def lqr_prediction(model: LinearModel, q: ArrayLike, x0: ArrayLike, steps: int,
     p = n_f + n if derivatives else 0
     dxs = np.empty((steps, n, p))
     dus = np.empty((steps, m, p))
-    dK = _gain_derivatives(model, qa, K, P) if derivatives else np.zeros((0, m, n))
+    dK = gain_derivatives(model, qa, K, P) if derivatives else np.zeros((0, m, n))
     dK_flat = dK.reshape(-1, n)
     dx = np.hstack((np.zeros((n, n_f)), np.eye(n)))
     for k in range(steps):
@@ -1143,8 +994,8 @@ def crb_lqr(model: Model, q: ArrayLike, x0: ArrayLike, steps: int | Sequence[int
     if len(lengths) != x0s.shape[0] or x0s.shape[1] != model.n:
         msg = f'x0 must be ({len(lengths)}, {model.n}) for {len(lengths)} runs; got {x0s.shape}'
         raise SiocError(msg)
-    sx = _check_sigma('sigma_x', sigma_x, model.n)
-    su = _check_sigma('sigma_u', sigma_u, model.m)
+    sx = stds('sigma_x', sigma_x, model.n)
+    su = stds('sigma_u', sigma_u, model.m)
     T = tangent_basis(normalization, qa)
     blocks = []
     runs = []

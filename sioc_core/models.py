@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 
+from sioc_core.differences import jacobian
 from sioc_core.errors import ModelError
 
 if TYPE_CHECKING:
@@ -71,19 +72,19 @@ class Model:
 
     def fx(self, x: Array, u: Array) -> Array:
         """``∂f/∂x`` at the pair, shape ``(n, n)`` (central differences by default)."""
-        return _central_difference(lambda z: self.f(z, u), x, self.fd_step)
+        return jacobian(lambda z: self.f(z, u), x, self.fd_step)
 
     def fu(self, x: Array, u: Array) -> Array:
         """``∂f/∂u`` at the pair, shape ``(n, m)``."""
-        return _central_difference(lambda z: self.f(x, z), u, self.fd_step)
+        return jacobian(lambda z: self.f(x, z), u, self.fd_step)
 
     def Fx(self, x: Array, u: Array) -> Array:
         """``∂F/∂x`` at the pair, shape ``(n_f, n)``."""
-        return _central_difference(lambda z: self.F(z, u), x, self.fd_step)
+        return jacobian(lambda z: self.F(z, u), x, self.fd_step)
 
     def Fu(self, x: Array, u: Array) -> Array:
         """``∂F/∂u`` at the pair, shape ``(n_f, m)``."""
-        return _central_difference(lambda z: self.F(x, z), u, self.fd_step)
+        return jacobian(lambda z: self.F(x, z), u, self.fd_step)
 
     def jacobians(self, x: Array, u: Array) -> tuple[Array, Array, Array, Array]:
         """Return ``(fx, fu, Fx, Fu)`` at one pair; subclasses may share work here."""
@@ -102,20 +103,6 @@ class Model:
         fx, fu, Fx, Fu = self.jacobians(x, u)
         return (np.hstack((np.asarray(fx, dtype=float).T, np.asarray(Fx, dtype=float).T)),
                 np.hstack((np.asarray(fu, dtype=float).T, np.asarray(Fu, dtype=float).T)))
-
-
-def _central_difference(fun: Callable[[Array], Array], z: Array, step: float) -> Array:
-    """Jacobian of ``fun`` at ``z`` by central differences, shape ``(len(fun(z)), len(z))``."""
-    columns = []
-    for j in range(z.shape[0]):
-        h = step * max(1.0, abs(float(z[j])))
-        zp = z.copy()
-        zm = z.copy()
-        zp[j] += h
-        zm[j] -= h
-        columns.append((np.asarray(fun(zp), dtype=float) - np.asarray(fun(zm), dtype=float))
-                       / (2.0 * h))
-    return np.stack(columns, axis=1)
 
 
 def _monomial_pairs(d: int, kind: FeatureKind) -> list[tuple[int, int]]:

@@ -30,18 +30,19 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from sioc_core.active import interior_runs
 from sioc_core.crb import (
     CramerRaoBound,
     chart,
     chart_jacobian,
     crb_lqr,
-    interior_runs,
     lqr_prediction,
     normalise,
     tangent_basis,
 )
 from sioc_core.errors import NotApplicableError, SiocError
 from sioc_core.models import LinearModel
+from sioc_core.noise_model import stds
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -234,12 +235,7 @@ def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayL
     if xa.ndim != 2 or ua.ndim != 2 or xa.shape != (ua.shape[0], n) or ua.shape[1] != m:
         msg = f'xs and us must be (K, {n}) and (K, {m}); got {xa.shape} and {ua.shape}'
         raise SiocError(msg)
-    sx = np.broadcast_to(np.asarray(sigma_x, dtype=float), (n,)).copy()
-    su = np.broadcast_to(np.asarray(sigma_u, dtype=float), (m,)).copy()
-    if not (np.all(sx > 0) and np.all(su > 0) and np.all(np.isfinite(sx))
-            and np.all(np.isfinite(su))):
-        msg = 'sigma_x and sigma_u must be positive and finite'
-        raise SiocError(msg)
+    sx, su = stds('sigma_x', sigma_x, n), stds('sigma_u', sigma_u, m)
     runs = interior_runs(xa.shape[0], None, steps)
     floor = lower_bounds(model, normalization)
     free = [j for j in range(n_f) if j != normalization.index]

@@ -13,8 +13,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sioc_core.constraints import Box, Normalization
-from sioc_core.errors import ConfigError, ModelError
+from sioc_core.errors import ConfigError, ModelError, SiocError
 from sioc_core.models import LinearModel, Model, load_model
+from sioc_core.noise_model import Noise, noise_from_params
 from sioc_core.registry import METHODS
 from sioc_core.schema import load_params, validate
 
@@ -63,25 +64,6 @@ class Demo:
         if self.q_switch is not None and self.switch_step is not None and k >= self.switch_step:
             return self.q_switch
         return self.q_true
-
-
-@dataclass(frozen=True)
-class Noise:
-    """The ``noise`` section: Gaussian measurement noise on the observed ``x`` and ``u``.
-
-    Attributes
-    ----------
-    state_std : ndarray (n,)
-        Absolute standard deviation per state coordinate.
-    control_std : ndarray (m,)
-        Absolute standard deviation per control coordinate.
-    scale : {'given', 'estimate'}
-        ``estimate``: only the ratios are known; a common factor is estimated.
-    """
-
-    state_std: Array
-    control_std: Array
-    scale: str = 'given'
 
 
 @dataclass(frozen=True)
@@ -249,13 +231,14 @@ def problem_from_params(flat: Mapping[str, Any],
                                            'or normalization.norm')
     if index is not None and norm is not None:
         raise ConfigError('normalization.norm', 'give either normalization.index or .norm')
-    if index is not None and index >= model.n_f:
-        raise ConfigError('normalization.index',
-                          f'out of range: q has {model.n_f} elements (0..{model.n_f - 1})')
     if index is not None and p['normalization.value'] == 0.0:
         raise ConfigError('normalization.value', 'must be non-zero')
     normalization = Normalization(index=index, value=float(p['normalization.value']),
                                   norm=norm)
+    try:
+        normalization.check(model.n_f)
+    except SiocError as exc:
+        raise ConfigError('normalization.index', str(exc)) from None
     what = f'one per control, m={model.m}'
     u_min = _length(p, 'constraints.u_min', model.m, what)
     u_max = _length(p, 'constraints.u_max', model.m, what)
@@ -264,26 +247,7 @@ def problem_from_params(flat: Mapping[str, Any],
     box = None
     if u_min is not None or u_max is not None:
         box = Box(u_min, u_max, float(p['constraints.tolerance']))
-    return Problem(model, normalization, box, p, _noise(p, model))
-
-
-def _noise(p: Mapping[str, Any], model: Model) -> Noise | None:
-    """The ``noise`` section: both stds (one value or one per coordinate), or none."""
-    state, control = p.get('noise.state_std'), p.get('noise.control_std')
-    if state is None and control is None:
-        if 'noise.scale' in p and p.get('noise.scale') != 'given':
-            raise ConfigError('noise.state_std', 'missing (noise.scale needs both stds)')
-        return None
-    stds = []
-    for key, value, size, what in (('noise.state_std', state, model.n, 'n'),
-                                   ('noise.control_std', control, model.m, 'm')):
-        if value is None:
-            raise ConfigError(key, 'missing (a noise section needs state_std and control_std)')
-        if value.shape[0] not in (1, size):
-            raise ConfigError(key, f'expected 1 or {size} values ({what}={size}), '
-                                   f'got {value.shape[0]}')
-        stds.append(np.broadcast_to(value, (size,)).copy())
-    return Noise(stds[0], stds[1], str(p['noise.scale']))
+    return Problem(model, normalization, box, p, noise_from_params(p, model.n, model.m))
 
 
 def load_problem(path: str | Path, node_name: str | None = None,

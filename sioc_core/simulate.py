@@ -1,7 +1,8 @@
 """Optimal trajectories to estimate from: closed-loop LQR, finite-horizon LQR.
 
 These generate the data of the paper's simulations (eqs. 19-20): ``u = -K x`` with
-``K`` from ``control.dlqr`` on the true weights, clipped to the control box.
+``K`` from the Riccati equation on the true weights (:func:`sioc_core.lqr.lqr_gain`, the
+numbers of ``control.dlqr``), clipped to the control box.
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sioc_core.errors import ConfigError
+from sioc_core.differences import partials
+from sioc_core.lqr import lqr_gain
 from sioc_core.models import LinearModel, quadratic_weights
 
 if TYPE_CHECKING:
@@ -28,23 +30,16 @@ __all__ = ['clip', 'dlqr_gain', 'finite_horizon_lqr', 'lqr_step', 'optimal_traje
 def dlqr_gain(model: LinearModel, q_true: ArrayLike) -> Array:
     """Infinite-horizon LQR gain ``K`` (``u = -K x``) for the weights ``q_true``.
 
-    The cost ``Σ q_trueᵀF = Σ ½(xᵀQx + uᵀRu)`` has the same minimiser as
-    ``control.dlqr(A, B, Q, R)``'s ``Σ xᵀQx + uᵀRu``.
+    :func:`sioc_core.lqr.lqr_gain`'s ``K``: the same numbers as
+    ``control.dlqr(A, B, Q, R)`` (whose ``Σ xᵀQx + uᵀRu`` has the minimiser of
+    ``Σ q_trueᵀF = Σ ½(xᵀQx + uᵀRu)``), bit for bit.
 
     Raises
     ------
-    ConfigError
-        (key ``demo.q_true``) when the weights give no stabilising solution.
+    NotApplicableError
+        When the weights give no stabilising solution (the caller names the key).
     """
-    import control  # noqa: PLC0415 - python-control is only needed to make data
-
-    Q, R = quadratic_weights(q_true, model.n, model.m, model.kind)
-    try:
-        K, _S, _E = control.dlqr(model.A, model.B, Q, R)
-    except Exception as exc:  # noqa: BLE001 - control raises several types
-        msg = f'control.dlqr failed for these weights ({type(exc).__name__}: {exc})'
-        raise ConfigError('demo.q_true', msg) from None
-    return np.asarray(K, dtype=float)
+    return lqr_gain(model, q_true)[0]
 
 
 def clip(u: Array, box: Box | None) -> Array:
@@ -198,11 +193,7 @@ def optimal_trajectory(model: Model, q_true: ArrayLike, x0: ArrayLike, steps: in
         if np.linalg.norm(grad) <= tol * g0:
             break
         h = 1e-6 * max(1.0, float(np.abs(flat).max()))
-        hess = np.empty((flat.size, flat.size))
-        for j in range(flat.size):
-            e = np.zeros_like(flat)
-            e[j] = h
-            hess[:, j] = (fun(flat + e)[1] - fun(flat - e)[1]) / (2 * h)
+        hess = partials(lambda v: fun(v)[1], flat, np.full(flat.size, h)).T
         flat = flat - np.linalg.solve(0.5 * (hess + hess.T), grad)
     grad = fun(flat)[1]
     if np.linalg.norm(grad) > 1e-6 * g0:
@@ -280,13 +271,12 @@ def reference_lqr(model: LinearModel, q: Array, x0: Array, steps: int,
 
     Raises
     ------
-    ValueError, numpy.linalg.LinAlgError
-        When the Riccati equation has no stabilising solution for these weights.
+    NotApplicableError, numpy.linalg.LinAlgError
+        When the Riccati equation has no stabilising solution for these weights
+        (:func:`sioc_core.lqr.lqr_gain`) or its refinement is singular.
     """
-    from scipy.linalg import solve_discrete_are  # noqa: PLC0415
-
     Q64, R64 = quadratic_weights(q, model.n, model.m, model.kind)
-    P = np.asarray(solve_discrete_are(model.A, model.B, Q64, R64), dtype=np.longdouble)
+    P = np.asarray(lqr_gain(model, q)[1], dtype=np.longdouble)  # the float64 start
     ld = np.longdouble
     A, B = model.A.astype(ld), model.B.astype(ld)
     Q, R = Q64.astype(ld), R64.astype(ld)

@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 ROS_MODULES = ('rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
                'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces', 'ament_index_python')
@@ -106,3 +108,84 @@ def test_the_paper_module_is_short() -> None:
     for first, last in re.findall(r'eqs?\. \(?(\d+)\)?(?:\s*-\s*\(?(\d+)\)?)?', '\n'.join(lines)):
         tagged.update(range(int(first), int(last or first) + 1))
     assert set(range(7, 19)) <= tagged, sorted(set(range(7, 19)) - tagged)
+
+
+# ------------------------------------------------------------------ sizes (issue 20)
+#: Modules held to the size limits below; extend the list as modules are split.
+SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltonian.py',
+         'sioc_core/lqr.py', 'sioc_core/noise_model.py']
+MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
+
+
+def _oversized(path: Path) -> list[str]:
+    text = path.read_text(encoding='utf-8')
+    where = path.relative_to(ROOT)
+    out = [] if len(text.splitlines()) <= MODULE_LINES else [
+        f'{where}: {len(text.splitlines())} lines > {MODULE_LINES}']
+    for node in ast.walk(ast.parse(text)):
+        limit = (CLASS_LINES if isinstance(node, ast.ClassDef) else FUNCTION_LINES
+                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) else None)
+        if limit is not None and node.end_lineno is not None:
+            size = node.end_lineno - node.lineno + 1
+            if size > limit:
+                out.append(f'{where}:{node.lineno}: {node.name} has {size} lines > {limit}')
+    return out
+
+
+def test_split_modules_keep_to_the_size_limits() -> None:
+    paths = sorted({p for pattern in SIZED for p in ROOT.glob(pattern)})
+    assert len(paths) >= len(SIZED), 'a SIZED entry matches no file'
+    bad = [line for path in paths for line in _oversized(path)]
+    assert not bad, bad
+
+
+# ------------------------------------------------------------------ one of each (issue 20)
+#: Not switched to the shared definitions yet: helper ``noisy``'s branch splits it into
+#: the package sioc_core/noisy/ and switches it (the package is checked like the rest).
+NOT_YET_SHARED = {'sioc_core/noisy.py'}
+#: ``(what, the one module allowed, pattern)``: the pattern marks a definition of it.
+ONE_OF_EACH = [
+    ('a central difference', 'sioc_core/differences.py',
+     r'/\s*\(\s*2(?:\.0)?\s*\*\s*\w+\s*\)'),
+    ('the LQR gain (a Riccati solve)', 'sioc_core/lqr.py',
+     r'solve_discrete_are\s*\(|\bdlqr\s*\(|import control\b'),
+    ('a test of u against the bounds', 'sioc_core/constraints.py',
+     r'u_min\s*\+|u_max\s*-'),
+    ('the active-control margin (from the box tolerance)', 'sioc_core/active.py',
+     r'box\.tolerance'),
+    ('a check of the normalisation index', 'sioc_core/constraints.py',
+     r'index\s*(?:<|>=)\s*(?:model\.)?n_f\b'),
+    ('a check of the noise stds', 'sioc_core/noise_model.py',
+     r'positive finite number or|positive finite stds|sigma_x and sigma_u must'),
+]
+
+
+def _code(path: Path) -> str:
+    """The source without docstrings and comments (definitions, not their descriptions)."""
+    tree = ast.parse(path.read_text(encoding='utf-8'))
+    for node in ast.walk(tree):
+        body = getattr(node, 'body', None)
+        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            body[0] = ast.Pass()
+    return ast.unparse(tree)
+
+
+@pytest.mark.parametrize(('what', 'home', 'pattern'), ONE_OF_EACH,
+                         ids=[w for w, _h, _p in ONE_OF_EACH])
+def test_each_shared_definition_exists_once(what: str, home: str, pattern: str) -> None:
+    found = sorted(str(p.relative_to(ROOT)) for p in _sources('sioc_core', 'sioc_ros')
+                   if str(p.relative_to(ROOT)) not in NOT_YET_SHARED
+                   and re.search(pattern, _code(p)))
+    assert found == [home], f'{what}: defined in {found}, expected only in {home}'
+
+
+def test_one_hamiltonian_hessian() -> None:
+    found = sorted(f'{p.relative_to(ROOT)}:{node.name}'
+                   for p in _sources('sioc_core', 'sioc_ros')
+                   if str(p.relative_to(ROOT)) not in NOT_YET_SHARED
+                   for node in ast.walk(ast.parse(p.read_text(encoding='utf-8')))
+                   if isinstance(node, ast.FunctionDef) and 'hessian' in node.name.lower()
+                   and not p.match('sioc_core/hamiltonian.py'))
+    assert not found, found

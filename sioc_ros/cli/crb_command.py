@@ -18,9 +18,9 @@ loop for a linear system, the finite-horizon optimum for a user model), or ``--d
 (CSV or bag). With data the bound is evaluated at a fit: PMP, Gauss–Newton on the PMP
 prediction (:func:`sioc_core.crb.fit_pmp`) from the robust estimator's estimate (no
 forgetting) or the LQR fit; LQR, the output-error ML fit
-(:func:`sioc_core.output_error.fit_output_error`). A control within 3 σ_u of a bound
-counts as active. ``noise.scale: estimate`` multiplies the stds by the fit's residual
-scale.
+(:func:`sioc_core.output_error.fit_output_error`). A control within 5 σ_u of a bound
+counts as active, as for the noisy estimator (:mod:`sioc_core.active`).
+``noise.scale: estimate`` multiplies the stds by the fit's residual scale.
 """
 
 from __future__ import annotations
@@ -67,12 +67,13 @@ class Trajectory:
 
 def demo_trajectory(problem: Problem) -> Trajectory:
     """The problem's demo: clipped LQR closed loop (linear) or the finite-horizon optimum."""
-    from sioc_core.simulate import dlqr_gain, optimal_trajectory, simulate_lqr  # noqa: PLC0415
+    from sioc_core.simulate import optimal_trajectory, simulate_lqr  # noqa: PLC0415
+    from sioc_ros.pipeline.demo_data import demo_gain  # noqa: PLC0415
 
     demo = problem.demo()
     model = problem.model
     if problem.linear is not None:
-        gain = dlqr_gain(problem.linear, demo.q_true)
+        gain = demo_gain(problem.linear, demo.q_true)
         xs, us = simulate_lqr(problem.linear, gain, demo.x0, demo.steps + 1, problem.box)
         xs_all, us = xs, us[:demo.steps]
     else:
@@ -183,6 +184,7 @@ def evaluate(problem: Problem, traj: Trajectory, sigma_x: Array, sigma_u: Array,
 def _one(problem: Problem, traj: Trajectory, sigma_x: Array, sigma_u: Array, name: str,
          starts: list[Array], lqr_fit: Any, estimate_scale: bool) -> Result:
     from sioc_core import crb as bound_of  # noqa: PLC0415
+    from sioc_core.active import active_steps  # noqa: PLC0415
 
     model = problem.model
     if traj.q is not None:  # the demo: at the truth
@@ -202,7 +204,7 @@ def _one(problem: Problem, traj: Trajectory, sigma_x: Array, sigma_u: Array, nam
                               scale * sigma_x, scale * sigma_u, problem.normalization,
                               problem.box)
         return Result(name, bound, fit_scale=scale, fit_cost=fit.cost, fit_success=fit.success)
-    active = bound_of.active_steps(traj.us, problem.box, sigma_u)
+    active = active_steps(traj.us, problem.box, sigma_u)
     best = None
     for q0 in starts:
         try:
@@ -225,7 +227,7 @@ def _one(problem: Problem, traj: Trajectory, sigma_x: Array, sigma_u: Array, nam
 
 
 def _runs(traj: Trajectory) -> list[range]:
-    from sioc_core.crb import interior_runs  # noqa: PLC0415
+    from sioc_core.active import interior_runs  # noqa: PLC0415
 
     return [range(a, b) for a, b in interior_runs(traj.xs.shape[0], None, traj.steps)]
 

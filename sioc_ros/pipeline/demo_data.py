@@ -19,20 +19,20 @@ import numpy as np
 from scipy import special
 
 from sioc_core.crb import relative_noise
-from sioc_core.errors import ConfigError
+from sioc_core.errors import ConfigError, NotApplicableError
 from sioc_core.robots import URDFModel, plan_episode
 from sioc_core.simulate import dlqr_gain, lqr_step, optimal_trajectory, simulate_lqr
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from sioc_core.models import Model
+    from sioc_core.models import LinearModel, Model
     from sioc_core.problem import Demo, Problem
 
     Array = NDArray[np.float64]
 
-__all__ = ['CONSISTENCY_LEVEL', 'LqrStream', 'clean_run', 'consistency', 'episode_length',
-           'hole_ticks', 'mahalanobis', 'measurement_stds', 'relative_stds']
+__all__ = ['CONSISTENCY_LEVEL', 'LqrStream', 'clean_run', 'consistency', 'demo_gain',
+           'episode_length', 'hole_ticks', 'mahalanobis', 'measurement_stds', 'relative_stds']
 
 #: False-alarm level of the consistency test of an estimate with its covariance.
 CONSISTENCY_LEVEL = 1e-3
@@ -53,6 +53,20 @@ def measurement_stds(problem: Problem) -> tuple[Array, Array]:
         return problem.noise.state_std.copy(), problem.noise.control_std.copy()
     std = float(problem.params['demo.noise_std'])
     return np.full(problem.model.n, std), np.full(problem.model.m, std)
+
+
+def demo_gain(model: LinearModel, q: Array, key: str = 'demo.q_true') -> Array:
+    """The LQR gain of the weights the problem file gives under ``key`` (``dlqr_gain``).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``key``, when the weights give no stabilising Riccati solution.
+    """
+    try:
+        return dlqr_gain(model, q)
+    except NotApplicableError as exc:
+        raise ConfigError(key, str(exc)) from None
 
 
 def episode_length(problem: Problem) -> int:
@@ -86,10 +100,11 @@ def optimal_segment(model: Model, q: Array, x0: Array, steps: int,
 def clean_run(problem: Problem, x0: Array, steps: int) -> tuple[Array, Array, Array]:
     """Noise-free optimal pairs on ``demo.q_true`` (``demo.q_switch`` from its step on).
 
-    A linear system runs the closed loop ``u = clip(−K x)``, ``K`` from ``control.dlqr``,
-    and at ``demo.switch_step`` changes to the gain of ``demo.q_switch``, from the state
-    reached. A nonlinear model's run is optimal in segments: pairs ``0 … N−1`` for
-    ``q_true`` (horizon ``N``), then from the state reached for ``q_switch``.
+    A linear system runs the closed loop ``u = clip(−K x)``, ``K`` from the Riccati
+    equation (:func:`demo_gain`), and at ``demo.switch_step`` changes to the gain of
+    ``demo.q_switch``, from the state reached. A nonlinear model's run is optimal in
+    segments: pairs ``0 … N−1`` for ``q_true`` (horizon ``N``), then from the state
+    reached for ``q_switch``.
     Returns the ``steps`` states and controls and the state after the last pair.
 
     Raises
@@ -106,9 +121,9 @@ def clean_run(problem: Problem, x0: Array, steps: int) -> tuple[Array, Array, Ar
                                               f'({steps} pairs)')
     if problem.linear is not None:
         model = problem.linear
-        K = dlqr_gain(model, demo.q_true)
+        K = demo_gain(model, demo.q_true)
         switch = (None if at is None or demo.q_switch is None
-                  else (at, dlqr_gain(model, demo.q_switch)))
+                  else (at, demo_gain(model, demo.q_switch, 'demo.q_switch')))
         xs, us = simulate_lqr(model, K, x0, steps + 1, problem.box, switch=switch)
         return xs[:steps], us[:steps], xs[steps]
     if at is None or demo.q_switch is None:
@@ -133,7 +148,7 @@ def relative_stds(problem: Problem, sigma: float) -> tuple[Array, Array]:
     demo = problem.demo()
     steps = episode_length(problem)
     if problem.linear is not None:
-        xs, us = simulate_lqr(problem.linear, dlqr_gain(problem.linear, demo.q_true),
+        xs, us = simulate_lqr(problem.linear, demo_gain(problem.linear, demo.q_true),
                               demo.x0, steps + 1, problem.box)
         return relative_noise(xs, us[:steps], sigma)
     xs, us, end = optimal_segment(problem.model, demo.q_true, demo.x0, steps)
@@ -173,7 +188,7 @@ def consistency(estimate: Array, truth: Array, C: Array,
 class LqrStream:
     """The ``demo_lqr`` publisher's pairs, one sample time at a time.
 
-    ``x⁺ = A x + B u`` with ``u = clip(−K x)``, ``K`` from ``control.dlqr`` on
+    ``x⁺ = A x + B u`` with ``u = clip(−K x)``, ``K`` of :func:`demo_gain` on
     ``demo.q_true``, from pair ``demo.switch_step`` on the gain of ``demo.q_switch``
     (from the state reached). It re-excites from a new random ``x0`` (norm
     ``‖demo.x0‖``, seed ``demo.seed``) when ``‖x‖ < demo.min_norm`` or every
@@ -203,9 +218,9 @@ class LqrStream:
         self.model, self.box = model, problem.box
         self.demo: Demo = problem.demo()
         p = problem.params
-        self._K_start = dlqr_gain(model, self.demo.q_true)
+        self._K_start = demo_gain(model, self.demo.q_true)
         self._K_switch = (None if self.demo.q_switch is None
-                          else dlqr_gain(model, self.demo.q_switch))
+                          else demo_gain(model, self.demo.q_switch, 'demo.q_switch'))
         self.x_std, self.u_std = measurement_stds(problem)
         self._noisy = bool(np.any(self.x_std > 0.0) or np.any(self.u_std > 0.0))
         self.episode_steps = int(p['demo.episode_steps'])

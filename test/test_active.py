@@ -1,0 +1,44 @@
+"""The active-control rule (sioc_core.active): one width for the noisy estimator and the bound."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sioc_core import active
+from sioc_core.constraints import Box
+
+
+def test_a_noisy_control_within_five_stds_of_a_bound_is_active() -> None:
+    box = Box(np.array([-1.0, -2.0]), np.array([1.0, np.inf]))
+    su = np.array([1e-2, 1e-3])
+    assert active.WIDTH == 5.0
+    us = np.array([[1.0 - 4.9e-2, 0.0],    # within 5 σ of u1's upper bound: active
+                   [1.0 - 5.1e-2, 0.0],    # outside: interior
+                   [0.0, -2.0 + 4e-3],     # within 5 σ of u2's lower bound
+                   [0.0, 1e9]])            # no upper bound on u2
+    assert active.active_steps(us, box, su).tolist() == [True, False, True, False]
+    # a scale factor widens the margin (an estimated noise scale)
+    assert active.active_steps(us[1:2], box, su, scale=1.1).tolist() == [True]
+    # exact data: the box's tolerance alone
+    assert active.active_steps(us, box).tolist() == [False] * 4
+    assert active.active_steps(np.array([[1.0, 0.0]]), box).tolist() == [True]
+    assert active.active_steps(us, None, su).tolist() == [False] * 4
+
+
+def test_active_steps_and_the_per_pair_test_agree() -> None:
+    rng = np.random.default_rng(0)
+    box = Box(np.array([-0.5, -0.2]), np.array([0.5, 0.3]), tolerance=1e-3)
+    us = rng.uniform(-0.6, 0.6, (400, 2))
+    su = np.array([1e-4, 1e-2])  # u1: the tolerance wins; u2: 5 σ
+    within = active.margin(box, su)
+    assert np.array_equal(within, [1e-3, 5e-2])
+    per_pair = [not box.interior(u, within) for u in us]
+    assert active.active_steps(us, box, su).tolist() == per_pair
+    assert 0 < sum(per_pair) < 400
+
+
+def test_interior_runs_split_at_active_steps_and_missing_steps() -> None:
+    interior = np.array([True, True, False, True, True, True, True])
+    steps = np.array([0, 1, 2, 3, 4, 6, 7])
+    assert active.interior_runs(7, interior, steps) == [(0, 2), (3, 5), (5, 7)]
+    assert active.interior_runs(3) == [(0, 3)]
