@@ -52,18 +52,18 @@ def test_mypy_strict_on_sioc_core_is_clean() -> None:
 def test_sioc_core_has_no_import_cycle() -> None:
     graph: dict[str, set[str]] = {}
     for path in _sources('sioc_core'):
-        name = f'sioc_core.{path.stem}'
+        parts = path.relative_to(ROOT).with_suffix('').parts
+        name = '.'.join(parts[:-1] if parts[-1] == '__init__' else parts)  # a package: its name
         deps = graph.setdefault(name, set())
         for module, names in _imports(path):
-            if module == 'sioc_core':  # from sioc_core import problem / SIOC
-                deps.update(f'sioc_core.{n}' for n in names
-                            if (ROOT / 'sioc_core' / f'{n}.py').exists())
-                deps.add('sioc_core.__init__')
-            elif module.startswith('sioc_core.'):
+            if module.startswith('sioc_core'):  # from sioc_core[.pkg] import module / name
+                deps.update(f'{module}.{n}' for n in names
+                            if (ROOT / module.replace('.', '/') / f'{n}.py').exists()
+                            or (ROOT / module.replace('.', '/') / n / '__init__.py').exists())
                 deps.add(module)
-    graph.pop('sioc_core.__init__', None)
+    graph.pop('sioc_core', None)  # the top-level re-exports
     for deps in graph.values():
-        deps.discard('sioc_core.__init__')
+        deps.discard('sioc_core')
     state: dict[str, int] = {}
     stack: list[str] = []
 
@@ -113,7 +113,7 @@ def test_the_paper_module_is_short() -> None:
 # ------------------------------------------------------------------ sizes (issue 20)
 #: Modules held to the size limits below; extend the list as modules are split.
 SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltonian.py',
-         'sioc_core/lqr.py', 'sioc_core/noise_model.py']
+         'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py']
 MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
 
 
