@@ -113,7 +113,8 @@ def test_the_paper_module_is_short() -> None:
 # ------------------------------------------------------------------ sizes (issue 20)
 #: Modules held to the size limits below; extend the list as modules are split.
 SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltonian.py',
-         'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py']
+         'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py',
+         'sioc_core/baselines/*.py']
 MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
 
 
