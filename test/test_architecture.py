@@ -114,8 +114,13 @@ def test_the_paper_module_is_short() -> None:
 #: Modules held to the size limits below; extend the list as modules are split.
 SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltonian.py',
          'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py',
-         'sioc_core/baselines/*.py']
+         'sioc_core/baselines/*.py', 'sioc_core/robots/*.py']
 MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
+#: Units still over their limit (``path:name``), each to be shortened: sioc_core/robots was
+#: split by a pure move while another branch edits these two. An entry that is no longer
+#: over fails the test, so the list only shrinks.
+OVER_LIMIT = {'sioc_core/robots/urdf_model.py:URDFModel',
+              'sioc_core/robots/episodes.py:plan_episode'}
 
 
 def _oversized(path: Path) -> list[str]:
@@ -129,15 +134,18 @@ def _oversized(path: Path) -> list[str]:
         if limit is not None and node.end_lineno is not None:
             size = node.end_lineno - node.lineno + 1
             if size > limit:
-                out.append(f'{where}:{node.lineno}: {node.name} has {size} lines > {limit}')
+                out.append(f'{where}:{node.name}: {size} lines > {limit}')
     return out
 
 
 def test_split_modules_keep_to_the_size_limits() -> None:
     paths = sorted({p for pattern in SIZED for p in ROOT.glob(pattern)})
     assert len(paths) >= len(SIZED), 'a SIZED entry matches no file'
-    bad = [line for path in paths for line in _oversized(path)]
+    over = [line for path in paths for line in _oversized(path)]
+    bad = [line for line in over if line.split(': ')[0] not in OVER_LIMIT]
     assert not bad, bad
+    fixed = OVER_LIMIT - {line.split(': ')[0] for line in over}
+    assert not fixed, f'no longer over the limit, remove from OVER_LIMIT: {sorted(fixed)}'
 
 
 # ------------------------------------------------------------------ one of each (issue 20)

@@ -1,87 +1,23 @@
-"""Robots from their URDF: Pinocchio dynamics with exact derivatives and joint features.
-
-:class:`URDFModel` is a :class:`~sioc_core.models.Model` built from a URDF file with
-Pinocchio (an optional dependency, imported on first use: ``pip install
-'sioc_ros[robots]'`` or ``bash scripts/setup.sh``). State, control and step::
-
-    x = [q; v] ∈ R^{2 nv}        u = τ ∈ R^{nv}        (every joint actuated)
-    a  = ABA(q, v, τ)                                   (Pinocchio, the URDF's inertias)
-    v⁺ = v + dt·a
-    q⁺ = q + dt·v⁺                                      (semi-implicit Euler)
-
-which is Crocoddyl's ``IntegratedActionModelEuler`` on a fixed-base arm (it integrates
-``dx = [dt·v + dt²·a; dt·a]`` on the state manifold, a plain sum for these joints). The
-Jacobians are exact: ``computeABADerivatives`` gives ``∂a/∂q``, ``∂a/∂v`` and
-``∂a/∂τ = M(q)⁻¹``, composed through the update above; nothing is differenced.
-
-Features (``joint_quadratic``), in this order, ``nv`` joints in the model's order::
-
-    F = ½ [(q_1 − q_ref,1)², …, (q_nv − q_ref,nv)²,    labels q:<joint>^2
-           v_1², …, v_nv²,                             labels v:<joint>^2
-           τ_1², …, τ_nv²,                             labels tau:<joint>^2
-           ‖p_frame(q) − target‖²]                     label  ee:<frame>^2 (optional)
-
-i.e. the diagonal quadratic features of :class:`~sioc_core.models.LinearModel` on
-``[x; u]`` with the positions shifted by ``q_ref``, then the end-effector term (last,
-only when a frame is given). ``p_frame`` is the frame's origin in the world frame; its
-gradient is ``J(q)ᵀ(p − target)`` with ``J`` the translation rows of the frame Jacobian
-in ``LOCAL_WORLD_ALIGNED``.
-
-Pinocchio and Crocoddyl have no type stubs: their objects are typed ``Any`` here, at the
-boundary, and every array that leaves this module is a numpy ``float64`` copy.
-"""
+"""The URDF model: Pinocchio dynamics, exact Jacobians, joint features (:mod:`sioc_core.robots`)."""
 
 from __future__ import annotations
 
-import importlib
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sioc_core.errors import ModelError
 from sioc_core.models import Model
+from sioc_core.robots.optional import INTEGRATORS, as_vector, load_urdf, pinocchio, resolve_urdf
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
-
     from numpy.typing import ArrayLike, NDArray
 
     Array = NDArray[np.float64]
 
-__all__ = [
-    'INSTALL_HINT',
-    'Episode',
-    'URDFModel',
-    'example_urdf',
-    'plan_episode',
-    'resolve_urdf',
-    'urdf_model',
-]
-
-#: What to run when Pinocchio (or Crocoddyl) is missing.
-INSTALL_HINT = ("install the robots extra: pip install 'sioc_ros[robots]' (Pinocchio, "
-                "Crocoddyl, example-robot-data), or run bash scripts/setup.sh")
-
-INTEGRATORS = ('euler',)
-
-#: A URDF named ``example-robot-data:NAME`` is example-robot-data's robot ``NAME``.
-EXAMPLE_PREFIX = 'example-robot-data:'
-
-
-def _import(name: str, what: str) -> Any:
-    """Import an optional module (``pinocchio``, ``crocoddyl``) or say what to install."""
-    try:
-        return importlib.import_module(name)
-    except ImportError as exc:
-        msg = f'{what} needs the Python module {name!r} ({exc}); {INSTALL_HINT}'
-        raise ModelError(msg) from None
-
-
-def pinocchio() -> Any:
-    """The ``pinocchio`` module (typed ``Any``: it has no stubs)."""
-    return _import('pinocchio', 'a URDF model')
+__all__ = ['URDFModel', 'urdf_model']
 
 
 class URDFModel(Model):
@@ -148,7 +84,7 @@ class URDFModel(Model):
                  target: ArrayLike | None = None) -> None:
         pin = pinocchio()
         self.urdf = resolve_urdf(urdf)
-        model = _load_urdf(pin, self.urdf)
+        model = load_urdf(pin, self.urdf)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             msg = f'dt must be a positive number, got {dt!r}'
             raise ModelError(msg)
@@ -168,7 +104,7 @@ class URDFModel(Model):
         self.integrator = integrator
         self.joints: list[str] = [str(model.names[j]) for j in range(1, model.njoints)]
         self.gravity: Array = np.array(model.gravity.linear, dtype=float)
-        self.q_ref: Array = _vector(q_ref, nv, 'q_ref', f'one per joint, nv={nv}')
+        self.q_ref: Array = as_vector(q_ref, nv, 'q_ref', f'one per joint, nv={nv}')
         self._set_frame(frame, target)
         self.n, self.m = 2 * nv, nv
         self.n_f = 3 * nv + (frame is not None)
@@ -194,7 +130,7 @@ class URDFModel(Model):
             msg = f"URDF {self.urdf.name}: no frame {frame!r}; frames: {', '.join(names)}"
             raise ModelError(msg)
         self.frame_id = int(model.getFrameId(frame))
-        self.target = _vector(target, 3, 'target', 'a point x, y, z')
+        self.target = as_vector(target, 3, 'target', 'a point x, y, z')
 
     # ------------------------------------------------------------------ dynamics
     def _split(self, x: Array) -> tuple[Array, Array]:
@@ -392,47 +328,9 @@ class URDFModel(Model):
 
     def state(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
         """``x = [q; v]`` (``v`` default 0), checked for length."""
-        qa = _vector(q, self.nv, 'q', f'one per joint, nv={self.nv}')
-        va = _vector(v, self.nv, 'v', f'one per joint, nv={self.nv}')
+        qa = as_vector(q, self.nv, 'q', f'one per joint, nv={self.nv}')
+        va = as_vector(v, self.nv, 'v', f'one per joint, nv={self.nv}')
         return np.concatenate((qa, va))
-
-
-def _load_urdf(pin: Any, path: Path) -> Any:
-    """Pinocchio's model of the URDF at ``path``; refuses joints with ``nq ≠ nv``."""
-    if not path.is_file():
-        msg = f'URDF file {str(path)!r} not found'
-        raise ModelError(msg)
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-    except Exception as exc:  # noqa: BLE001 - Pinocchio raises ValueError, RuntimeError...
-        msg = f'URDF file {str(path)!r} cannot be read by Pinocchio: {exc}'
-        raise ModelError(msg) from None
-    for j in range(1, model.njoints):
-        joint = model.joints[j]
-        if joint.nq != joint.nv:
-            msg = (f'URDF {path.name}: joint {model.names[j]!r} ({joint.shortname()}) has '
-                   f'{joint.nq} configuration but {joint.nv} velocity coordinates; only '
-                   f'joints with nq = nv (revolute, prismatic) are supported, not '
-                   f'continuous, planar or floating ones')
-            raise ModelError(msg)
-    if model.nv == 0:
-        msg = f'URDF {path.name}: the robot has no movable joint'
-        raise ModelError(msg)
-    return model
-
-
-def _vector(value: ArrayLike | None, size: int, name: str, what: str) -> Array:
-    """A finite float vector of length ``size`` (zeros for ``None``)."""
-    if value is None:
-        return np.zeros(size)
-    out = np.asarray(value, dtype=float).reshape(-1)
-    if out.shape[0] != size:
-        msg = f'{name} must have {size} values ({what}), got {out.shape[0]}'
-        raise ModelError(msg)
-    if not np.all(np.isfinite(out)):
-        msg = f'{name} must be finite, got {out.tolist()}'
-        raise ModelError(msg)
-    return out
 
 
 def urdf_model(urdf: str | Path, dt: float, integrator: str = 'euler',
@@ -455,178 +353,3 @@ def urdf_model(urdf: str | Path, dt: float, integrator: str = 'euler',
                    f'{name}={derived} ({what}, nv={model.nv})')
             raise ModelError(msg)
     return model
-
-
-def resolve_urdf(urdf: str | Path) -> Path:
-    """The file of ``urdf``: ``'example-robot-data:NAME'`` via :func:`example_urdf`, else a path.
-
-    The example name keeps a problem file portable (no absolute path to a venv); a
-    plain path is returned unchanged (relative to the working directory; the problem
-    file loader makes it relative to the file's directory first).
-    """
-    text = str(urdf)
-    if text.startswith(EXAMPLE_PREFIX):
-        return example_urdf(text[len(EXAMPLE_PREFIX):])
-    return Path(urdf)
-
-
-def example_urdf(name: str) -> Path:
-    """Path of a URDF shipped by example-robot-data (``'ur5'``, ``'xarm7'``, ...).
-
-    Only the file's path is resolved: no model is built and no mesh is loaded.
-    """
-    loaders = _import('example_robot_data.robots_loader', 'example_urdf')
-    robots = loaders.ROBOTS
-    if name not in robots:
-        msg = f"example-robot-data has no robot {name!r}; known: {', '.join(sorted(robots))}"
-        raise ModelError(msg)
-    cls = robots[name]
-    rel = f'{cls.path}/{cls.urdf_subpath}/{cls.urdf_filename}'
-    return Path(loaders.getModelPath(rel)) / rel
-
-
-# ---------------------------------------------------------------------- data: Crocoddyl
-class Episode(NamedTuple):
-    """One optimal episode from :func:`plan_episode`.
-
-    Attributes
-    ----------
-    xs : ndarray (K, n)
-        States ``x_0 … x_{K-1}`` of the pairs.
-    us : ndarray (K, m)
-        Torques ``u_0 … u_{K-1}``.
-    x_end : ndarray (n,)
-        Final state ``x_K = f(x_{K-1}, u_{K-1})`` (the terminal cost's argument).
-    Vx : ndarray (K + 1, n)
-        FDDP's value-function gradients ``V_x(x_k)``; at the optimum they are the
-        costates ``λ_k`` of the PMP (eq. 6).
-    iterations : int
-        FDDP iterations.
-    stop : float
-        Crocoddyl's stopping criterion at the solution.
-    converged : bool
-        FDDP's own verdict.
-    """
-
-    xs: Array
-    us: Array
-    x_end: Array
-    Vx: Array
-    iterations: int
-    stop: float
-    converged: bool
-
-
-def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int, *,
-                 terminal_weight: float = 1.0, maxiter: int = 1000, tol: float = 1e-22,
-                 us_init: Sequence[ArrayLike] | None = None, nthreads: int = 1) -> Episode:
-    """Optimal pairs of ``min Σ_{k<K} q_trueᵀF(x_k, u_k) + w_T·q_trueᵀF(x_K, 0)`` by FDDP.
-
-    The problem is built in Crocoddyl on the model's own Pinocchio model, with
-    ``IntegratedActionModelEuler`` at the model's ``dt`` (the same discrete dynamics as
-    :meth:`URDFModel.f`) and full actuation. Weight mapping: a running Euler node costs
-    ``dt · Σ_c w_c · ½ Σ_i a_ci r_ci²`` (cost weight ``w_c``, activation weights
-    ``a_ci``), so with ``w_c = 1``:
-
-    - ``ResidualModelState`` (``r = [q − q_ref; v]``), ``ActivationModelWeightedQuad``
-      with ``a = q_true[:2nv] / dt``;
-    - ``ResidualModelControl`` (``r = τ``), weighted with ``a = q_true[2nv:3nv] / dt``;
-    - ``ResidualModelFrameTranslation`` (``r = p − target``), cost weight
-      ``w = q_true[3nv] / dt`` (plain ``½‖r‖²``);
-
-    and each feature's weight is ``dt·w_c·a_ci = q_true_i`` exactly. The terminal node
-    (no ``dt``, no torque term) weighs the state and frame residuals by
-    ``terminal_weight · q_true``, so ``λ_K = terminal_weight · Fx(x_K, 0)ᵀ q_true``.
-
-    Parameters
-    ----------
-    model : URDFModel
-    q_true : array_like, shape (n_f,)
-        Weights in the model's feature order.
-    x0 : array_like, shape (n,)
-    steps : int
-        Number of pairs ``K``.
-    terminal_weight : float
-        Scale of the terminal cost (0: none).
-    maxiter, tol : int, float
-        FDDP's iteration limit and ``th_stop``.
-    us_init : sequence of array_like, optional
-        Initial torques (default: quasi-static, gravity compensation at ``x0``).
-    nthreads : int
-        Crocoddyl's threads for the nodes' ``calc``/``calcDiff`` (its default is every
-        core). One by default: its OpenMP threads spin, and on a machine shared with
-        other work that made FDDP several times slower (benchmarks/RESULTS.md).
-
-    Returns
-    -------
-    Episode
-
-    Raises
-    ------
-    ModelError
-        Crocoddyl missing, or ``q_true``/``x0`` of the wrong length.
-    """
-    croc = _import('crocoddyl', 'plan_episode')
-    q = _vector(q_true, model.n_f, 'q_true', f'one per feature, n_f={model.n_f}')
-    x_start = _vector(x0, model.n, 'x0', f'the state dimension n={model.n}')
-    if steps < 1:
-        msg = f'steps must be 1 or more, got {steps}'
-        raise ModelError(msg)
-    nv, dt = model.nv, model.dt
-    state = croc.StateMultibody(model.pin_model)
-    actuation = croc.ActuationModelFull(state)
-    x_ref = np.concatenate((model.q_ref, np.zeros(nv)))
-
-    def costs(scale: float, with_control: bool) -> Any:
-        total = croc.CostModelSum(state, nv)
-        total.addCost('state', croc.CostModelResidual(
-            state, croc.ActivationModelWeightedQuad(q[:2 * nv] * scale),
-            croc.ResidualModelState(state, x_ref, nv)), 1.0)
-        if with_control:
-            total.addCost('control', croc.CostModelResidual(
-                state, croc.ActivationModelWeightedQuad(q[2 * nv:3 * nv] * scale),
-                croc.ResidualModelControl(state, nv)), 1.0)
-        if model.frame_id is not None:
-            total.addCost('frame', croc.CostModelResidual(
-                state, croc.ResidualModelFrameTranslation(state, model.frame_id,
-                                                          model.target, nv)),
-                float(q[3 * nv]) * scale)
-        return total
-
-    running = croc.IntegratedActionModelEuler(
-        croc.DifferentialActionModelFreeFwdDynamics(state, actuation, costs(1.0 / dt, True)),
-        dt)
-    terminal = croc.IntegratedActionModelEuler(
-        croc.DifferentialActionModelFreeFwdDynamics(
-            state, actuation, costs(float(terminal_weight), False)), 0.0)
-    problem = croc.ShootingProblem(x_start, [running] * steps, terminal)
-    problem.nthreads = max(1, int(nthreads))
-    solver = croc.SolverFDDP(problem)
-    solver.th_stop = float(tol)
-    xs_init = [x_start.copy() for _ in range(steps + 1)]
-    init = (problem.quasiStatic(xs_init[:-1]) if us_init is None
-            else [np.asarray(u, dtype=float) for u in us_init])
-    _check_binaries(croc, running, model, x_start, np.asarray(init[0], dtype=float))
-    converged = bool(solver.solve(xs_init, init, int(maxiter), False))
-    xs = np.array(solver.xs, dtype=float)
-    us = np.array(solver.us, dtype=float)
-    return Episode(xs[:-1], us, xs[-1], np.array(solver.Vx, dtype=float), int(solver.iter),
-                   float(solver.stop), converged)
-
-
-def _check_binaries(croc: Any, running: Any, model: URDFModel, x: Array, u: Array) -> None:
-    """Refuse a Crocoddyl whose compiled Pinocchio differs from the one imported.
-
-    Crocoddyl's wheels link the libpinocchio they were built with; beside another one
-    they read its models wrongly (measured: crocoddyl 3.2.1 with pin 4.1.0 gives other
-    accelerations than Pinocchio's own ABA, or crashes), so one step is compared first.
-    """
-    data = running.createData()
-    running.calc(data, x, u)
-    mine = model.f(x, u)
-    if not np.allclose(np.asarray(data.xnext, dtype=float), mine, rtol=1e-9, atol=1e-12):
-        pin = model._pin
-        msg = (f'crocoddyl {getattr(croc, "__version__", "?")} and pinocchio '
-               f'{getattr(pin, "__version__", "?")} disagree on the dynamics (binary '
-               f'mismatch); {INSTALL_HINT} (it pins compatible versions)')
-        raise ModelError(msg)
