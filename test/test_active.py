@@ -42,3 +42,26 @@ def test_interior_runs_split_at_active_steps_and_missing_steps() -> None:
     steps = np.array([0, 1, 2, 3, 4, 6, 7])
     assert active.interior_runs(7, interior, steps) == [(0, 2), (3, 5), (5, 7)]
     assert active.interior_runs(3) == [(0, 3)]
+
+
+def test_clipped_controls_of_a_noisy_run_are_all_active() -> None:
+    """Sim 2's clipped loop plus noise: every clipped pair active at 5 σ_u (3 σ_u missed some)."""
+    from sioc_core.paper import config_path
+    from sioc_core.problem import load_problem
+    from sioc_core.simulate import dlqr_gain, simulate_lqr
+
+    problem = load_problem(config_path('sim2'))
+    model, box = problem.linear, problem.box
+    assert model is not None and box is not None
+    demo = problem.demo()
+    _xs, us = simulate_lqr(model, dlqr_gain(model, demo.q_true), demo.x0, 50, box)
+    clipped = box.on_bound(us)
+    assert clipped.sum() >= 15  # the paper's shaded window
+    su = np.array([2e-3, 2e-3])
+    missed_at_3 = missed_at_5 = 0
+    for seed in range(200):
+        noisy = us + np.random.default_rng(seed).normal(0.0, su, us.shape)
+        missed_at_5 += int(np.sum(clipped & ~active.active_steps(noisy, box, su)))
+        missed_at_3 += int(np.sum(clipped & ~box.on_bound(noisy, 3.0 * su)))
+    assert missed_at_5 == 0
+    assert missed_at_3 > 0  # the width sioc crb used to take
