@@ -20,9 +20,10 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar, runtime_chec
 import numpy as np
 from scipy.linalg import blas
 
-from sioc_core.certificate import CertificateRule, Verdict
+from sioc_core.certificate import CertificateRule, DynamicsCheck, Evidence, Verdict, feasibility
 from sioc_core.constraints import Box
-from sioc_core.linalg import EPS
+from sioc_core.errors import ConfigError
+from sioc_core.linalg import EPS, TINY
 from sioc_core.records import Estimate
 
 if TYPE_CHECKING:
@@ -142,6 +143,7 @@ class EstimatorBase:
         self.N = model.n + n_f
         self.normalization = normalization
         self.box = box if box is not None else Box()
+        self.precision: Array | None = None  # declared absolute precision of [x; u]
         self.reset()
 
     @classmethod
@@ -161,6 +163,40 @@ class EstimatorBase:
         self.h: int | None = None
         self.steps_in_cycle = 0
         self.certificate = Verdict(False, 'no identification yet')
+        self.dynamics = DynamicsCheck(self.model, self.precision)
+        self._off_note = ''
+        self._pair: tuple[Array, Array] | None = None
+        self._previous: tuple[Array, float] | None = None  # the sequence's last estimate
+
+    def set_precision(self, precision: ArrayLike | None, key: str = 'data_precision') -> None:
+        """Declare the absolute precision of the pairs: one value, or one per coordinate of
+        ``[x; u]`` (``n + m``); ``None``: not declared. Resets the estimator.
+
+        Raises
+        ------
+        ConfigError
+            Wrong length or a value that is not positive and finite (named ``key``).
+        """
+        if precision is None:
+            self.precision = None
+        else:
+            p = np.atleast_1d(np.asarray(precision, dtype=float)).reshape(-1)
+            size = self.n + self.m
+            if p.shape[0] == 1:
+                p = np.full(size, float(p[0]))
+            if p.shape[0] != size:
+                raise ConfigError(key, f'{p.shape[0]} values; expected one, or n + m = '
+                                       f'{size} (the coordinates of x, then of u)')
+            if not (np.all(np.isfinite(p)) and np.all(p > 0.0)):
+                raise ConfigError(key, f'must be positive and finite, got {p.tolist()}')
+            self.precision = p
+        self.reset()
+
+    def apply_precision_params(self, params: Mapping[str, Any]) -> None:
+        """``estimator.data_precision`` of a validated mapping (:meth:`set_precision`)."""
+        value = params.get('estimator.data_precision')
+        if value is not None:
+            self.set_precision(value, 'estimator.data_precision')
 
     def break_sequence(self) -> None:
         """Declare that the next pair does not follow the last one (a missing step).
@@ -169,6 +205,8 @@ class EstimatorBase:
         stream does: no constraint is ever carried across a hole in the data.
         """
         self.prev_interior = None
+        self.dynamics.forget()
+        self._previous = None
         self.end_cycle()
 
     def end_cycle(self) -> None:
@@ -218,7 +256,25 @@ class EstimatorBase:
         if not (rows_finite or math.isfinite(blas.dnrm2(Mt.ravel()) + blas.dnrm2(S.ravel()))):
             msg = 'model Jacobians are not finite at this pair'
             raise ValueError(msg)
+        self.check_dynamics(xa, ua, Mt, S)
         return xa, ua, Mt, S
+
+    def check_dynamics(self, x: Array, u: Array, Mt: Array, S: Array) -> bool:
+        """Check 2 (:class:`~sioc_core.certificate.DynamicsCheck`) for the pair; a pair off
+        the dynamics starts a new sequence (:meth:`break_sequence`) and its record says so.
+
+        :meth:`pair` calls it; a method that reads pairs otherwise calls it itself.
+        """
+        dyn = self.dynamics
+        off = dyn.check(x)
+        self._off_note = ''
+        if off:
+            self.break_sequence()
+            self._off_note = (f'off the dynamics (defect {dyn.last:.3g} x the tolerance): '
+                              'new sequence')
+        dyn.predict(x, u, Mt, S)
+        self._pair = (x, u)
+        return off
 
     def label(self, step: int | None) -> int:
         """The record's step label (default: the pair counter); counts the pair."""
@@ -245,13 +301,20 @@ class EstimatorBase:
                identified: bool = False, gap: float | None = None,
                residual: float | None = None, error_bound: float | None = None,
                certified: bool = False, reason: str = '',
-               steps: int | None = None) -> Estimate:
-        """An :class:`Estimate` carrying the latest published estimate."""
+               steps: int | None = None, checks: Mapping[str, bool] | None = None,
+               ) -> Estimate:
+        """An :class:`Estimate` carrying the latest published estimate.
+
+        A pair off the dynamics (:meth:`check_dynamics`) says so first in ``reason``.
+        """
+        if self._off_note:
+            reason = f'{self._off_note}; {reason}' if reason else self._off_note
         return Estimate(step=label, action=action, dim=dim, identified=identified,
                         weights=self.q, gap=gap,
                         steps_in_cycle=self.steps_in_cycle if steps is None else steps,
                         residual=residual, error_bound=error_bound, certified=certified,
-                        reason=reason, std=self.std, covariance=self.covariance)
+                        reason=reason, std=self.std, covariance=self.covariance,
+                        checks=checks)
 
     def uncertified(self, why: str) -> bool:
         """Record that an identification is not certified, and why; returns ``False``."""
@@ -307,23 +370,56 @@ class CycleEstimator(EstimatorBase):
     def identified(self, label: int, action: Action, *, dim: int = 1, gap: float | None = None,
                    residual: float | None = None, error_bound: float | None = None,
                    steps: int | None = None, monitor: Theorem1Monitor | None = None,
-                   ) -> Estimate:
-        """The record of a just published estimate, judged by the one certificate rule."""
-        self.certificate = self.certificate_rule.verdict(
-            gap, residual, error_bound, self.gap_min, self.floor,
+                   spare: int | None = None, costate: Array | None = None,
+                   precision: float | None = None) -> Estimate:
+        """The record of a just published estimate, judged by the one certificate rule.
+
+        ``error_bound`` is the eps-level bound; the record carries it scaled to the data's
+        precision (``precision``, else :meth:`CertificateRule.precision` from the
+        residual of the ``spare`` rows and the declared precision). ``costate``:
+        ``λ_{k+1}`` of the pair, for ``∂²H/∂u²`` of a general model (check 7).
+        """
+        rule, dyn = self.certificate_rule, self.dynamics
+        q = self.q if self.q is not None else np.zeros(self.n_f)
+        x, u = self._pair if self._pair is not None else (np.zeros(self.n), np.zeros(self.m))
+        if precision is None:
+            precision = rule.precision(residual, spare, dyn.relative(x, u))
+        previous = self._previous
+        if error_bound is not None and math.isfinite(error_bound):
+            # check 4: the sequence's previous estimate, from other pairs, must agree
+            # within the two bounds; a larger spread is the data's precision
+            bound0 = rule.scaled_bound(error_bound, precision)
+            self._previous = (q.copy(), bound0)
+            if previous is not None:
+                spread = float(np.linalg.norm(q - previous[0])) / max(
+                    float(np.linalg.norm(q)), TINY)
+                precision *= max(1.0, spread / max(bound0 + previous[1], TINY))
+        bound = None if error_bound is None else rule.scaled_bound(error_bound, precision)
+        slack = 1e3 * EPS if bound is None or not math.isfinite(bound) else max(
+            1e3 * EPS, 10.0 * bound)
+        s = None if costate is None else np.concatenate((costate, q))
+        evidence = Evidence(dyn.off, dyn.pairs, spare,
+                            feasibility(self.model, q, x, u, s, slack), precision,
+                            previous is not None)
+        self.certificate = verdict = rule.verdict(
+            gap, residual, bound, self.gap_min, self.floor,
             0 if monitor is None else monitor.violations, self.method,
-            monitor is not None and monitor.in_range)
+            monitor is not None and monitor.in_range, evidence)
+        reason = ('identified, certified' if verdict.certified
+                  else f'identified, not certified: {verdict.reason}')
         return self.record(label, action, dim=dim, identified=True, gap=gap,
-                           residual=residual, error_bound=error_bound,
-                           certified=self.certificate.certified, reason='identified',
-                           steps=steps)
+                           residual=residual, error_bound=bound,
+                           certified=verdict.certified, reason=reason, steps=steps,
+                           checks=verdict.checks)
 
     @classmethod
     def from_params(cls: type[C], model: Model, normalization: Normalization,
                     box: Box | None, params: Mapping[str, Any]) -> C:
         """The cycle keys and the method's own (:attr:`param_keys`), as validated."""
-        return cls(model, normalization, box, **cls.cycle_params(params),
-                   **{arg: params[key] for arg, key in cls.param_keys})
+        est = cls(model, normalization, box, **cls.cycle_params(params),
+                  **{arg: params[key] for arg, key in cls.param_keys})
+        est.apply_precision_params(params)
+        return est
 
     @staticmethod
     def cycle_params(params: Mapping[str, Any]) -> dict[str, Any]:

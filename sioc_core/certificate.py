@@ -53,16 +53,20 @@ Jacobian and step.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
+from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from sioc_core.linalg import EPS
-from sioc_core.models import LinearModel
+from sioc_core.models import LinearModel, quadratic_weights
 from sioc_core.robots import URDFModel
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from numpy.typing import NDArray
 
     from sioc_core.constraints import Normalization
@@ -70,8 +74,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['RANGE', 'CertificateRule', 'Theorem1Monitor', 'Verdict', 'error_bound',
-           'numerical_rank']
+__all__ = ['CHECKS', 'RANGE', 'CertificateRule', 'DynamicsCheck', 'Evidence', 'Theorem1Monitor',
+           'Verdict', 'error_bound', 'feasibility', 'mismatch', 'numerical_rank']
 
 #: A condition-number bound below ``SHORTCUT_MARGIN / rank_tol`` proves full numerical
 #: rank (URDF models' ``fx`` and ``fu``) without an SVD.
@@ -92,11 +96,65 @@ def numerical_rank(a: Array, rank_tol: float) -> int:
     return int(np.count_nonzero(s > rank_tol * s[0]))
 
 
+#: Every check of the certificate, in the order :meth:`CertificateRule.verdict` applies
+#: them; each record names all of them (``Estimate.checks``).
+CHECKS = ('numerics', 'range', 'dynamics', 'redundancy', 'agreement', 'rank', 'consistency',
+          'Theorem 1', 'feasibility', 'conditioning')
+
+#: Default relative tolerance of the dynamics check, ``‖x_{k+1} − f(x_k, u_k)‖_∞ ≤
+#: DYNAMICS_REL · s`` with ``s`` the scale of the step (:class:`DynamicsCheck`), when no
+#: ``estimator.data_precision`` is declared: rounding of float64 data is ~1e-15 of ``s``;
+#: the modelling mistakes measured (dt +10 %, another URDF, RK4 data for an Euler model)
+#: are 1e-2 … 1e1 of it.
+DYNAMICS_REL = 1e-9
+
+#: A run whose share of pairs off the dynamics exceeds this does not match its model.
+MISMATCH_SHARE = 0.25
+
+#: Rounding level of the residual ``σ_N/‖R̃‖_F`` of exactly consistent float64 rows, in
+#: units of eps; above it the residual is read as the data's precision (check 8).
+RESIDUAL_EPS = 1.0
+
+
 class Verdict(NamedTuple):
-    """Outcome of the certificate: ``certified`` and, when not, the first failed check."""
+    """Outcome of the certificate.
+
+    ``certified``; ``reason``: ``'certified'`` or the first failed check with its numbers;
+    ``checks``: every check of :data:`CHECKS` → passed.
+    """
 
     certified: bool
     reason: str
+    checks: Mapping[str, bool] = MappingProxyType({})
+
+
+class Evidence(NamedTuple):
+    """What an identification offers the certificate, besides gap, residual and bound.
+
+    Attributes
+    ----------
+    off_dynamics : int
+        Pairs off the dynamics among the estimator's recent pairs (:class:`DynamicsCheck`).
+    pairs : int
+        Recent pairs the count is over.
+    spare : int or None
+        Rows beyond the ``N − 1`` an identification needs (``None``: not counted).
+    infeasible : str or None
+        Why the weights make the cost indefinite (:func:`feasibility`), ``None`` if not.
+    precision : float
+        Relative precision of the cycle's data: declared, or estimated from the spare
+        rows' residual and from the spread to the sequence's previous estimate; the
+        error bound is scaled by ``precision / eps`` (check 9).
+    compared : bool
+        A previous estimate of the same sequence was there to compare with (check 4).
+    """
+
+    off_dynamics: int = 0
+    pairs: int = 0
+    spare: int | None = None
+    infeasible: str | None = None
+    precision: float = EPS
+    compared: bool = False
 
 
 @dataclass(frozen=True)
@@ -106,7 +164,7 @@ class CertificateRule:
     Parameters
     ----------
     tolerance : float
-        Relative error a certified estimate is promised not to exceed (noiseless data).
+        Relative error a certified estimate is promised not to exceed.
     safety : float
         ``error_bound`` must be below ``tolerance / safety``.
     residual_factor : float
@@ -114,9 +172,10 @@ class CertificateRule:
     rank_tol : float
         Relative tolerance of the numerical ranks of Theorem 1's matrices.
     data_precision : float
-        Relative precision of the observed pairs; the default, machine epsilon, means
-        noiseless data. ``error_bound`` is computed for rounding-level perturbations, so
-        check 3 scales it by ``data_precision / eps`` (first order) for noisy data.
+        Relative precision of the observed pairs, at least machine epsilon (noiseless
+        data); ``error_bound`` is scaled by ``data_precision / eps`` (check 8).
+    spare_min : int
+        Spare rows (beyond ``N − 1``) a certificate needs (check 3).
     """
 
     tolerance: float = 1e-6
@@ -124,39 +183,77 @@ class CertificateRule:
     residual_factor: float = 1e3
     rank_tol: float = 1e-8
     data_precision: float = EPS
+    spare_min: int = 1
 
     def verdict(self, gap: float | None, residual: float | None, bound: float | None,
                 gap_min: float, floor: float, theorem1_violations: int,
-                method: str = 'rows', in_range: bool = True) -> Verdict:
-        """Apply the checks 0-4 of the module docstring, in that order.
+                method: str = 'rows', in_range: bool = True,
+                evidence: Evidence | None = None) -> Verdict:
+        """Apply every check of :data:`CHECKS`; the reason names the first that failed.
 
         Every method is judged by this one rule: a method that cannot supply what a check
-        needs (the row form's error bound and Theorem 1 monitor) is not certified, and
-        the verdict says so.
+        needs (the row form's error bound and Theorem 1 monitor) fails that check, and
+        the verdict says so. ``bound`` is the error bound already scaled to the data's
+        precision (:meth:`scaled_bound`).
         """
-        if method != 'rows' or bound is None:
-            return Verdict(False, f'numerics: {method!r} has no valid error bound (only the '
-                                  'row form supplies the bound and the Theorem 1 monitor)')
-        if not in_range:
-            return Verdict(False, f'range: pair magnitudes outside [{RANGE[0]:g}, '
-                                  f'{RANGE[1]:g}]')
-        if gap is None or not gap >= gap_min:
-            return Verdict(False, f'rank: gap {gap} < gap_min {gap_min:g}')
-        if residual is None or not residual <= self.residual_factor * floor:
-            return Verdict(False, f'consistency: residual {residual} > '
-                                  f'{self.residual_factor * floor:.1e}')
-        if theorem1_violations:
-            return Verdict(False, f'Theorem 1: {theorem1_violations} step(s) of the cycle '
-                                  'did not shrink the intersection')
-        scale = self.safety * max(1.0, self.data_precision / EPS)
-        if not bound * scale <= self.tolerance:
-            return Verdict(False, f'conditioning: error bound {bound} > '
-                                  f'{self.tolerance / scale:.1e}')
-        return Verdict(True, 'certified')
+        ev = Evidence() if evidence is None else evidence
+        limit = self.residual_factor * floor
+        results: list[tuple[str, bool, str]] = [
+            ('numerics', method == 'rows' and bound is not None,
+             f'numerics: {method!r} has no valid error bound (only the row form supplies '
+             'the bound and the Theorem 1 monitor)'),
+            ('range', in_range, f'range: pair magnitudes outside [{RANGE[0]:g}, '
+                                f'{RANGE[1]:g}]'),
+            ('dynamics', not mismatch(ev.off_dynamics, ev.pairs),
+             f'dynamics: {ev.off_dynamics} of {ev.pairs} recent pairs off the dynamics '
+             '(the model does not match the data: dt, URDF, integrator?)'),
+            ('redundancy', ev.spare is not None and ev.spare >= self.spare_min,
+             f'redundancy: {ev.spare} spare rows < {self.spare_min} (nothing left to '
+             'check the data against the model)'),
+            ('agreement', ev.compared,
+             'agreement: no earlier estimate of this sequence to compare with'),
+            ('rank', gap is not None and gap >= gap_min,
+             f'rank: gap {gap} < gap_min {gap_min:g}'),
+            ('consistency', residual is not None and residual <= limit,
+             f'consistency: residual {residual} > {limit:.1e}'),
+            ('Theorem 1', not theorem1_violations,
+             f'Theorem 1: {theorem1_violations} step(s) of the cycle did not shrink the '
+             'intersection'),
+            ('feasibility', ev.infeasible is None, f'feasibility: {ev.infeasible}'),
+            ('conditioning', bound is not None and bound * self.safety <= self.tolerance,
+             f'conditioning: error bound {bound} > {self.tolerance / self.safety:.1e}'),
+        ]
+        checks = MappingProxyType({name: ok for name, ok, _why in results})
+        for _name, ok, why in results:
+            if not ok:
+                return Verdict(False, why, checks)
+        return Verdict(True, 'certified', checks)
+
+    def precision(self, residual: float | None, spare: int | None,
+                  declared: float = EPS) -> float:
+        """Relative precision of a cycle: declared, or read off its spare rows' residual.
+
+        Exactly consistent float64 rows leave ``residual ≈ eps``; a larger residual of
+        spare rows is the data's own inconsistency (solver tolerance, noise), and the
+        error bound grows with it (first order). Without spare rows nothing is read.
+        """
+        out = max(self.data_precision, declared, EPS)
+        if residual is not None and spare and residual > RESIDUAL_EPS * EPS:
+            out = max(out, residual / RESIDUAL_EPS)
+        return out
+
+    def scaled_bound(self, bound: float, precision: float) -> float:
+        """The eps-level error bound at the data's relative ``precision`` (first order)."""
+        return bound * max(1.0, precision / EPS)
 
     def with_precision(self, data_precision: float) -> CertificateRule:
         """The same rule for data of relative precision ``data_precision``."""
         return replace(self, data_precision=float(data_precision))
+
+
+def mismatch(off: int, pairs: int) -> bool:
+    """Many pairs off the dynamics: more than :data:`MISMATCH_SHARE` of at least 8."""
+    return pairs >= 8 and off > MISMATCH_SHARE * pairs
 
 
 class Theorem1Monitor:
@@ -253,6 +350,183 @@ class Theorem1Monitor:
         rank_fu = self.m if fu_full else numerical_rank(S[:, :self.n], self.rank_tol)
         self._deficit += self.m - rank_fu
         self._fu_full = self._fu_full and rank_fu == self.m
+
+
+class DynamicsCheck:
+    """Check 2's per-pair test: ``x_{k+1} − f(x_k, u_k)`` against the data's precision.
+
+    With a declared absolute precision ``δ = (δx, δu)`` (``estimator.data_precision``)
+    a pair is *off the dynamics* when some coordinate of the defect exceeds
+    ``δx + |fx| δx + |fu| δu`` (every error at its bound) plus the rounding of ``f``;
+    without one, when ``‖defect‖_∞ > DYNAMICS_REL · s``, ``s = ‖fx‖_∞‖x_k‖_∞ +
+    ‖fu‖_∞‖u_k‖_∞ + ‖x_{k+1}‖_∞`` (the size of the terms that cancel). For a
+    :class:`~sioc_core.models.LinearModel` the norms are taken once.
+
+    Parameters
+    ----------
+    model : Model
+    precision : ndarray (n + m,) or None
+        Absolute precision of ``[x; u]``'s coordinates; ``None``: not declared.
+
+    Attributes
+    ----------
+    pairs, off : int
+        Pairs checked (they had a previous pair) and pairs off the dynamics since
+        :meth:`reset` (read only).
+    worst : float
+        Largest defect ratio seen (defect / tolerance; ``> 1`` is off).
+    last : float
+        The latest pair's ratio (0 when it had no previous pair).
+    """
+
+    def __init__(self, model: Model, precision: Array | None = None) -> None:
+        self.model, self.n = model, model.n
+        self.linear = model if isinstance(model, LinearModel) else None
+        self.precision = None if precision is None else np.asarray(precision, dtype=float)
+        self._tol: Array | None = None  # constant tolerance vector (linear, declared)
+        if self.linear is not None:
+            self._norms = (float(np.abs(model.A).sum(axis=1).max()),  # type: ignore[attr-defined]
+                           float(np.abs(model.B).sum(axis=1).max()))  # type: ignore[attr-defined]
+            if self.precision is not None:
+                dx, du = self.precision[:model.n], self.precision[model.n:]
+                self._tol = (dx + np.abs(model.A) @ dx  # type: ignore[attr-defined]
+                             + np.abs(model.B) @ du)  # type: ignore[attr-defined]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous pair and the counts."""
+        self.pairs = self.off = 0
+        self.worst = self.last = 0.0
+        self.forget()
+
+    def forget(self) -> None:
+        """The next pair does not follow the last one: it is not checked."""
+        self._pred: Array | None = None
+        self._scale = 0.0
+        self._tol_k: Array | None = None
+
+    def check(self, x: Array) -> bool:
+        """Is ``x`` off the previous pair's prediction? (``False`` with no previous pair.)"""
+        self.last = 0.0
+        pred = self._pred
+        if pred is None:
+            return False
+        d = np.abs(x - pred)
+        xn = float(np.abs(x).max())
+        if self._tol_k is not None:
+            ratio = float((d / (self._tol_k + 64.0 * EPS * (self._scale + xn))).max())
+        else:
+            top = float(d.max())
+            ratio = top / (DYNAMICS_REL * (self._scale + xn)) if top > 0.0 else 0.0
+        self.pairs += 1
+        self.last = ratio
+        self.worst = max(self.worst, ratio)
+        off = not ratio <= 1.0
+        self.off += off
+        return off
+
+    def predict(self, x: Array, u: Array, Mt: Array, S: Array) -> None:
+        """Predict the next state from ``(x, u)``; ``Mt``, ``S``: the pair's stage rows."""
+        xn, un = float(np.abs(x).max()), float(np.abs(u).max()) if u.size else 0.0
+        if self.linear is not None:
+            self._pred = self.linear.A @ x + self.linear.B @ u
+            self._scale = self._norms[0] * xn + self._norms[1] * un
+            self._tol_k = self._tol
+            return
+        n = self.n
+        self._pred = np.asarray(self.model.f(x, u), dtype=float)
+        fxT, fuT = np.abs(Mt[:, :n]), np.abs(S[:, :n])
+        self._scale = float(fxT.sum(axis=0).max()) * xn + float(fuT.sum(axis=0).max()) * un
+        if self.precision is not None:
+            dx, du = self.precision[:n], self.precision[n:]
+            self._tol_k = dx + fxT.T @ dx + fuT.T @ du
+
+    def relative(self, x: Array, u: Array) -> float:
+        """The declared precision relative to the pair's size (eps when none declared)."""
+        if self.precision is None:
+            return EPS
+        n = self.n
+        out = EPS
+        for part, prec in ((x, self.precision[:n]), (u, self.precision[n:])):
+            size = float(np.abs(part).max()) if part.size else 0.0
+            out = max(out, float(prec.max()) / size if size > 0.0 else math.inf)
+        return out
+
+    def summary(self) -> str:
+        """One line on the run's pairs off the dynamics ('' when none)."""
+        if not self.off:
+            return ''
+        what = ('the model does not match the data (check system.dt, the URDF, the '
+                'integrator) or the data are less precise than declared'
+                if mismatch(self.off, self.pairs) else 'each started a new sequence')
+        return (f'{self.off} of {self.pairs} pairs off the dynamics x_(k+1) = f(x_k, u_k) '
+                f'(largest defect {self.worst:.3g} x the tolerance): {what}')
+
+
+def square_features(model: Model) -> list[int]:
+    """Indices of the features that are squares (label ``…^2``): their weights are ≥ 0."""
+    return [i for i, label in enumerate(model.labels) if label.endswith('^2')]
+
+
+def state_features(model: Model) -> list[int]:
+    """Indices of the features of the state (linear and URDF models; else none)."""
+    if isinstance(model, LinearModel):
+        return [i for i, label in enumerate(model.labels) if label.startswith('x')]
+    if isinstance(model, URDFModel):
+        return [i for i in range(model.n_f) if not 2 * model.nv <= i < 3 * model.nv]
+    return []
+
+
+def control_hessian(model: Model, q: Array, s: Array | None, x: Array,
+                    u: Array) -> Array:
+    """``∂²H/∂u²`` (m, m) of ``H = qᵀF + λᵀf`` at the pair; ``s = [λ_{k+1}; q]``.
+
+    Linear models and URDF models (``f`` linear in ``u``, quadratic ``u``-features):
+    the control block of the weights. Other models: central differences of the
+    stationarity rows ``S(x, u) s``.
+    """
+    if isinstance(model, LinearModel):
+        return quadratic_weights(q, model.n, model.m, model.kind)[1]
+    if isinstance(model, URDFModel):
+        return np.diag(q[2 * model.nv:3 * model.nv])
+    if s is None:
+        msg = 'the costate is needed for a general model'
+        raise ValueError(msg)
+    m = model.m
+    out = np.empty((m, m))
+    for j in range(m):
+        h = model.fd_step * max(1.0, abs(float(u[j])))
+        up, um = u.copy(), u.copy()
+        up[j] += h
+        um[j] -= h
+        out[:, j] = (model.stage_rows(x, up)[1] @ s - model.stage_rows(x, um)[1] @ s) / (2 * h)
+    return 0.5 * (out + out.T)
+
+
+def feasibility(model: Model, q: Array, x: Array, u: Array, s: Array | None = None,
+                slack: float = 0.0) -> str | None:
+    """Why ``q`` makes the cost indefinite (check 7), or ``None`` when it does not.
+
+    A square feature's weight below ``-slack · ‖q‖`` (rounding of a zero weight is
+    allowed that much), every state feature's weight zero (a cost blind to the state:
+    what constant, saturated controls fit), or ``∂²H/∂u²`` not positive definite at the
+    pair.
+    """
+    size = float(np.linalg.norm(q))
+    for i in square_features(model):
+        if q[i] < -slack * size:
+            return f'negative weight {q[i]:.3g} of the square feature {model.labels[i]}'
+    state = state_features(model)
+    if state and all(q[i] <= slack * size for i in state):
+        return 'every state feature has zero weight (the cost ignores the state)'
+    try:
+        hess = control_hessian(model, q, s, x, u)
+        low = float(np.linalg.eigvalsh(hess)[0])
+    except (ValueError, np.linalg.LinAlgError):
+        return 'd2H/du2 could not be evaluated'
+    if not low > 0.0:
+        return f'd2H/du2 not positive definite (smallest eigenvalue {low:.3g})'
+    return None
 
 
 def error_bound(sv: Array, vt: Array, d: Array, v: Array, q: Array,

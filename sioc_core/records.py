@@ -6,6 +6,8 @@ import math
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     import numpy as np
     from numpy.typing import NDArray
 
@@ -55,6 +57,10 @@ class Estimate(NamedTuple):
     change : int or None
         On the record where the method detected that the weights changed: the step its
         estimate restarted from (``None`` otherwise).
+    checks : mapping of str to bool, or None
+        On an identification: every check of the certificate
+        (:data:`sioc_core.certificate.CHECKS`) → passed; ``reason`` names the first
+        that failed. ``None`` on other records.
     """
 
     step: int
@@ -71,6 +77,7 @@ class Estimate(NamedTuple):
     std: Array | None = None
     covariance: Array | None = None
     change: int | None = None
+    checks: Mapping[str, bool] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping (the ``sioc estimate --format jsonl`` record)."""
@@ -90,6 +97,7 @@ class Estimate(NamedTuple):
             'covariance': (None if self.covariance is None
                            else [[float(v) for v in row] for row in self.covariance]),
             'change': self.change,
+            'checks': None if self.checks is None else dict(self.checks),
         }
 
 

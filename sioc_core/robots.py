@@ -140,7 +140,9 @@ class URDFModel(Model):
     rather than handled on their manifold: SIOC's state and costate live in a vector
     space of dimension ``n``, and ``/joint_states`` reports one number per joint. The
     URDF's joint damping and friction are ignored, as by Pinocchio's ABA and Crocoddyl's
-    free forward dynamics.
+    free forward dynamics. An ``example-robot-data:NAME`` model also reads the robot's
+    SRDF rotor parameters (rotor inertia, gear ratio, ``armature``) as
+    ``example_robot_data.load(NAME)`` does, so its dynamics are the loaded robot's.
     """
 
     def __init__(self, urdf: str | Path, dt: float, integrator: str = 'euler',
@@ -149,6 +151,8 @@ class URDFModel(Model):
         pin = pinocchio()
         self.urdf = resolve_urdf(urdf)
         model = _load_urdf(pin, self.urdf)
+        if str(urdf).startswith(EXAMPLE_PREFIX):
+            _example_rotors(pin, model, str(urdf)[len(EXAMPLE_PREFIX):])
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             msg = f'dt must be a positive number, got {dt!r}'
             raise ModelError(msg)
@@ -419,6 +423,22 @@ def _load_urdf(pin: Any, path: Path) -> Any:
         msg = f'URDF {path.name}: the robot has no movable joint'
         raise ModelError(msg)
     return model
+
+
+def _example_rotors(pin: Any, model: Any, name: str) -> None:
+    """Rotor inertias, gear ratios and armature from example-robot-data's SRDF, as
+    ``example_robot_data.load(name)`` reads them (``armature = rotorInertia · ratio²``),
+    so the model's ABA matches the loaded robot's (talos_arm: armature 0.1)."""
+    loaders = _import('example_robot_data.robots_loader', 'example_urdf')
+    cls = loaders.ROBOTS[name]
+    if not getattr(cls, 'srdf_filename', ''):
+        return
+    rel = f'{cls.path}/{cls.srdf_subpath}/{cls.srdf_filename}'
+    srdf = Path(loaders.getModelPath(rel)) / rel
+    if getattr(cls, 'has_rotor_parameters', False):
+        pin.loadRotorParameters(model, str(srdf), False)
+    model.armature = np.multiply(np.asarray(model.rotorInertia).ravel(),
+                                 np.square(np.asarray(model.rotorGearRatio).ravel()))
 
 
 def _vector(value: ArrayLike | None, size: int, name: str, what: str) -> Array:
