@@ -131,6 +131,9 @@ class EstimatorBase:
 
     method: str = ''
     certificate_rule: CertificateRule = CertificateRule()
+    #: the method is meant for noisy pairs: without a declared precision its dynamics
+    #: check looks for jumps against the recent defects (``DynamicsCheck(adaptive=True)``)
+    noisy_data: ClassVar[bool] = False
 
     def __init__(self, model: Model, normalization: Normalization,
                  box: Box | None = None) -> None:
@@ -163,14 +166,15 @@ class EstimatorBase:
         self.h: int | None = None
         self.steps_in_cycle = 0
         self.certificate = Verdict(False, 'no identification yet')
-        self.dynamics = DynamicsCheck(self.model, self.precision)
+        self.dynamics = DynamicsCheck(self.model, self.precision, self.noisy_data)
         self._off_note = ''
         self._pair: tuple[Array, Array] | None = None
         self._previous: tuple[Array, float] | None = None  # the sequence's last estimate
 
     def set_precision(self, precision: ArrayLike | None, key: str = 'data_precision') -> None:
-        """Declare the absolute precision of the pairs: one value, or one per coordinate of
-        ``[x; u]`` (``n + m``); ``None``: not declared. Resets the estimator.
+        """Declare the absolute precision of the pairs (``None``: not declared).
+
+        One value, or one per coordinate of ``[x; u]`` (``n + m``). Resets the estimator.
 
         Raises
         ------
@@ -260,8 +264,10 @@ class EstimatorBase:
         return xa, ua, Mt, S
 
     def check_dynamics(self, x: Array, u: Array, Mt: Array, S: Array) -> bool:
-        """Check 2 (:class:`~sioc_core.certificate.DynamicsCheck`) for the pair; a pair off
-        the dynamics starts a new sequence (:meth:`break_sequence`) and its record says so.
+        """Check 2 (:class:`~sioc_core.certificate.DynamicsCheck`) for the pair.
+
+        A pair off the dynamics starts a new sequence (:meth:`break_sequence`) and its
+        record says so.
 
         :meth:`pair` calls it; a method that reads pairs otherwise calls it itself.
         """
@@ -301,8 +307,7 @@ class EstimatorBase:
                identified: bool = False, gap: float | None = None,
                residual: float | None = None, error_bound: float | None = None,
                certified: bool = False, reason: str = '',
-               steps: int | None = None, checks: Mapping[str, bool] | None = None,
-               ) -> Estimate:
+               steps: int | None = None) -> Estimate:
         """An :class:`Estimate` carrying the latest published estimate.
 
         A pair off the dynamics (:meth:`check_dynamics`) says so first in ``reason``.
@@ -313,8 +318,7 @@ class EstimatorBase:
                         weights=self.q, gap=gap,
                         steps_in_cycle=self.steps_in_cycle if steps is None else steps,
                         residual=residual, error_bound=error_bound, certified=certified,
-                        reason=reason, std=self.std, covariance=self.covariance,
-                        checks=checks)
+                        reason=reason, std=self.std, covariance=self.covariance)
 
     def uncertified(self, why: str) -> bool:
         """Record that an identification is not certified, and why; returns ``False``."""
@@ -367,7 +371,8 @@ class CycleEstimator(EstimatorBase):
         self.floor = float(floor) if floor is not None else 100.0 * size * EPS
         super().__init__(model, normalization, box)
 
-    def identified(self, label: int, action: Action, *, dim: int = 1, gap: float | None = None,
+    def identified(self, label: int, action: Action, *, dim: int = 1,  # noqa: PLR0913
+                   gap: float | None = None,
                    residual: float | None = None, error_bound: float | None = None,
                    steps: int | None = None, monitor: Theorem1Monitor | None = None,
                    spare: int | None = None, costate: Array | None = None,
@@ -409,8 +414,8 @@ class CycleEstimator(EstimatorBase):
                   else f'identified, not certified: {verdict.reason}')
         return self.record(label, action, dim=dim, identified=True, gap=gap,
                            residual=residual, error_bound=bound,
-                           certified=verdict.certified, reason=reason, steps=steps,
-                           checks=verdict.checks)
+                           certified=verdict.certified, reason=reason,
+                           steps=steps)._replace(checks=verdict.checks)
 
     @classmethod
     def from_params(cls: type[C], model: Model, normalization: Normalization,

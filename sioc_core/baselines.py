@@ -292,8 +292,11 @@ class Molloy2020(CycleEstimator):
                                    * float(np.linalg.norm(z)),
                                    EPS))
             steps = self.steps_in_cycle
+            costate = self.L @ z  # λ_{k+1} = L_k z
             self._restart(M_top, S, S_prev, prev, interior, label)
-            return self.identified(label, action, gap=margin, residual=residual, steps=steps)
+            return self.identified(label, action, gap=margin, residual=residual, steps=steps,
+                                   spare=self.m * (steps + 1) - (self.N - 1),
+                                   costate=costate)
         if self.steps_in_cycle >= self.max_cycle_steps:
             est = self.record(label, action, dim=dim, gap=margin,
                               reason='max_cycle_steps: restarted')
@@ -433,6 +436,7 @@ class Jin2021(CycleEstimator):
             if q is not None and v is not None:
                 self.publish(q)
                 return self.identified(label, 'intersect', gap=kappa, residual=_residual(H, v),
+                                       spare=H.shape[0] - (self.N - 1), costate=v[:self.n],
                                        steps=steps)
             return self.record(label, 'intersect', dim=dim, gap=kappa, steps=steps,
                                reason='κ ≥ γ but q cannot be normalised: restarted')
@@ -535,4 +539,5 @@ class BatchPMP(CycleEstimator):
                                reason='minimiser not unique')
         self.publish(q)
         return self.identified(label, 'intersect', dim=dim, gap=gap,
-                               residual=_residual(self.R, v))
+                               residual=_residual(self.R, v),
+                               spare=self.R.shape[0] - (self.N - 1), costate=v[:self.n])

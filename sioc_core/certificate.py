@@ -54,6 +54,7 @@ Jacobian and step.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple
@@ -107,6 +108,12 @@ CHECKS = ('numerics', 'range', 'dynamics', 'redundancy', 'agreement', 'rank', 'c
 #: the modelling mistakes measured (dt +10 %, another URDF, RK4 data for an Euler model)
 #: are 1e-2 … 1e1 of it.
 DYNAMICS_REL = 1e-9
+
+#: Noisy-data methods (``robust``) without a declared precision: a pair is off when its
+#: defect exceeds ``ADAPTIVE_FACTOR`` times the median of the last ``ADAPTIVE_WINDOW``
+#: defects (a jump: a re-excitation or a missing step), as the noise shows no scale.
+ADAPTIVE_FACTOR = 20.0
+ADAPTIVE_WINDOW = 32
 
 #: A run whose share of pairs off the dynamics exceeds this does not match its model.
 MISMATCH_SHARE = 0.25
@@ -367,6 +374,10 @@ class DynamicsCheck:
     model : Model
     precision : ndarray (n + m,) or None
         Absolute precision of ``[x; u]``'s coordinates; ``None``: not declared.
+    adaptive : bool
+        Without a declared precision, judge each defect against the median of the
+        recent ones (:data:`ADAPTIVE_FACTOR`; for noisy-data methods) instead of
+        :data:`DYNAMICS_REL`.
 
     Attributes
     ----------
@@ -379,8 +390,11 @@ class DynamicsCheck:
         The latest pair's ratio (0 when it had no previous pair).
     """
 
-    def __init__(self, model: Model, precision: Array | None = None) -> None:
+    def __init__(self, model: Model, precision: Array | None = None,
+                 adaptive: bool = False) -> None:
         self.model, self.n = model, model.n
+        self.adaptive = adaptive and precision is None
+        self._recent: deque[float] = deque(maxlen=ADAPTIVE_WINDOW)
         self.linear = model if isinstance(model, LinearModel) else None
         self.precision = None if precision is None else np.asarray(precision, dtype=float)
         self._tol: Array | None = None  # constant tolerance vector (linear, declared)
@@ -397,6 +411,7 @@ class DynamicsCheck:
         """Forget the previous pair and the counts."""
         self.pairs = self.off = 0
         self.worst = self.last = 0.0
+        self._recent.clear()
         self.forget()
 
     def forget(self) -> None:
@@ -406,7 +421,7 @@ class DynamicsCheck:
         self._tol_k: Array | None = None
 
     def check(self, x: Array) -> bool:
-        """Is ``x`` off the previous pair's prediction? (``False`` with no previous pair.)"""
+        """Whether ``x`` is off the previous pair's prediction (no previous pair: not)."""
         self.last = 0.0
         pred = self._pred
         if pred is None:
@@ -421,7 +436,15 @@ class DynamicsCheck:
         self.pairs += 1
         self.last = ratio
         self.worst = max(self.worst, ratio)
-        off = not ratio <= 1.0
+        limit = 1.0
+        if self.adaptive:  # noisy data: a jump against the defects' own recent size
+            if len(self._recent) >= 8:
+                limit = max(1.0, ADAPTIVE_FACTOR * float(np.median(self._recent)))
+                self.last = ratio / limit
+            else:
+                limit = math.inf
+            self._recent.append(ratio)
+        off = not ratio <= limit
         self.off += off
         return off
 

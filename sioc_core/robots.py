@@ -426,9 +426,11 @@ def _load_urdf(pin: Any, path: Path) -> Any:
 
 
 def _example_rotors(pin: Any, model: Any, name: str) -> None:
-    """Rotor inertias, gear ratios and armature from example-robot-data's SRDF, as
-    ``example_robot_data.load(name)`` reads them (``armature = rotorInertia · ratio²``),
-    so the model's ABA matches the loaded robot's (talos_arm: armature 0.1)."""
+    """Rotor inertias, gear ratios and armature from example-robot-data's SRDF.
+
+    Read as ``example_robot_data.load(name)`` reads them (``armature = rotorInertia ·
+    ratio²``), so the model's ABA is the loaded robot's (talos_arm: armature 0.1).
+    """
     loaders = _import('example_robot_data.robots_loader', 'example_urdf')
     cls = loaders.ROBOTS[name]
     if not getattr(cls, 'srdf_filename', ''):

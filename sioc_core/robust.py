@@ -83,6 +83,7 @@ class RobustSIOC(CycleEstimator):
     """
 
     method = 'robust'
+    noisy_data = True
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  forgetting: float = 0.95, gap_min: float = 10.0,
@@ -107,9 +108,11 @@ class RobustSIOC(CycleEstimator):
         if beta is None:
             window = int(params['estimator.window'])
             beta = 1.0 - 1.0 / window if window > 1 else 1.0
-        return cls(model, normalization, box, forgetting=float(beta),
-                   gap_min=float(params['estimator.robust_gap_min']),
-                   floor=params['estimator.floor'])
+        est = cls(model, normalization, box, forgetting=float(beta),
+                  gap_min=float(params['estimator.robust_gap_min']),
+                  floor=params['estimator.floor'])
+        est.apply_precision_params(params)
+        return est
 
     def reset(self) -> None:
         """Forget everything: rows, previous pair and the latest estimate."""
@@ -187,4 +190,6 @@ class RobustSIOC(CycleEstimator):
         v = v / np.linalg.norm(v)
         residual = float(np.linalg.norm(R @ v) / scale)
         self.publish(q)
-        return self.identified(label, action, gap=gap, residual=residual)
+        return self.identified(label, action, gap=gap, residual=residual,
+                               spare=self.m * self.steps_in_cycle - (self.N - 1),
+                               costate=v[:n] * (float(q @ v[n:]) / float(v[n:] @ v[n:])))

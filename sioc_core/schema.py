@@ -134,9 +134,10 @@ KEYS: dict[str, Key] = {k.name: k for k in [
        'publish every one, as the paper)', low=0.0, low_open=True,
        allow_inf=True),
     # --- the certificate (sioc_core/certificate.py) ---
-    Key('estimator.data_precision', 'float', None,
-       'rows: relative precision of the observed pairs, for the certificate (default: '
-       'machine eps, i.e. noiseless data)', low=0.0, low_open=True, high=1.0),
+    Key('estimator.data_precision', 'vector', None,
+       'absolute precision of the observed pairs, for the dynamics check and the '
+       'certificate: one value for all, or n + m values (x, then u); default: read off '
+       'the data (docs/numerics.md)', low=0.0, low_open=True),
     # --- the measurement noise of the observed pairs (the noisy-data estimator) ---
     Key('noise.state_std', 'vector', None,
         'absolute std of the measurement noise on x: one value for all, or n values',

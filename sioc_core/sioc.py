@@ -241,9 +241,8 @@ class SIOC(CycleEstimator):
             H = stacked_H(S_prev, M_top, S) if self.method == 'paper' else None
             self.omega.intersect(M_top, S, H)
             self.steps_in_cycle += 1
-            reason = 'intersected'
-        if H is None:
             self.rows += self.m
+            reason = 'intersected'
         if self.precision is not None:
             self._cycle_precision = max(self._cycle_precision,
                                         self.dynamics.relative(xa, ua))

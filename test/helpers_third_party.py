@@ -33,8 +33,8 @@ def solve_ocp(A: ArrayLike, B: ArrayLike, q: ArrayLike, x0: ArrayLike, horizon: 
     pairs ``(x_k, u_k)``, ``k < horizon`` (states re-simulated from the inputs, as a
     shooting method does).
     """
-    import control  # noqa: PLC0415
-    import control.optimal as opt  # noqa: PLC0415
+    import control
+    import control.optimal as opt
 
     A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     n, m = B.shape
@@ -74,7 +74,7 @@ def mpc_loop(A: ArrayLike, B: ArrayLike, q: ArrayLike, x0: ArrayLike, horizon: i
 def lqr_cost_to_go(A: ArrayLike, B: ArrayLike, q: ArrayLike) -> Array:
     """``P`` of the infinite-horizon LQR of ``½(xᵀQx + uᵀRu)`` (``½ xᵀPx``): the MPC
     terminal cost that makes any horizon the LQR law."""
-    from scipy.linalg import solve_discrete_are  # noqa: PLC0415
+    from scipy.linalg import solve_discrete_are
 
     A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     n = A.shape[0]
@@ -97,8 +97,8 @@ def crocoddyl_episode(robot: str, q: ArrayLike, x0: ArrayLike, steps: int, *,
     ``integrator``: ``euler`` (``IntegratedActionModelEuler``) or ``rk4``
     (``IntegratedActionModelRK``). Returns ``K = steps`` pairs.
     """
-    import crocoddyl  # noqa: PLC0415
-    import example_robot_data  # noqa: PLC0415
+    import crocoddyl
+    import example_robot_data
 
     rmodel = example_robot_data.load(robot).model
     nv = int(rmodel.nv)

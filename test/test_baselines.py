@@ -89,10 +89,11 @@ def test_molloy_refuses_a_singular_jacobian_at_the_pair() -> None:
 
     model = FunctionModel(f, F, 2, 1)
     est = Molloy2020(model, Normalization(index=2))
-    est.update([1.0, 1.0], [0.1])
+    x0 = np.array([-0.1 / 9.0, 1.0])
+    est.update(x0, [0.1])
     before = (est.k, est.G.copy(), est.L.copy())
     with pytest.raises(NotApplicableError, match='at step 1'):
-        est.update([0.0, 1.0], [0.1])  # ∂f/∂x = [[0.9, 0], [0, 0]]
+        est.update(f(x0, np.array([0.1])), [0.1])  # x[0] = 0: ∂f/∂x = [[0.9, 0], [0, 0]]
     assert est.k == before[0]
     np.testing.assert_array_equal(est.G, before[1])
     np.testing.assert_array_equal(est.L, before[2])

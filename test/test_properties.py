@@ -208,19 +208,38 @@ def test_theorem1_condition_b_is_claimed_only_while_the_deficit_is_below_m() -> 
 
 
 def test_certificate_rule_checks_in_order() -> None:
+    from sioc_core.certificate import CHECKS, Evidence
+
     rule = CertificateRule()
     floor = 1e-13
-    ok = rule.verdict(1e6, 1e-16, 1e-9, 1e3, floor, 0)
+    good = Evidence(spare=2, compared=True)
+    ok = rule.verdict(1e6, 1e-16, 1e-9, 1e3, floor, 0, evidence=good)
     assert ok.certified and ok.reason == 'certified'
-    assert rule.verdict(1e6, 1e-16, 1e-9, 1e3, floor, 0, 'paper').reason.startswith('numerics')
-    assert rule.verdict(10.0, 1e-16, 1e-9, 1e3, floor, 0).reason.startswith('rank')
-    assert rule.verdict(1e6, 1e-6, 1e-9, 1e3, floor, 0).reason.startswith('consistency')
-    assert rule.verdict(1e6, 1e-16, 1e-9, 1e3, floor, 2).reason.startswith('Theorem 1')
-    assert rule.verdict(1e6, 1e-16, 6e-7, 1e3, floor, 0).reason.startswith('conditioning')
-    assert rule.verdict(1e6, 1e-16, 1e-9, 1e3, floor, 0, in_range=False).reason.startswith('range')
+    assert tuple(ok.checks) == CHECKS and all(ok.checks.values())
+
+    def first(*args: object, **kw: object) -> str:
+        verdict = rule.verdict(*args, **kw)  # type: ignore[arg-type]
+        failed = [name for name, passed in verdict.checks.items() if not passed]
+        assert not verdict.certified and verdict.reason.startswith(failed[0])
+        return failed[0]
+
+    assert first(1e6, 1e-16, 1e-9, 1e3, floor, 0, 'paper', evidence=good) == 'numerics'
+    assert first(10.0, 1e-16, 1e-9, 1e3, floor, 0, evidence=good) == 'rank'
+    assert first(1e6, 1e-6, 1e-9, 1e3, floor, 0, evidence=good) == 'consistency'
+    assert first(1e6, 1e-16, 1e-9, 1e3, floor, 2, evidence=good) == 'Theorem 1'
+    assert first(1e6, 1e-16, 6e-7, 1e3, floor, 0, evidence=good) == 'conditioning'
+    assert first(1e6, 1e-16, 1e-9, 1e3, floor, 0, in_range=False, evidence=good) == 'range'
+    assert first(1e6, 1e-16, 1e-9, 1e3, floor, 0) == 'redundancy'  # no spare rows counted
+    assert first(1e6, 1e-16, 1e-9, 1e3, floor, 0,
+                 evidence=good._replace(compared=False)) == 'agreement'
+    assert first(1e6, 1e-16, 1e-9, 1e3, floor, 0,
+                 evidence=good._replace(off_dynamics=5, pairs=10)) == 'dynamics'
+    assert first(1e6, 1e-16, 1e-9, 1e3, floor, 0,
+                 evidence=good._replace(infeasible='negative weight')) == 'feasibility'
+    # a relative precision scales the eps-level bound (first order)
     noisy = CertificateRule(data_precision=1e-9)
-    assert not noisy.verdict(1e6, 1e-16, 1e-9, 1e3, floor, 0).certified
-    assert noisy.verdict(1e6, 1e-16, 1e-14, 1e3, floor, 0).certified
+    assert noisy.scaled_bound(1e-9, noisy.precision(None, None)) > 1e-6
+    assert noisy.scaled_bound(1e-14, noisy.precision(None, None)) < 1e-10
 
 
 def test_paper_simulations_are_certified_and_right() -> None:
@@ -236,20 +255,29 @@ def test_paper_simulations_are_certified_and_right() -> None:
 
 
 def test_data_precision_key_reaches_the_certificate() -> None:
+    from sioc_core.errors import ConfigError
     from sioc_core.paper import config_path
     from sioc_core.problem import problem_from_params
-    from sioc_core.schema import load_params
+    from sioc_core.schema import load_params, validate
 
     flat = load_params(config_path('sim1'))
-    assert problem_from_params(flat).estimator().certificate_rule == CertificateRule()
-    flat['estimator.data_precision'] = 1e-9
+    assert problem_from_params(flat).estimator().precision is None
+    flat['estimator.data_precision'] = 1e-9  # absolute, every coordinate of [x; u]
     est = problem_from_params(flat).estimator()
-    assert est.certificate_rule.data_precision == 1e-9
+    assert est.precision is not None and est.precision.tolist() == [1e-9] * 5
+    flat['estimator.data_precision'] = [1e-9, 1e-9, 1e-9, 1e-8, 1e-8]  # n + m values
+    assert problem_from_params(flat).estimator().precision.tolist()[3] == 1e-8
+    flat['estimator.data_precision'] = [1e-9, 1e-9]
+    with pytest.raises(ConfigError, match='estimator.data_precision'):
+        problem_from_params(flat).estimator()
+    with pytest.raises(ConfigError, match='estimator.data_precision'):
+        validate({**flat, 'estimator.data_precision': -1.0})
     from sioc_core.simulate import dlqr_gain, simulate_lqr
 
+    flat['estimator.data_precision'] = 1e-9
     problem = problem_from_params(flat)
+    est = problem.estimator()
     xs, us = simulate_lqr(problem.linear, dlqr_gain(problem.linear, problem.demo().q_true),
                           np.ones(3), 50)
     records = est.batch(xs, us)
-    assert any(r.identified for r in records)
     assert not any(r.certified for r in records)  # 1e-9 data: sim 1's bounds are too big

@@ -176,7 +176,9 @@ def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = No
     Bad samples (NaN, Inf, absurd magnitudes; in a bag also every message the node
     would reject) are skipped and counted in one ``sioc: warning:`` line on stderr and
     the exit code stays 0, as the live node drops, counts and goes on. ``strict``
-    refuses them instead (exit 2, naming the file and line or message).
+    refuses them instead (exit 2, naming the file and line or message). Pairs off the
+    model's dynamics are counted in one more warning line, which says when there are so
+    many that the model does not match the data.
     """
     problem = load_problem(config)
     estimator = problem.estimator(method)
@@ -188,6 +190,10 @@ def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = No
     else:
         records = estimate_csv(problem, estimator, data, strict)
     _print_records(records, fmt, problem.model.labels)
+    dynamics = getattr(estimator, 'dynamics', None)
+    note = dynamics.summary() if dynamics is not None else ''
+    if note:  # pairs off x_(k+1) = f(x_k, u_k): said plainly (docs/numerics.md)
+        print(f'sioc: warning: {data}: {note}', file=sys.stderr)
     return 0
 
 

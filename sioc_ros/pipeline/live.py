@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from sioc_core.certificate import mismatch
 from sioc_core.errors import ConfigError
 from sioc_core.pairing import Pair, StampPairer, StepClock
 from sioc_core.robots import URDFModel
@@ -407,7 +408,9 @@ class LiveEstimator:
         previous report but none became a pair, WARN when samples were dropped or none
         arrived, else OK.
         ``estimate`` is ERROR when the estimator refused pairs since the previous
-        report, WARN when nothing was identified for ``diagnostics.warn_after`` s,
+        report or when so many pairs are off the model's dynamics that the model does
+        not match the data (:func:`sioc_core.certificate.mismatch`; counts
+        ``off_dynamics`` of ``dynamics_checked``), WARN when nothing was identified for ``diagnostics.warn_after`` s,
         else OK.
         """
         s, c = self.settings, self.counts
@@ -448,8 +451,14 @@ class LiveEstimator:
                    for topic, policy in sorted(self.qos_incompatible.items())]
         identified = self._last_identified_at
         since = now - (self._since if identified is None else identified)
+        dyn = getattr(self.estimator, 'dynamics', None)
+        off = (0, 0) if dyn is None else (dyn.off, dyn.pairs)
         if d_err:
             e_level, e_summary = ERROR, f'estimator refused {d_err} pairs since last report'
+        elif dyn is not None and mismatch(*off):
+            e_level, e_summary = ERROR, (f'{off[0]} of {off[1]} pairs off the dynamics: the '
+                                         'model does not match the data (dt, URDF, '
+                                         'integrator)')
         elif since > s.warn_after:
             e_level, e_summary = WARN, f'no identification for {since:.1f} s'
         else:
@@ -464,6 +473,7 @@ class LiveEstimator:
                ('intersect', str(c['intersect'])), ('reinit', str(c['reinit'])),
                ('skip', str(c['skip'])), ('resets', str(c['resets'])),
                ('estimator_errors', str(rejected['estimator_error'])),
+               ('off_dynamics', str(off[0])), ('dynamics_checked', str(off[1])),
                ('dim', '' if last is None else str(published_dim(last, self.N))),
                ('steps_in_cycle', '' if last is None else str(last.steps_in_cycle)),
                ('last_gap', _fmt(None if last is None else last.gap)),
