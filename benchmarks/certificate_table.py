@@ -20,7 +20,13 @@ paper's own numerics, dlqr data, and relative noise on the observations with and
 without declaring it (``CertificateRule.data_precision``; the box tolerance is then
 100 × noise × the bounds' size, else a clipped control looks interior and its
 stationarity row is simply false). The last column counts the first check each
-uncertified identification failed.
+uncertified identification failed (the record's reason), and "share of good" is the
+share of the good estimates (error <= 1e-6) left uncertified.
+
+Third-party rows (``test/helpers_third_party.py``): python-control's ``solve_ocp``,
+receding-horizon laws with and without a terminal cost, saturated controls with and without
+their box, and UR5 episodes written with Crocoddyl's own API, matched and with a user's
+modelling mistake (3 runs each; the ``paper`` numerics are run too and never certified).
 """
 
 from __future__ import annotations
@@ -93,23 +99,109 @@ def run(systems: int, seed: int, data: str, method: str, max_error: float, noise
         if precision:
             est.certificate_rule = CertificateRule(data_precision=precision)
         counts['systems'] += 1
-        for _k, (x, u) in enumerate(zip(xs, us, strict=True)):
-            rec = est.update(x, u)
-            counts['updates'] += 1
-            if not rec.identified:
-                continue
-            err = float(np.linalg.norm(rec.weights - q) / np.linalg.norm(q))
-            wrong = not err <= WRONG
-            counts['identified'] += 1
-            if rec.certified:
-                counts['certified'] += 1
-                counts['certified_wrong'] += wrong
-                worst_certified = max(worst_certified, err)
-            else:
-                counts['uncertified_good'] += not wrong
-                counts['uncertified_wrong'] += wrong
-                failed[est.certificate.reason.split(':')[0]] += 1
+        counts['updates'] += xs.shape[0]
+        worst_certified = max(worst_certified, count(counts, failed, est.batch(xs, us), q, est))
     return {'counts': dict(counts), 'failed': dict(failed), 'worst_certified': worst_certified}
+
+
+def count(counts: Counter[str], failed: Counter[str], records: list, q: np.ndarray,
+          est: object) -> float:
+    """Add one run's identifications to the counts; returns its worst certified error."""
+    worst = 0.0
+    for rec in records:
+        if not rec.identified:
+            continue
+        err = float(np.linalg.norm(rec.weights - q) / np.linalg.norm(q))
+        wrong = not err <= WRONG
+        counts['identified'] += 1
+        if rec.certified:
+            counts['certified'] += 1
+            counts['certified_wrong'] += wrong
+            worst = max(worst, err)
+        else:
+            counts['uncertified_good'] += not wrong
+            counts['uncertified_wrong'] += wrong
+            failed[rec.reason.split(': ')[1] if ': ' in rec.reason else rec.reason] += 1
+    del est
+    return worst
+
+
+def third_party() -> list[tuple[str, dict[str, object]]]:
+    """Data from python-control and Crocoddyl, and users' modelling mistakes."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test'))
+    import helpers_third_party as tp
+
+    from sioc_core.robots import URDFModel
+
+    sim1 = LinearModel(tp.SIM1_A, tp.SIM1_B)
+    norm1 = Normalization(index=4)
+    ur5_q = np.array([1.5, 1.2, 1.0, 1.8, 1.4, 1.6, 0.3, 0.2, 0.25, 0.4, 0.15, 0.35,
+                      0.05, 0.02, 0.04, 0.08, 0.06, 0.03, 5.0])
+    target = [0.4, 0.2, 0.5]
+    q_ref = np.array([0.1, -0.5, 0.3, 0.0, 0.2, -0.1])
+    rng = np.random.default_rng(0)
+    x0s = [np.array([1.0, 1.0, 1.0])] + [rng.normal(size=3) for _ in range(2)]
+    arm0 = [np.concatenate((rng.uniform(-0.8, 0.8, 6), np.zeros(6))) for _ in range(3)]
+    gain = dlqr_gain(sim1, tp.SIM1_Q)
+    P = tp.lqr_cost_to_go(tp.SIM1_A, tp.SIM1_B, tp.SIM1_Q)
+
+    def linear(make, box=None):
+        return [(sim1, norm1, box, *make(x0), tp.SIM1_Q) for x0 in x0s]
+
+    def ur5(data_kw, model_kw):
+        model = URDFModel(model_kw.pop('urdf', 'example-robot-data:ur5'),
+                          model_kw.pop('dt', 0.01), frame='tool0', target=target, **model_kw)
+        return [(model, Normalization(index=12, value=0.05), None,
+                 *tp.crocoddyl_episode('ur5', ur5_q, x0, 60, frame='tool0', target=target,
+                                       **data_kw), ur5_q) for x0 in arm0]
+
+    u_box = Box(-6.0 * np.ones(2), 6.0 * np.ones(2))
+    cases = {
+        'python-control solve_ocp (SLSQP), sim 1, N = 15': lambda: linear(
+            lambda x0: tp.solve_ocp(tp.SIM1_A, tp.SIM1_B, tp.SIM1_Q, x0, 15)),
+        'MPC horizon 3, no terminal cost, sim 1': lambda: linear(
+            lambda x0: tp.closed_loop(tp.SIM1_A, tp.SIM1_B,
+                                      tp.mpc_gain(tp.SIM1_A, tp.SIM1_B, tp.SIM1_Q, 3), x0, 60)),
+        'MPC horizon 5, no terminal cost, sim 1': lambda: linear(
+            lambda x0: tp.closed_loop(tp.SIM1_A, tp.SIM1_B,
+                                      tp.mpc_gain(tp.SIM1_A, tp.SIM1_B, tp.SIM1_Q, 5), x0, 60)),
+        'MPC horizon 3, LQR terminal cost (matched)': lambda: linear(
+            lambda x0: tp.closed_loop(tp.SIM1_A, tp.SIM1_B,
+                                      tp.mpc_gain(tp.SIM1_A, tp.SIM1_B, tp.SIM1_Q, 3, P), x0,
+                                      60)),
+        'sim 1 saturated at |u| <= 2, box not declared': lambda: linear(
+            lambda x0: tp.closed_loop(tp.SIM1_A, tp.SIM1_B, gain, 5 * x0, 60, u_max=2.0)),
+        'sim 1 saturated at |u| <= 6, box declared (matched)': lambda: linear(
+            lambda x0: tp.closed_loop(tp.SIM1_A, tp.SIM1_B, gain, 5 * x0, 60, u_max=6.0),
+            u_box),
+        'UR5 + ee, Crocoddyl FDDP th_stop 1e-20 (matched)': lambda: ur5({}, {}),
+        'UR5 + ee, FDDP th_stop 1e-9 (default)': lambda: ur5({'th_stop': 1e-9}, {}),
+        'UR5 + ee, dt +10 %': lambda: ur5({}, {'dt': 0.011}),
+        "UR5 + ee, the UR10's URDF": lambda: ur5({}, {'urdf': 'example-robot-data:ur10'}),
+        'UR5 + ee, q_ref forgotten': lambda: ur5({'q_ref': q_ref}, {}),
+        'UR5 + ee, RK4 data, Euler model': lambda: ur5({'integrator': 'rk4'}, {}),
+    }
+    out = []
+    for label, make in cases.items():
+        counts: Counter[str] = Counter()
+        failed: Counter[str] = Counter()
+        worst = 0.0
+        for model, norm, box, xs, us, q in make():
+            for method in ('rows', 'paper'):
+                est = SIOC(model, norm, box, method=method)
+                worst = max(worst, count(counts, failed, est.batch(xs, us), q, est)
+                            if method == 'rows' else 0.0)
+                if method == 'paper':
+                    counts['paper_certified_wrong'] += sum(
+                        r.certified and np.linalg.norm(r.weights - q) > WRONG * np.linalg.norm(q)
+                        for r in est.batch(xs, us))
+            counts['systems'] += 1
+        out.append((label, {'counts': dict(counts), 'failed': dict(failed),
+                            'worst_certified': worst}))
+    return out
 
 
 SETTINGS = [  # label, data, method, max_error, relative noise, declared data_precision
@@ -130,26 +222,34 @@ def main() -> None:
     parser.add_argument('--systems', type=int, default=400)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--json', metavar='OUT')
+    parser.add_argument('--no-third-party', action='store_true',
+                        help='only the random systems (no python-control / Crocoddyl rows)')
     args = parser.parse_args()
     warnings.simplefilter('ignore', RuntimeWarning)  # overflow warnings of huge x0 scales
 
     results = {}
     t0 = time.perf_counter()
     print('| setting | identified | certified | certified & wrong | worst certified error '
-          '| good, uncertified | wrong, uncertified | first failed check |')
+          '| good, uncertified (share of good) | wrong, uncertified | first failed check |')
     print('|---|---:|---:|---:|---:|---:|---:|---|')
-    for label, data, method, max_error, noise, precision in SETTINGS:
-        res = run(args.systems, args.seed, data, method, max_error, noise, precision)
+    rows = [(label, run(args.systems, args.seed, data, method, max_error, noise, precision))
+            for label, data, method, max_error, noise, precision in SETTINGS]
+    if not args.no_third_party:
+        rows += third_party()
+    for label, res in rows:
         results[label] = res
         c = res['counts']
         failed = ', '.join(f'{k} {v}' for k, v in sorted(res['failed'].items(),
                                                         key=lambda kv: -kv[1]))
+        good = c.get('uncertified_good', 0) + c.get('certified', 0) - c.get('certified_wrong', 0)
+        share = f"{c.get('uncertified_good', 0) / good:.0%}" if good else '-'
         print(f"| {label} | {c.get('identified', 0)} | {c.get('certified', 0)} "
               f"| {c.get('certified_wrong', 0)} | {res['worst_certified']:.1e} "
-              f"| {c.get('uncertified_good', 0)} | {c.get('uncertified_wrong', 0)} "
+              f"| {c.get('uncertified_good', 0)} ({share}) | {c.get('uncertified_wrong', 0)} "
               f'| {failed or "-"} |', flush=True)
-    print(f'{args.systems} random systems per row (seed {args.seed}), 100 steps each; wrong: '
-          f'relative error > {WRONG:g}; {time.perf_counter() - t0:.0f} s')
+    print(f'{args.systems} random systems per random row (seed {args.seed}), 100 steps each; '
+          f'third-party rows: 3 runs each; wrong: relative error > {WRONG:g}; '
+          f'{time.perf_counter() - t0:.0f} s')
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump({'systems': args.systems, 'seed': args.seed, 'results': results}, fh,

@@ -20,7 +20,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar, runtime_chec
 import numpy as np
 from scipy.linalg import blas
 
-from sioc_core.certificate import CertificateRule, DynamicsCheck, Evidence, Verdict, feasibility
+from sioc_core.certificate import CertificateRule, Evidence, Verdict
+from sioc_core.checks import DynamicsCheck, Feasibility
 from sioc_core.constraints import Box
 from sioc_core.errors import ConfigError
 from sioc_core.linalg import EPS, TINY
@@ -167,9 +168,11 @@ class EstimatorBase:
         self.steps_in_cycle = 0
         self.certificate = Verdict(False, 'no identification yet')
         self.dynamics = DynamicsCheck(self.model, self.precision, self.noisy_data)
+        self.feasibility = Feasibility(self.model)
         self._off_note = ''
         self._pair: tuple[Array, Array] | None = None
         self._previous: tuple[Array, float] | None = None  # the sequence's last estimate
+        self._compared = False
 
     def set_precision(self, precision: ArrayLike | None, key: str = 'data_precision') -> None:
         """Declare the absolute precision of the pairs (``None``: not declared).
@@ -376,36 +379,33 @@ class CycleEstimator(EstimatorBase):
                    residual: float | None = None, error_bound: float | None = None,
                    steps: int | None = None, monitor: Theorem1Monitor | None = None,
                    spare: int | None = None, costate: Array | None = None,
-                   precision: float | None = None) -> Estimate:
+                   precision: float | None = None,
+                   declared_precision: float | None = None) -> Estimate:
         """The record of a just published estimate, judged by the one certificate rule.
 
         ``error_bound`` is the eps-level bound; the record carries it scaled to the data's
-        precision (``precision``, else :meth:`CertificateRule.precision` from the
-        residual of the ``spare`` rows and the declared precision). ``costate``:
+        precision: ``precision`` when the caller gives it (after its own
+        :meth:`agreement`), else :meth:`CertificateRule.precision` from the residual of the
+        ``spare`` rows and the declared precision (``declared_precision``, relative;
+        default the pair's), times :meth:`agreement`. ``costate``:
         ``λ_{k+1}`` of the pair, for ``∂²H/∂u²`` of a general model (check 7).
         """
         rule, dyn = self.certificate_rule, self.dynamics
         q = self.q if self.q is not None else np.zeros(self.n_f)
         x, u = self._pair if self._pair is not None else (np.zeros(self.n), np.zeros(self.m))
+        declared = max(rule.data_precision, EPS, dyn.relative(x, u) if declared_precision
+                       is None else declared_precision)
         if precision is None:
             precision = rule.precision(residual, spare, dyn.relative(x, u))
-        previous = self._previous
-        if error_bound is not None and math.isfinite(error_bound):
-            # check 4: the sequence's previous estimate, from other pairs, must agree
-            # within the two bounds; a larger spread is the data's precision
-            bound0 = rule.scaled_bound(error_bound, precision)
-            self._previous = (q.copy(), bound0)
-            if previous is not None:
-                spread = float(np.linalg.norm(q - previous[0])) / max(
-                    float(np.linalg.norm(q)), TINY)
-                precision *= max(1.0, spread / max(bound0 + previous[1], TINY))
+            if error_bound is not None:
+                precision *= self.agreement(q, rule.scaled_bound(error_bound, precision))
         bound = None if error_bound is None else rule.scaled_bound(error_bound, precision)
         slack = 1e3 * EPS if bound is None or not math.isfinite(bound) else max(
             1e3 * EPS, 10.0 * bound)
         s = None if costate is None else np.concatenate((costate, q))
         evidence = Evidence(dyn.off, dyn.pairs, spare,
-                            feasibility(self.model, q, x, u, s, slack), precision,
-                            previous is not None)
+                            self.feasibility(q, x, u, s, slack), precision,
+                            self._compared, precision > declared * (1.0 + 1e-12))
         self.certificate = verdict = rule.verdict(
             gap, residual, bound, self.gap_min, self.floor,
             0 if monitor is None else monitor.violations, self.method,
@@ -416,6 +416,22 @@ class CycleEstimator(EstimatorBase):
                            residual=residual, error_bound=bound,
                            certified=verdict.certified, reason=reason,
                            steps=steps)._replace(checks=verdict.checks)
+
+    def agreement(self, q: Array, bound: float) -> float:
+        """Check 4: how far the spread to the sequence's previous estimate exceeds the bounds.
+
+        Returns the factor (at least 1) by which the spread exceeds the sum of the two
+        bounds: the data's precision is that much worse than assumed. ``q`` (bound
+        ``bound``) becomes the estimate the next one is compared with.
+        """
+        previous, self._compared = self._previous, self._previous is not None
+        if not math.isfinite(bound):
+            return 1.0
+        self._previous = (q.copy(), bound)
+        if previous is None:
+            return 1.0
+        spread = float(np.linalg.norm(q - previous[0])) / max(float(np.linalg.norm(q)), TINY)
+        return max(1.0, spread / max(bound + previous[1], TINY))
 
     @classmethod
     def from_params(cls: type[C], model: Model, normalization: Normalization,

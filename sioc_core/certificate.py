@@ -53,20 +53,23 @@ Jacobian and step.
 
 from __future__ import annotations
 
-import math
-from collections import deque
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from sioc_core.checks import (
+    DynamicsCheck,
+    feasibility,
+    mismatch,
+)
 from sioc_core.linalg import EPS
-from sioc_core.models import LinearModel, quadratic_weights
+from sioc_core.models import LinearModel
 from sioc_core.robots import URDFModel
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Callable, Mapping
 
     from numpy.typing import NDArray
 
@@ -102,25 +105,9 @@ def numerical_rank(a: Array, rank_tol: float) -> int:
 CHECKS = ('numerics', 'range', 'dynamics', 'redundancy', 'agreement', 'rank', 'consistency',
           'Theorem 1', 'feasibility', 'conditioning')
 
-#: Default relative tolerance of the dynamics check, ``‖x_{k+1} − f(x_k, u_k)‖_∞ ≤
-#: DYNAMICS_REL · s`` with ``s`` the scale of the step (:class:`DynamicsCheck`), when no
-#: ``estimator.data_precision`` is declared: rounding of float64 data is ~1e-15 of ``s``;
-#: the modelling mistakes measured (dt +10 %, another URDF, RK4 data for an Euler model)
-#: are 1e-2 … 1e1 of it.
-DYNAMICS_REL = 1e-9
-
-#: Noisy-data methods (``robust``) without a declared precision: a pair is off when its
-#: defect exceeds ``ADAPTIVE_FACTOR`` times the median of the last ``ADAPTIVE_WINDOW``
-#: defects (a jump: a re-excitation or a missing step), as the noise shows no scale.
-ADAPTIVE_FACTOR = 20.0
-ADAPTIVE_WINDOW = 32
-
-#: A run whose share of pairs off the dynamics exceeds this does not match its model.
-MISMATCH_SHARE = 0.25
-
 #: Rounding level of the residual ``σ_N/‖R̃‖_F`` of exactly consistent float64 rows, in
 #: units of eps; above it the residual is read as the data's precision (check 8).
-RESIDUAL_EPS = 1.0
+RESIDUAL_EPS = 1.5
 
 
 class Verdict(NamedTuple):
@@ -154,6 +141,8 @@ class Evidence(NamedTuple):
         error bound is scaled by ``precision / eps`` (check 9).
     compared : bool
         A previous estimate of the same sequence was there to compare with (check 4).
+    estimated : bool
+        ``precision`` was raised above the declared one by the data themselves.
     """
 
     off_dynamics: int = 0
@@ -162,6 +151,7 @@ class Evidence(NamedTuple):
     infeasible: str | None = None
     precision: float = EPS
     compared: bool = False
+    estimated: bool = False
 
 
 @dataclass(frozen=True)
@@ -183,6 +173,11 @@ class CertificateRule:
         data); ``error_bound`` is scaled by ``data_precision / eps`` (check 8).
     spare_min : int
         Spare rows (beyond ``N − 1``) a certificate needs (check 3).
+    estimated_safety : float
+        The safety factor when the precision was read off the data (the residual of
+        the spare rows, the agreement spread): such an estimate is good to an order of
+        magnitude (measured on UR5 FDDP data at ``th_stop`` 1e-9: errors up to 12 × the
+        bound scaled by it).
     """
 
     tolerance: float = 1e-6
@@ -191,6 +186,7 @@ class CertificateRule:
     rank_tol: float = 1e-8
     data_precision: float = EPS
     spare_min: int = 1
+    estimated_safety: float = 20.0
 
     def verdict(self, gap: float | None, residual: float | None, bound: float | None,
                 gap_min: float, floor: float, theorem1_violations: int,
@@ -205,36 +201,39 @@ class CertificateRule:
         """
         ev = Evidence() if evidence is None else evidence
         limit = self.residual_factor * floor
-        results: list[tuple[str, bool, str]] = [
-            ('numerics', method == 'rows' and bound is not None,
-             f'numerics: {method!r} has no valid error bound (only the row form supplies '
-             'the bound and the Theorem 1 monitor)'),
-            ('range', in_range, f'range: pair magnitudes outside [{RANGE[0]:g}, '
-                                f'{RANGE[1]:g}]'),
-            ('dynamics', not mismatch(ev.off_dynamics, ev.pairs),
-             f'dynamics: {ev.off_dynamics} of {ev.pairs} recent pairs off the dynamics '
-             '(the model does not match the data: dt, URDF, integrator?)'),
-            ('redundancy', ev.spare is not None and ev.spare >= self.spare_min,
-             f'redundancy: {ev.spare} spare rows < {self.spare_min} (nothing left to '
-             'check the data against the model)'),
-            ('agreement', ev.compared,
-             'agreement: no earlier estimate of this sequence to compare with'),
-            ('rank', gap is not None and gap >= gap_min,
-             f'rank: gap {gap} < gap_min {gap_min:g}'),
-            ('consistency', residual is not None and residual <= limit,
-             f'consistency: residual {residual} > {limit:.1e}'),
-            ('Theorem 1', not theorem1_violations,
-             f'Theorem 1: {theorem1_violations} step(s) of the cycle did not shrink the '
-             'intersection'),
-            ('feasibility', ev.infeasible is None, f'feasibility: {ev.infeasible}'),
-            ('conditioning', bound is not None and bound * self.safety <= self.tolerance,
-             f'conditioning: error bound {bound} > {self.tolerance / self.safety:.1e}'),
-        ]
-        checks = MappingProxyType({name: ok for name, ok, _why in results})
-        for _name, ok, why in results:
-            if not ok:
-                return Verdict(False, why, checks)
-        return Verdict(True, 'certified', checks)
+        passed = (method == 'rows' and bound is not None, in_range,
+                  not mismatch(ev.off_dynamics, ev.pairs),
+                  ev.spare is not None and ev.spare >= self.spare_min, ev.compared,
+                  gap is not None and gap >= gap_min,
+                  residual is not None and residual <= limit, not theorem1_violations,
+                  ev.infeasible is None,
+                  bound is not None and bound * self.safety_for(ev) <= self.tolerance)
+        checks = MappingProxyType(dict(zip(CHECKS, passed, strict=True)))
+        if all(passed):
+            return Verdict(True, 'certified', checks)
+        why: dict[str, Callable[[], str]] = {  # only the first failed message is formatted
+            'numerics': lambda: f'{method!r} has no valid error bound (only the row form '
+                                'supplies the bound and the Theorem 1 monitor)',
+            'range': lambda: f'pair magnitudes outside [{RANGE[0]:g}, {RANGE[1]:g}]',
+            'dynamics': lambda: f'{ev.off_dynamics} of {ev.pairs} pairs off the dynamics (the '
+                                'model does not match the data: dt, URDF, integrator?)',
+            'redundancy': lambda: f'{ev.spare} spare rows < {self.spare_min} (nothing left '
+                                  'to check the data against the model)',
+            'agreement': lambda: 'no earlier estimate of this sequence to compare with',
+            'rank': lambda: f'gap {gap} < gap_min {gap_min:g}',
+            'consistency': lambda: f'residual {residual} > {limit:.1e}',
+            'Theorem 1': lambda: f'{theorem1_violations} step(s) of the cycle did not '
+                                 'shrink the intersection',
+            'feasibility': lambda: str(ev.infeasible),
+            'conditioning': lambda: f'error bound {bound} > '
+                                    f'{self.tolerance / self.safety_for(ev):.1e}',
+        }
+        name = next(n for n, ok in zip(CHECKS, passed, strict=True) if not ok)
+        return Verdict(False, f'{name}: {why[name]()}', checks)
+
+    def safety_for(self, evidence: Evidence) -> float:
+        """``safety``, or ``estimated_safety`` when the precision was read off the data."""
+        return self.estimated_safety if evidence.estimated else self.safety
 
     def precision(self, residual: float | None, spare: int | None,
                   declared: float = EPS) -> float:
@@ -256,11 +255,6 @@ class CertificateRule:
     def with_precision(self, data_precision: float) -> CertificateRule:
         """The same rule for data of relative precision ``data_precision``."""
         return replace(self, data_precision=float(data_precision))
-
-
-def mismatch(off: int, pairs: int) -> bool:
-    """Many pairs off the dynamics: more than :data:`MISMATCH_SHARE` of at least 8."""
-    return pairs >= 8 and off > MISMATCH_SHARE * pairs
 
 
 class Theorem1Monitor:
@@ -357,199 +351,6 @@ class Theorem1Monitor:
         rank_fu = self.m if fu_full else numerical_rank(S[:, :self.n], self.rank_tol)
         self._deficit += self.m - rank_fu
         self._fu_full = self._fu_full and rank_fu == self.m
-
-
-class DynamicsCheck:
-    """Check 2's per-pair test: ``x_{k+1} − f(x_k, u_k)`` against the data's precision.
-
-    With a declared absolute precision ``δ = (δx, δu)`` (``estimator.data_precision``)
-    a pair is *off the dynamics* when some coordinate of the defect exceeds
-    ``δx + |fx| δx + |fu| δu`` (every error at its bound) plus the rounding of ``f``;
-    without one, when ``‖defect‖_∞ > DYNAMICS_REL · s``, ``s = ‖fx‖_∞‖x_k‖_∞ +
-    ‖fu‖_∞‖u_k‖_∞ + ‖x_{k+1}‖_∞`` (the size of the terms that cancel). For a
-    :class:`~sioc_core.models.LinearModel` the norms are taken once.
-
-    Parameters
-    ----------
-    model : Model
-    precision : ndarray (n + m,) or None
-        Absolute precision of ``[x; u]``'s coordinates; ``None``: not declared.
-    adaptive : bool
-        Without a declared precision, judge each defect against the median of the
-        recent ones (:data:`ADAPTIVE_FACTOR`; for noisy-data methods) instead of
-        :data:`DYNAMICS_REL`.
-
-    Attributes
-    ----------
-    pairs, off : int
-        Pairs checked (they had a previous pair) and pairs off the dynamics since
-        :meth:`reset` (read only).
-    worst : float
-        Largest defect ratio seen (defect / tolerance; ``> 1`` is off).
-    last : float
-        The latest pair's ratio (0 when it had no previous pair).
-    """
-
-    def __init__(self, model: Model, precision: Array | None = None,
-                 adaptive: bool = False) -> None:
-        self.model, self.n = model, model.n
-        self.adaptive = adaptive and precision is None
-        self._recent: deque[float] = deque(maxlen=ADAPTIVE_WINDOW)
-        self.linear = model if isinstance(model, LinearModel) else None
-        self.precision = None if precision is None else np.asarray(precision, dtype=float)
-        self._tol: Array | None = None  # constant tolerance vector (linear, declared)
-        if self.linear is not None:
-            self._norms = (float(np.abs(model.A).sum(axis=1).max()),  # type: ignore[attr-defined]
-                           float(np.abs(model.B).sum(axis=1).max()))  # type: ignore[attr-defined]
-            if self.precision is not None:
-                dx, du = self.precision[:model.n], self.precision[model.n:]
-                self._tol = (dx + np.abs(model.A) @ dx  # type: ignore[attr-defined]
-                             + np.abs(model.B) @ du)  # type: ignore[attr-defined]
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the previous pair and the counts."""
-        self.pairs = self.off = 0
-        self.worst = self.last = 0.0
-        self._recent.clear()
-        self.forget()
-
-    def forget(self) -> None:
-        """The next pair does not follow the last one: it is not checked."""
-        self._pred: Array | None = None
-        self._scale = 0.0
-        self._tol_k: Array | None = None
-
-    def check(self, x: Array) -> bool:
-        """Whether ``x`` is off the previous pair's prediction (no previous pair: not)."""
-        self.last = 0.0
-        pred = self._pred
-        if pred is None:
-            return False
-        d = np.abs(x - pred)
-        xn = float(np.abs(x).max())
-        if self._tol_k is not None:
-            ratio = float((d / (self._tol_k + 64.0 * EPS * (self._scale + xn))).max())
-        else:
-            top = float(d.max())
-            ratio = top / (DYNAMICS_REL * (self._scale + xn)) if top > 0.0 else 0.0
-        self.pairs += 1
-        self.last = ratio
-        self.worst = max(self.worst, ratio)
-        limit = 1.0
-        if self.adaptive:  # noisy data: a jump against the defects' own recent size
-            if len(self._recent) >= 8:
-                limit = max(1.0, ADAPTIVE_FACTOR * float(np.median(self._recent)))
-                self.last = ratio / limit
-            else:
-                limit = math.inf
-            self._recent.append(ratio)
-        off = not ratio <= limit
-        self.off += off
-        return off
-
-    def predict(self, x: Array, u: Array, Mt: Array, S: Array) -> None:
-        """Predict the next state from ``(x, u)``; ``Mt``, ``S``: the pair's stage rows."""
-        xn, un = float(np.abs(x).max()), float(np.abs(u).max()) if u.size else 0.0
-        if self.linear is not None:
-            self._pred = self.linear.A @ x + self.linear.B @ u
-            self._scale = self._norms[0] * xn + self._norms[1] * un
-            self._tol_k = self._tol
-            return
-        n = self.n
-        self._pred = np.asarray(self.model.f(x, u), dtype=float)
-        fxT, fuT = np.abs(Mt[:, :n]), np.abs(S[:, :n])
-        self._scale = float(fxT.sum(axis=0).max()) * xn + float(fuT.sum(axis=0).max()) * un
-        if self.precision is not None:
-            dx, du = self.precision[:n], self.precision[n:]
-            self._tol_k = dx + fxT.T @ dx + fuT.T @ du
-
-    def relative(self, x: Array, u: Array) -> float:
-        """The declared precision relative to the pair's size (eps when none declared)."""
-        if self.precision is None:
-            return EPS
-        n = self.n
-        out = EPS
-        for part, prec in ((x, self.precision[:n]), (u, self.precision[n:])):
-            size = float(np.abs(part).max()) if part.size else 0.0
-            out = max(out, float(prec.max()) / size if size > 0.0 else math.inf)
-        return out
-
-    def summary(self) -> str:
-        """One line on the run's pairs off the dynamics ('' when none)."""
-        if not self.off:
-            return ''
-        what = ('the model does not match the data (check system.dt, the URDF, the '
-                'integrator) or the data are less precise than declared'
-                if mismatch(self.off, self.pairs) else 'each started a new sequence')
-        return (f'{self.off} of {self.pairs} pairs off the dynamics x_(k+1) = f(x_k, u_k) '
-                f'(largest defect {self.worst:.3g} x the tolerance): {what}')
-
-
-def square_features(model: Model) -> list[int]:
-    """Indices of the features that are squares (label ``…^2``): their weights are ≥ 0."""
-    return [i for i, label in enumerate(model.labels) if label.endswith('^2')]
-
-
-def state_features(model: Model) -> list[int]:
-    """Indices of the features of the state (linear and URDF models; else none)."""
-    if isinstance(model, LinearModel):
-        return [i for i, label in enumerate(model.labels) if label.startswith('x')]
-    if isinstance(model, URDFModel):
-        return [i for i in range(model.n_f) if not 2 * model.nv <= i < 3 * model.nv]
-    return []
-
-
-def control_hessian(model: Model, q: Array, s: Array | None, x: Array,
-                    u: Array) -> Array:
-    """``∂²H/∂u²`` (m, m) of ``H = qᵀF + λᵀf`` at the pair; ``s = [λ_{k+1}; q]``.
-
-    Linear models and URDF models (``f`` linear in ``u``, quadratic ``u``-features):
-    the control block of the weights. Other models: central differences of the
-    stationarity rows ``S(x, u) s``.
-    """
-    if isinstance(model, LinearModel):
-        return quadratic_weights(q, model.n, model.m, model.kind)[1]
-    if isinstance(model, URDFModel):
-        return np.diag(q[2 * model.nv:3 * model.nv])
-    if s is None:
-        msg = 'the costate is needed for a general model'
-        raise ValueError(msg)
-    m = model.m
-    out = np.empty((m, m))
-    for j in range(m):
-        h = model.fd_step * max(1.0, abs(float(u[j])))
-        up, um = u.copy(), u.copy()
-        up[j] += h
-        um[j] -= h
-        out[:, j] = (model.stage_rows(x, up)[1] @ s - model.stage_rows(x, um)[1] @ s) / (2 * h)
-    return 0.5 * (out + out.T)
-
-
-def feasibility(model: Model, q: Array, x: Array, u: Array, s: Array | None = None,
-                slack: float = 0.0) -> str | None:
-    """Why ``q`` makes the cost indefinite (check 7), or ``None`` when it does not.
-
-    A square feature's weight below ``-slack · ‖q‖`` (rounding of a zero weight is
-    allowed that much), every state feature's weight zero (a cost blind to the state:
-    what constant, saturated controls fit), or ``∂²H/∂u²`` not positive definite at the
-    pair.
-    """
-    size = float(np.linalg.norm(q))
-    for i in square_features(model):
-        if q[i] < -slack * size:
-            return f'negative weight {q[i]:.3g} of the square feature {model.labels[i]}'
-    state = state_features(model)
-    if state and all(q[i] <= slack * size for i in state):
-        return 'every state feature has zero weight (the cost ignores the state)'
-    try:
-        hess = control_hessian(model, q, s, x, u)
-        low = float(np.linalg.eigvalsh(hess)[0])
-    except (ValueError, np.linalg.LinAlgError):
-        return 'd2H/du2 could not be evaluated'
-    if not low > 0.0:
-        return f'd2H/du2 not positive definite (smallest eigenvalue {low:.3g})'
-    return None
 
 
 def error_bound(sv: Array, vt: Array, d: Array, v: Array, q: Array,

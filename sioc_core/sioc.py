@@ -290,6 +290,7 @@ class SIOC(CycleEstimator):
         spare = self.rows - (self.N - 1)
         precision = rule.precision(residual, spare, self._cycle_precision)
         bound = error_bound(sv, vt, d, v, q, self.normalization, self.n)
+        precision *= self.agreement(q, rule.scaled_bound(bound, precision))  # check 4
         scaled = rule.scaled_bound(bound, precision)
         if scaled > self.max_error:
             return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
@@ -302,4 +303,5 @@ class SIOC(CycleEstimator):
         return self.identified(label, 'intersect', gap=gap, residual=residual,
                                error_bound=bound, monitor=self.theorem1, spare=spare,
                                costate=costate if self.method == 'rows' else None,
-                               precision=precision)
+                               precision=precision,
+                               declared_precision=self._cycle_precision)

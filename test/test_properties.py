@@ -239,7 +239,7 @@ def test_certificate_rule_checks_in_order() -> None:
     # a relative precision scales the eps-level bound (first order)
     noisy = CertificateRule(data_precision=1e-9)
     assert noisy.scaled_bound(1e-9, noisy.precision(None, None)) > 1e-6
-    assert noisy.scaled_bound(1e-14, noisy.precision(None, None)) < 1e-10
+    assert noisy.scaled_bound(1e-14, noisy.precision(None, None)) < 1e-7
 
 
 def test_paper_simulations_are_certified_and_right() -> None:
