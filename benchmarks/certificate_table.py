@@ -16,12 +16,13 @@ Every identification is compared with the true weights:
 *wrong* means ``‖q̂ − q‖/‖q‖ > 1e-6``, the certificate's promise
 (:mod:`sioc_core.certificate`). Rows: the shipped setting (``max_error`` 1e-6), the
 paper's rule (``max_error`` inf: every dimension-1 intersection is published), the
-paper's own numerics, dlqr data, and relative noise on the observations with and
-without declaring it (``CertificateRule.data_precision``; the box tolerance is then
-100 × noise × the bounds' size, else a clipped control looks interior and its
-stationarity row is simply false). The last column counts the first check each
-uncertified identification failed (the record's reason), and "share of good" is the
-share of the good estimates (error <= 1e-6) left uncertified.
+paper's own numerics, dlqr data (with a relative ``CertificateRule.data_precision``), and
+uniform noise of at most ``noise`` × the run's largest entry on the observations, with and
+without declaring that bound (``estimator.data_precision``; the box tolerance is then twice
+the bound, else a clipped control looks interior and its stationarity row is false).
+The last column counts the first check each uncertified identification failed (the
+record's reason), and "share of good" is the share of the good estimates (error <= 1e-6)
+left uncertified.
 
 Third-party rows (``test/helpers_third_party.py``): python-control's ``solve_ocp``,
 receding-horizon laws with and without a terminal cost, saturated controls with and without
@@ -70,7 +71,7 @@ def random_case(rng: np.random.Generator) -> tuple[LinearModel, np.ndarray, np.n
 
 
 def run(systems: int, seed: int, data: str, method: str, max_error: float, noise: float,
-        precision: float | None) -> dict[str, object]:
+        precision: float | str | None) -> dict[str, object]:
     """Counts over ``systems`` random problems for one estimator setting."""
     rng = np.random.default_rng(seed)
     counts: Counter[str] = Counter()
@@ -87,16 +88,18 @@ def run(systems: int, seed: int, data: str, method: str, max_error: float, noise
             xs, us = reference_lqr(model, q, x0, 100, box)
         else:
             xs, us = simulate_lqr(model, gain, x0, 100, box)
-        if noise > 0.0:
-            xs = xs * (1.0 + noise * rng.normal(size=xs.shape))
-            us = us * (1.0 + noise * rng.normal(size=us.shape))
+        delta = None
+        if noise > 0.0:  # uniform, at most noise x the run's largest entry: a bound
+            delta = noise * max(float(np.abs(xs).max()), float(np.abs(us).max()))
+            xs = xs + rng.uniform(-delta, delta, xs.shape)
+            us = us + rng.uniform(-delta, delta, us.shape)
             if box is not None:  # a clipped control must stay "on the bound" under noise
-                bounds = [b for b in (box.u_min, box.u_max) if b is not None]
-                scale = max(float(np.max(np.abs(b))) for b in bounds)
-                box = Box(box.u_min, box.u_max, tolerance=100.0 * noise * scale)
+                box = Box(box.u_min, box.u_max, tolerance=2.0 * delta)
         est = SIOC(model, Normalization(index=model.n_f - 1), box, method=method,
                    max_error=max_error)
-        if precision:
+        if precision == 'declared' and delta is not None:
+            est.set_precision(delta)  # estimator.data_precision: the noise's bound
+        elif isinstance(precision, float):
             est.certificate_rule = CertificateRule(data_precision=precision)
         counts['systems'] += 1
         counts['updates'] += xs.shape[0]
@@ -204,16 +207,17 @@ def third_party() -> list[tuple[str, dict[str, object]]]:
     return out
 
 
-SETTINGS = [  # label, data, method, max_error, relative noise, declared data_precision
+SETTINGS: list[tuple[str, str, str, float, float, float | str | None]] = [
+    # label, data, method, max_error, noise (of the run's scale), precision
     ('noiseless, rows, max_error 1e-6 (shipped)', 'reference', 'rows', 1e-6, 0.0, None),
     ("noiseless, rows, max_error inf (paper's rule)", 'reference', 'rows', INF, 0.0, None),
     ('noiseless, paper numerics, max_error inf', 'reference', 'paper', INF, 0.0, None),
     ('float64 dlqr sim, rows, max_error 1e-6', 'dlqr', 'rows', 1e-6, 0.0, None),
     ('float64 dlqr sim, rows, max_error inf', 'dlqr', 'rows', INF, 0.0, None),
-    ('float64 dlqr sim, data_precision 1e-13, inf', 'dlqr', 'rows', INF, 0.0, 1e-13),
+    ('float64 dlqr sim, relative precision 1e-13, inf', 'dlqr', 'rows', INF, 0.0, 1e-13),
     ('noise 1e-9, precision not declared, inf', 'reference', 'rows', INF, 1e-9, None),
-    ('noise 1e-9, data_precision 1e-9, inf', 'reference', 'rows', INF, 1e-9, 1e-9),
-    ('noise 1e-6, data_precision 1e-6, inf', 'reference', 'rows', INF, 1e-6, 1e-6),
+    ('noise 1e-9, data_precision declared, inf', 'reference', 'rows', INF, 1e-9, 'declared'),
+    ('noise 1e-6, data_precision declared, inf', 'reference', 'rows', INF, 1e-6, 'declared'),
 ]
 
 

@@ -90,6 +90,7 @@ class DynamicsCheck:
         self.precision = None if precision is None else np.asarray(precision, dtype=float)
         self._tol: Array | None = None  # constant tolerance vector (linear, declared)
         if self.linear is not None:
+            self._A, self._B = self.linear.A, self.linear.B
             self._norms = (float(np.abs(model.A).sum(axis=1).max()),  # type: ignore[attr-defined]
                            float(np.abs(model.B).sum(axis=1).max()))  # type: ignore[attr-defined]
             if self.precision is not None:
@@ -143,7 +144,9 @@ class DynamicsCheck:
         """Predict the next state from ``(x, u)``; ``Mt``, ``S``: the pair's stage rows."""
         xn, un = _amax(x), _amax(u)
         if self.linear is not None:
-            self._pred = self.linear.A @ x + self.linear.B @ u
+            pred = np.dot(self._A, x)
+            pred += np.dot(self._B, u)
+            self._pred = pred
             self._scale = self._norms[0] * xn + self._norms[1] * un
             self._tol_k = self._tol
             return
@@ -268,19 +271,24 @@ class Feasibility:
             self.controls = np.arange(model.n, model.n_f)
         elif isinstance(model, URDFModel):
             self.controls = np.arange(2 * model.nv, 3 * model.nv)
+        self._squares = self.squares.tolist()
+        self._state = self.state.tolist()
+        self._controls = [] if self.controls is None else self.controls.tolist()
 
     def __call__(self, q: Array, x: Array, u: Array, s: Array | None = None,
                  slack: float = 0.0) -> str | None:
         """Why ``q`` makes the cost indefinite, or ``None`` (:func:`feasibility`)."""
         if self.controls is None:
             return feasibility(self.model, q, x, u, s, slack)
-        low = slack * float(np.linalg.norm(q))
-        if self.squares.size and float(q[self.squares].min()) < -low:
-            i = int(self.squares[int(np.argmin(q[self.squares]))])
-            return f'negative weight {q[i]:.3g} of the square feature {self.model.labels[i]}'
-        if self.state.size and float(q[self.state].max()) <= low:
+        ql = q.tolist()  # a few dozen weights: plain Python is cheaper than numpy here
+        low = slack * math.sqrt(math.fsum(v * v for v in ql))
+        for i in self._squares:
+            if ql[i] < -low:
+                return (f'negative weight {ql[i]:.3g} of the square feature '
+                        f'{self.model.labels[i]}')
+        if self._state and max(ql[i] for i in self._state) <= low:
             return 'every state feature has zero weight (the cost ignores the state)'
-        smallest = float(q[self.controls].min())
+        smallest = min(ql[i] for i in self._controls)
         if not smallest > 0.0:
             return f'd2H/du2 not positive definite (smallest eigenvalue {smallest:.3g})'
         return None

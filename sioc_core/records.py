@@ -43,12 +43,15 @@ class Estimate(NamedTuple):
     residual : float or None
         How far the best ``s`` is from satisfying the cycle's constraints.
     error_bound : float or None
-        First-order bound on ``‖q̂ − q‖ / ‖q‖`` from rounding of the constraints.
+        First-order bound on ``‖q̂ − q‖ / ‖q‖`` at the data's precision (declared, or
+        read off the data: :meth:`sioc_core.certificate.CertificateRule.precision`).
     certified : bool
-        The identification passed the documented certificate
-        (:mod:`sioc_core.certificate`).
+        The data were checked against the model and the estimate is within its stated
+        ``error_bound`` (every check of :mod:`sioc_core.certificate` passed).
     reason : str
-        Why the step went the way it did, for logs.
+        Why the step went the way it did, for logs; on an identification
+        ``identified, certified`` or ``identified, not certified: <first failed check>``;
+        a pair off the dynamics starts with ``off the dynamics``.
     std : ndarray (n_f,) or None
         Standard errors of ``weights`` (0 for a known element); read only. ``None``
         when the method gives no uncertainty.

@@ -204,7 +204,7 @@ class SIOC(CycleEstimator):
             RowIntersection(self.n, self.N) if self.method == 'rows'
             else PaperIntersection(self.n, self.N, self.gap_min, self.floor))
         self.theorem1 = Theorem1Monitor(self.model, self.certificate_rule.rank_tol)
-        self.rows = 0  # stationarity rows the cycle holds (H_h's 2m, then m per step)
+        self.rows = 0  # stationarity rows of the cycle (check 3): H_h's 2m, m per step
         self._cycle_precision = 0.0  # largest declared relative precision of its pairs
 
     @property
@@ -243,19 +243,16 @@ class SIOC(CycleEstimator):
             self.steps_in_cycle += 1
             self.rows += self.m
             reason = 'intersected'
-        if self.precision is not None:
-            self._cycle_precision = max(self._cycle_precision,
-                                        self.dynamics.relative(xa, ua))
+        self._cycle_precision = max(self._cycle_precision, self.dynamics.relative(xa, ua))
         dim, gap = null_dimension(self.omega.spectrum(), self.gap_min, self.floor)
         self.theorem1.observe(dim, xa, ua, M_top, S)
         if dim > 1 and self.steps_in_cycle < self.max_cycle_steps:
             return self.record(label, 'intersect', dim=dim, gap=gap, reason=reason)
-        spare = self.rows - (self.N - 1)
-        need = self.certificate_rule.spare_min
+        spare, need = self.rows - (self.N - 1), self.certificate_rule.spare_min
         if dim == 1 and gap >= self.gap_min and spare < need \
                 and self.steps_in_cycle < self.max_cycle_steps:  # check 3: one more pair
-            return self.record(label, 'intersect', dim=dim, gap=gap, reason=(
-                f'dimension 1, waiting for spare rows ({spare} of {need})'))
+            return self.record(label, 'intersect', dim=dim, gap=gap,
+                               reason=f'dimension 1, waiting for spare rows ({spare} of {need})')
         if dim == 1 and gap >= self.gap_min:
             est = self._identify(label, gap, xa, ua)
         else:
@@ -270,10 +267,8 @@ class SIOC(CycleEstimator):
         self.omega.start(H)
         self.theorem1.start()
         self.h, self.steps_in_cycle = step, 0
-        self.rows = H.shape[0]
-        self._cycle_precision = 0.0
-        if self.precision is not None and self._pair is not None:
-            self._cycle_precision = self.dynamics.relative(*self._pair)
+        self.rows = H.shape[0]  # H_h's 2m rows
+        self._cycle_precision = 0.0 if self._pair is None else self.dynamics.relative(*self._pair)
 
     def _identify(self, label: int, gap: float, x: Array, u: Array) -> Estimate:
         """Scale and sign the 1-D intersection (eq. 17); publish it if its bound allows."""
@@ -286,22 +281,19 @@ class SIOC(CycleEstimator):
         if q is None:
             return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
                                reason='dimension 1 but the known element of q is zero there')
-        rule = self.certificate_rule
-        spare = self.rows - (self.N - 1)
+        rule, spare = self.certificate_rule, self.rows - (self.N - 1)
         precision = rule.precision(residual, spare, self._cycle_precision)
         bound = error_bound(sv, vt, d, v, q, self.normalization, self.n)
         precision *= self.agreement(q, rule.scaled_bound(bound, precision))  # check 4
         scaled = rule.scaled_bound(bound, precision)
         if scaled > self.max_error:
             return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
-                               error_bound=scaled, reason=(
-                                   f'dimension 1, not published: error bound {scaled:.1e} > '
-                                   f'max_error (data precision {precision:.1e})'))
+                               error_bound=scaled, reason=f'dimension 1, not published: error '
+                               f'bound {scaled:.1e} > max_error (precision {precision:.1e})')
         self.publish(q)
-        vq = v[self.n:]
-        costate = v[:self.n] * (float(q @ vq) / float(vq @ vq))  # λ_{k+1} at q's scale
+        vq = v[self.n:]  # λ_{k+1} at q's scale (rows: v is s_k)
+        costate = v[:self.n] * (float(q @ vq) / float(vq @ vq)) if self.method == 'rows' else None
         return self.identified(label, 'intersect', gap=gap, residual=residual,
                                error_bound=bound, monitor=self.theorem1, spare=spare,
-                               costate=costate if self.method == 'rows' else None,
-                               precision=precision,
+                               costate=costate, precision=precision,
                                declared_precision=self._cycle_precision)
