@@ -26,10 +26,12 @@ a start below a bound is moved to ``10⁻³ · |value|`` above it.
 from __future__ import annotations
 
 import math
+from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from sioc_core.checks import Feasibility
 from sioc_core.crb import (
     CramerRaoBound,
     chart,
@@ -44,7 +46,7 @@ from sioc_core.errors import NotApplicableError, SiocError
 from sioc_core.models import LinearModel
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Mapping, Sequence
 
     from numpy.typing import ArrayLike, NDArray
 
@@ -53,7 +55,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['MAX_NFEV', 'SEED', 'OutputErrorFit', 'fit_output_error', 'lower_bounds', 'starts_of']
+__all__ = ['FIT_CHECKS', 'MAX_NFEV', 'SEED', 'OutputErrorFit', 'fit_output_error',
+           'lower_bounds', 'starts_of']
 
 #: Residual of a parameter point without a stabilising Riccati solution (per entry).
 _FAIL = 1e8
@@ -87,6 +90,17 @@ class OutputErrorFit(NamedTuple):
         Each start's ``q`` and the cost it reached.
     bound : CramerRaoBound
         The LQR bound at ``q̂`` (directions, relative rms).
+    checks : mapping of str to bool
+        The certificate's checks for this fit (:data:`FIT_CHECKS`) → passed: the fit
+        ``converged``; the ``dynamics`` defects ``x_{k+1} − A x_k − B u_k`` are consistent
+        with the stated noise (χ², as the residuals); the whitened residuals' ``consistency``
+        (``scale`` within χ² bounds); ``feasibility`` of ``q̂``
+        (:class:`sioc_core.checks.Feasibility`); ``conditioning``: ``4 · sqrt(tr C)/‖q̂‖ ≤
+        0.1``.
+    certified : bool
+        Every check passed.
+    reason : str
+        ``certified``, or the first failed check.
     """
 
     q: Array
@@ -98,6 +112,9 @@ class OutputErrorFit(NamedTuple):
     success: bool
     starts: list[tuple[Array, float]]
     bound: CramerRaoBound
+    checks: Mapping[str, bool] = MappingProxyType({})
+    certified: bool = False
+    reason: str = ''
 
 
 class _Residuals:
@@ -267,5 +284,39 @@ def fit_output_error(model: Model, xs: ArrayLike, us: ArrayLike, sigma_x: ArrayL
     cost, q_hat, x0s, ok = best
     bound = crb_lqr(model, q_hat, x0s, [b - a for a, b in runs], sx, su, normalization, box)
     dof = max(xa.shape[0] * (n + m) - (n_f - 1) - len(runs) * n, 1)
-    return OutputErrorFit(q_hat, bound.covariance, bound.std, x0s, cost,
-                          math.sqrt(2.0 * cost / dof), ok, results, bound)
+    scale = math.sqrt(2.0 * cost / dof)
+    checks, reason = _fit_checks(model, q_hat, (xa, ua), (sx, su), runs, ok, (scale, dof),
+                                 bound)
+    return OutputErrorFit(q_hat, bound.covariance, bound.std, x0s, cost, scale, ok, results,
+                          bound, checks, reason == 'certified', reason)
+
+
+#: The checks of an output-error fit (:attr:`OutputErrorFit.checks`), in order.
+FIT_CHECKS = ('converged', 'dynamics', 'consistency', 'feasibility', 'conditioning')
+
+
+def _fit_checks(model: LinearModel, q: Array, data: tuple[Array, Array],
+                stds: tuple[Array, Array], runs: list[tuple[int, int]], ok: bool,
+                fit: tuple[float, int], bound: CramerRaoBound,
+                ) -> tuple[Mapping[str, bool], str]:
+    """The checks of :data:`FIT_CHECKS` and the first that failed (or ``'certified'``)."""
+    (xs, us), (sx, su), (scale, dof) = data, stds, fit
+    A, B = model.A, model.B
+    std = np.sqrt(sx ** 2 + (A ** 2) @ sx ** 2 + (B ** 2) @ su ** 2)  # of each defect
+    z = [((xs[k + 1] - A @ xs[k] - B @ us[k]) / std) for lo, hi in runs for k in range(lo, hi - 1)]
+    chi = float(np.mean(np.square(z))) if z else 1.0  # 1 in expectation (correlated: loose)
+    slack = 5.0 * math.sqrt(2.0 / max(len(z) * model.n, 1))
+    rel = 4.0 * math.sqrt(float(np.trace(bound.covariance))) / max(float(np.linalg.norm(q)),
+                                                                    1e-300)
+    infeasible = Feasibility(model)(q, xs[0], us[0])
+    why = {'converged': (ok, 'the fit did not converge'),
+           'dynamics': (chi <= 1.0 + 2.0 * slack, f'dynamics: mean whitened defect² {chi:.3g} '
+                        'above its χ² bound: the model does not match the data'),
+           'consistency': (abs(scale * scale - 1.0) <= 5.0 * math.sqrt(2.0 / dof),
+                           f'consistency: residual scale {scale:.3g} is not 1 (stated noise '
+                           'wrong, or not the LQR model)'),
+           'feasibility': (infeasible is None, f'feasibility: {infeasible}'),
+           'conditioning': (rel <= 0.1, f'conditioning: 4 rms std / |q| = {rel:.2g} > 0.1')}
+    checks = MappingProxyType({name: why[name][0] for name in FIT_CHECKS})
+    failed = [why[name][1] for name in FIT_CHECKS if not why[name][0]]
+    return checks, failed[0] if failed else 'certified'

@@ -227,3 +227,44 @@ def test_cli_estimate_says_the_model_does_not_match(tmp_path: Path) -> None:
     assert '29 of 29 pairs off the dynamics' in proc.stderr
     assert 'the model does not match the data' in proc.stderr
     assert '"identified": true' not in proc.stdout
+
+
+def test_diagnostics_count_pairs_off_the_dynamics() -> None:
+    """The node's ``estimate`` status (LiveEstimator, ROS-free) counts and names them."""
+    from sioc_core.schema import load_params
+    from sioc_ros.pipeline.live import ERROR, OK, LiveEstimator
+    from sioc_ros.pipeline.params import problem_from_params
+
+    t0, period = 10**18, 20_000_000
+    for A, off, level in ((SIM1_A, 0, OK), (SIM1_A * 1.05, 29, ERROR)):
+        xs, us = closed_loop(A, SIM1_B, dlqr_gain(LinearModel(A, SIM1_B), SIM1_Q),
+                             [1.0, 1.0, 1.0], 30)
+        live = LiveEstimator(problem_from_params(load_params(config_path('sim1'))))
+        live.start(0.0)
+        for k in range(30):
+            live.state(t0 + k * period, xs[k])
+            live.control(t0 + k * period, us[k])
+        status = live.statuses(0.5)[1]
+        values = dict(status.values)
+        assert (values['off_dynamics'], values['dynamics_checked']) == (str(off), '29')
+        assert status.level == level
+        if off:
+            assert 'the model does not match the data' in status.message
+
+
+def test_output_error_fit_names_its_checks() -> None:
+    """The offline peer: certified within its stated bound (4 rms std), or says why not."""
+    from sioc_core.output_error import FIT_CHECKS, fit_output_error
+    from sioc_core.simulate import reference_lqr
+
+    xs, us = reference_lqr(SIM1, SIM1_Q, np.array([3.0, 3.0, 3.0]), 60)
+    rng = np.random.default_rng(0)
+    noisy = (xs + rng.normal(0, 1e-3, xs.shape), us + rng.normal(0, 1e-3, us.shape))
+    fit = fit_output_error(SIM1, *noisy, 1e-3, 1e-3, Normalization(index=4), n_random=1)
+    assert tuple(fit.checks) == FIT_CHECKS and fit.certified and fit.reason == 'certified'
+    bound = 4.0 * np.sqrt(np.trace(fit.covariance)) / np.linalg.norm(fit.q)
+    assert rel(fit.q, SIM1_Q) <= bound
+    # the stated noise 100 x too small: the defects say the model does not match
+    fit = fit_output_error(SIM1, *noisy, 1e-5, 1e-5, Normalization(index=4), n_random=1)
+    assert not fit.certified and not fit.checks['dynamics']
+    assert fit.reason.startswith('dynamics:')
