@@ -54,15 +54,23 @@ Jacobian and step.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from sioc_core.checks import (
+    DynamicsCheck,
+    feasibility,
+    mismatch,
+)
 from sioc_core.linalg import EPS
 from sioc_core.models import LinearModel
 from sioc_core.robots import URDFModel
 
 if TYPE_CHECKING:
+    from collections.abc import Callable, Mapping
+
     from numpy.typing import NDArray
 
     from sioc_core.constraints import Normalization
@@ -70,8 +78,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['RANGE', 'CertificateRule', 'Theorem1Monitor', 'Verdict', 'error_bound',
-           'numerical_rank']
+__all__ = ['CHECKS', 'RANGE', 'CertificateRule', 'DynamicsCheck', 'Evidence', 'Theorem1Monitor',
+           'Verdict', 'error_bound', 'feasibility', 'mismatch', 'numerical_rank']
 
 #: A condition-number bound below ``SHORTCUT_MARGIN / rank_tol`` proves full numerical
 #: rank (URDF models' ``fx`` and ``fu``) without an SVD.
@@ -92,11 +100,58 @@ def numerical_rank(a: Array, rank_tol: float) -> int:
     return int(np.count_nonzero(s > rank_tol * s[0]))
 
 
+#: Every check of the certificate, in the order :meth:`CertificateRule.verdict` applies
+#: them; each record names all of them (``Estimate.checks``).
+CHECKS = ('numerics', 'range', 'dynamics', 'redundancy', 'agreement', 'rank', 'consistency',
+          'Theorem 1', 'feasibility', 'conditioning')
+
+#: Rounding level of the residual ``σ_N/‖R̃‖_F`` of exactly consistent float64 rows, in
+#: units of eps; above it the residual is read as the data's precision (check 8).
+RESIDUAL_EPS = 1.5
+
+
 class Verdict(NamedTuple):
-    """Outcome of the certificate: ``certified`` and, when not, the first failed check."""
+    """Outcome of the certificate.
+
+    ``certified``; ``reason``: ``'certified'`` or the first failed check with its numbers;
+    ``checks``: every check of :data:`CHECKS` → passed.
+    """
 
     certified: bool
     reason: str
+    checks: Mapping[str, bool] = MappingProxyType({})
+
+
+class Evidence(NamedTuple):
+    """What an identification offers the certificate, besides gap, residual and bound.
+
+    Attributes
+    ----------
+    off_dynamics : int
+        Pairs off the dynamics among the estimator's recent pairs (:class:`DynamicsCheck`).
+    pairs : int
+        Recent pairs the count is over.
+    spare : int or None
+        Rows beyond the ``N − 1`` an identification needs (``None``: not counted).
+    infeasible : str or None
+        Why the weights make the cost indefinite (:func:`feasibility`), ``None`` if not.
+    precision : float
+        Relative precision of the cycle's data: declared, or estimated from the spare
+        rows' residual and from the spread to the sequence's previous estimate; the
+        error bound is scaled by ``precision / eps`` (check 9).
+    compared : bool
+        A previous estimate of the same sequence was there to compare with (check 4).
+    estimated : bool
+        ``precision`` was raised above the declared one by the data themselves.
+    """
+
+    off_dynamics: int = 0
+    pairs: int = 0
+    spare: int | None = None
+    infeasible: str | None = None
+    precision: float = EPS
+    compared: bool = False
+    estimated: bool = False
 
 
 @dataclass(frozen=True)
@@ -106,7 +161,7 @@ class CertificateRule:
     Parameters
     ----------
     tolerance : float
-        Relative error a certified estimate is promised not to exceed (noiseless data).
+        Relative error a certified estimate is promised not to exceed.
     safety : float
         ``error_bound`` must be below ``tolerance / safety``.
     residual_factor : float
@@ -114,9 +169,15 @@ class CertificateRule:
     rank_tol : float
         Relative tolerance of the numerical ranks of Theorem 1's matrices.
     data_precision : float
-        Relative precision of the observed pairs; the default, machine epsilon, means
-        noiseless data. ``error_bound`` is computed for rounding-level perturbations, so
-        check 3 scales it by ``data_precision / eps`` (first order) for noisy data.
+        Relative precision of the observed pairs, at least machine epsilon (noiseless
+        data); ``error_bound`` is scaled by ``data_precision / eps`` (check 8).
+    spare_min : int
+        Spare rows (beyond ``N − 1``) a certificate needs (check 3).
+    estimated_safety : float
+        The safety factor when the precision was read off the data (the residual of
+        the spare rows, the agreement spread): such an estimate is good to an order of
+        magnitude (measured on UR5 FDDP data at ``th_stop`` 1e-9: errors up to 12 × the
+        bound scaled by it).
     """
 
     tolerance: float = 1e-6
@@ -124,35 +185,72 @@ class CertificateRule:
     residual_factor: float = 1e3
     rank_tol: float = 1e-8
     data_precision: float = EPS
+    spare_min: int = 1
+    estimated_safety: float = 20.0
 
     def verdict(self, gap: float | None, residual: float | None, bound: float | None,
                 gap_min: float, floor: float, theorem1_violations: int,
-                method: str = 'rows', in_range: bool = True) -> Verdict:
-        """Apply the checks 0-4 of the module docstring, in that order.
+                method: str = 'rows', in_range: bool = True,
+                evidence: Evidence | None = None) -> Verdict:
+        """Apply every check of :data:`CHECKS`; the reason names the first that failed.
 
         Every method is judged by this one rule: a method that cannot supply what a check
-        needs (the row form's error bound and Theorem 1 monitor) is not certified, and
-        the verdict says so.
+        needs (the row form's error bound and Theorem 1 monitor) fails that check, and
+        the verdict says so. ``bound`` is the error bound already scaled to the data's
+        precision (:meth:`scaled_bound`).
         """
-        if method != 'rows' or bound is None:
-            return Verdict(False, f'numerics: {method!r} has no valid error bound (only the '
-                                  'row form supplies the bound and the Theorem 1 monitor)')
-        if not in_range:
-            return Verdict(False, f'range: pair magnitudes outside [{RANGE[0]:g}, '
-                                  f'{RANGE[1]:g}]')
-        if gap is None or not gap >= gap_min:
-            return Verdict(False, f'rank: gap {gap} < gap_min {gap_min:g}')
-        if residual is None or not residual <= self.residual_factor * floor:
-            return Verdict(False, f'consistency: residual {residual} > '
-                                  f'{self.residual_factor * floor:.1e}')
-        if theorem1_violations:
-            return Verdict(False, f'Theorem 1: {theorem1_violations} step(s) of the cycle '
-                                  'did not shrink the intersection')
-        scale = self.safety * max(1.0, self.data_precision / EPS)
-        if not bound * scale <= self.tolerance:
-            return Verdict(False, f'conditioning: error bound {bound} > '
-                                  f'{self.tolerance / scale:.1e}')
-        return Verdict(True, 'certified')
+        ev = Evidence() if evidence is None else evidence
+        limit = self.residual_factor * floor
+        passed = (method == 'rows' and bound is not None, in_range,
+                  not mismatch(ev.off_dynamics, ev.pairs),
+                  ev.spare is not None and ev.spare >= self.spare_min, ev.compared,
+                  gap is not None and gap >= gap_min,
+                  residual is not None and residual <= limit, not theorem1_violations,
+                  ev.infeasible is None,
+                  bound is not None and bound * self.safety_for(ev) <= self.tolerance)
+        checks = MappingProxyType(dict(zip(CHECKS, passed, strict=True)))
+        if all(passed):
+            return Verdict(True, 'certified', checks)
+        why: dict[str, Callable[[], str]] = {  # only the first failed message is formatted
+            'numerics': lambda: f'{method!r} has no valid error bound (only the row form '
+                                'supplies the bound and the Theorem 1 monitor)',
+            'range': lambda: f'pair magnitudes outside [{RANGE[0]:g}, {RANGE[1]:g}]',
+            'dynamics': lambda: f'{ev.off_dynamics} of {ev.pairs} pairs off the dynamics (the '
+                                'model does not match the data: dt, URDF, integrator?)',
+            'redundancy': lambda: f'{ev.spare} spare rows < {self.spare_min} (nothing left '
+                                  'to check the data against the model)',
+            'agreement': lambda: 'no earlier estimate of this sequence to compare with',
+            'rank': lambda: f'gap {gap} < gap_min {gap_min:g}',
+            'consistency': lambda: f'residual {residual} > {limit:.1e}',
+            'Theorem 1': lambda: f'{theorem1_violations} step(s) of the cycle did not '
+                                 'shrink the intersection',
+            'feasibility': lambda: str(ev.infeasible),
+            'conditioning': lambda: f'error bound {bound} > '
+                                    f'{self.tolerance / self.safety_for(ev):.1e}',
+        }
+        name = next(n for n, ok in zip(CHECKS, passed, strict=True) if not ok)
+        return Verdict(False, f'{name}: {why[name]()}', checks)
+
+    def safety_for(self, evidence: Evidence) -> float:
+        """``safety``, or ``estimated_safety`` when the precision was read off the data."""
+        return self.estimated_safety if evidence.estimated else self.safety
+
+    def precision(self, residual: float | None, spare: int | None,
+                  declared: float = EPS) -> float:
+        """Relative precision of a cycle: declared, or read off its spare rows' residual.
+
+        Exactly consistent float64 rows leave ``residual ≈ eps``; a larger residual of
+        spare rows is the data's own inconsistency (solver tolerance, noise), and the
+        error bound grows with it (first order). Without spare rows nothing is read.
+        """
+        out = max(self.data_precision, declared, EPS)
+        if residual is not None and spare and residual > RESIDUAL_EPS * EPS:
+            out = max(out, residual / RESIDUAL_EPS)
+        return out
+
+    def scaled_bound(self, bound: float, precision: float) -> float:
+        """The eps-level error bound at the data's relative ``precision`` (first order)."""
+        return bound * max(1.0, precision / EPS)
 
     def with_precision(self, data_precision: float) -> CertificateRule:
         """The same rule for data of relative precision ``data_precision``."""

@@ -6,6 +6,8 @@ import math
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     import numpy as np
     from numpy.typing import NDArray
 
@@ -41,12 +43,15 @@ class Estimate(NamedTuple):
     residual : float or None
         How far the best ``s`` is from satisfying the cycle's constraints.
     error_bound : float or None
-        First-order bound on ``‖q̂ − q‖ / ‖q‖`` from rounding of the constraints.
+        First-order bound on ``‖q̂ − q‖ / ‖q‖`` at the data's precision (declared, or
+        read off the data: :meth:`sioc_core.certificate.CertificateRule.precision`).
     certified : bool
-        The identification passed the documented certificate
-        (:mod:`sioc_core.certificate`).
+        The data were checked against the model and the estimate is within its stated
+        ``error_bound`` (every check of :mod:`sioc_core.certificate` passed).
     reason : str
-        Why the step went the way it did, for logs.
+        Why the step went the way it did, for logs; on an identification
+        ``identified, certified`` or ``identified, not certified: <first failed check>``;
+        a pair off the dynamics starts with ``off the dynamics``.
     std : ndarray (n_f,) or None
         Standard errors of ``weights`` (0 for a known element); read only. ``None``
         when the method gives no uncertainty.
@@ -55,6 +60,10 @@ class Estimate(NamedTuple):
     change : int or None
         On the record where the method detected that the weights changed: the step its
         estimate restarted from (``None`` otherwise).
+    checks : mapping of str to bool, or None
+        On an identification: every check of the certificate
+        (:data:`sioc_core.certificate.CHECKS`) → passed; ``reason`` names the first
+        that failed. ``None`` on other records.
     """
 
     step: int
@@ -71,6 +80,7 @@ class Estimate(NamedTuple):
     std: Array | None = None
     covariance: Array | None = None
     change: int | None = None
+    checks: Mapping[str, bool] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping (the ``sioc estimate --format jsonl`` record)."""
@@ -90,6 +100,7 @@ class Estimate(NamedTuple):
             'covariance': (None if self.covariance is None
                            else [[float(v) for v in row] for row in self.covariance]),
             'change': self.change,
+            'checks': None if self.checks is None else dict(self.checks),
         }
 
 

@@ -111,4 +111,5 @@ class BatchPMP(CycleEstimator):
                                reason='minimiser not unique')
         self.publish(q)
         return self.identified(label, 'intersect', dim=dim, gap=gap,
-                               residual=residual(self.R, v))
+                               residual=residual(self.R, v),
+                               spare=self.R.shape[0] - (self.N - 1), costate=v[:self.n])

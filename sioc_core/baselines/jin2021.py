@@ -120,6 +120,7 @@ class Jin2021(CycleEstimator):
             if q is not None and v is not None:
                 self.publish(q)
                 return self.identified(label, 'intersect', gap=kappa, residual=residual(H, v),
+                                       spare=H.shape[0] - (self.N - 1), costate=v[:self.n],
                                        steps=steps)
             return self.record(label, 'intersect', dim=dim, gap=kappa, steps=steps,
                                reason='κ ≥ γ but q cannot be normalised: restarted')

@@ -179,8 +179,11 @@ class Molloy2020(CycleEstimator):
                                    * float(np.linalg.norm(z)),
                                    EPS))
             steps = self.steps_in_cycle
+            costate = self.L @ z  # λ_{k+1} = L_k z
             self._restart(M_top, S, S_prev, prev, interior, label)
-            return self.identified(label, action, gap=margin, residual=residual, steps=steps)
+            return self.identified(label, action, gap=margin, residual=residual, steps=steps,
+                                   spare=self.m * (steps + 1) - (self.N - 1),
+                                   costate=costate)
         if self.steps_in_cycle >= self.max_cycle_steps:
             est = self.record(label, action, dim=dim, gap=margin,
                               reason='max_cycle_steps: restarted')

@@ -15,8 +15,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['EXAMPLE_PREFIX', 'INSTALL_HINT', 'INTEGRATORS', 'as_vector', 'example_urdf',
-           'load_urdf', 'optional_module', 'pinocchio', 'resolve_urdf']
+__all__ = ['EXAMPLE_PREFIX', 'INSTALL_HINT', 'INTEGRATORS', 'as_vector', 'example_rotors',
+           'example_urdf', 'load_urdf', 'optional_module', 'pinocchio', 'resolve_urdf']
 
 
 #: What to run when Pinocchio (or Crocoddyl) is missing.
@@ -109,3 +109,21 @@ def example_urdf(name: str) -> Path:
     cls = robots[name]
     rel = f'{cls.path}/{cls.urdf_subpath}/{cls.urdf_filename}'
     return Path(loaders.getModelPath(rel)) / rel
+
+
+def example_rotors(pin: Any, model: Any, name: str) -> None:
+    """Rotor inertias, gear ratios and armature from example-robot-data's SRDF.
+
+    Read as ``example_robot_data.load(name)`` reads them (``armature = rotorInertia ·
+    ratio²``), so the model's ABA is the loaded robot's (talos_arm: armature 0.1).
+    """
+    loaders = optional_module('example_robot_data.robots_loader', 'example_urdf')
+    cls = loaders.ROBOTS[name]
+    if not getattr(cls, 'srdf_filename', ''):
+        return
+    rel = f'{cls.path}/{cls.srdf_subpath}/{cls.srdf_filename}'
+    srdf = Path(loaders.getModelPath(rel)) / rel
+    if getattr(cls, 'has_rotor_parameters', False):
+        pin.loadRotorParameters(model, str(srdf), False)
+    model.armature = np.multiply(np.asarray(model.rotorInertia).ravel(),
+                                 np.square(np.asarray(model.rotorGearRatio).ravel()))

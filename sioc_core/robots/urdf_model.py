@@ -10,7 +10,15 @@ import numpy as np
 
 from sioc_core.errors import ModelError
 from sioc_core.models import Model
-from sioc_core.robots.optional import INTEGRATORS, as_vector, load_urdf, pinocchio, resolve_urdf
+from sioc_core.robots.optional import (
+    EXAMPLE_PREFIX,
+    INTEGRATORS,
+    as_vector,
+    example_rotors,
+    load_urdf,
+    pinocchio,
+    resolve_urdf,
+)
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike, NDArray
@@ -76,7 +84,9 @@ class URDFModel(Model):
     rather than handled on their manifold: SIOC's state and costate live in a vector
     space of dimension ``n``, and ``/joint_states`` reports one number per joint. The
     URDF's joint damping and friction are ignored, as by Pinocchio's ABA and Crocoddyl's
-    free forward dynamics.
+    free forward dynamics. An ``example-robot-data:NAME`` model also reads the robot's
+    SRDF rotor parameters (rotor inertia, gear ratio, ``armature``) as
+    ``example_robot_data.load(NAME)`` does, so its dynamics are the loaded robot's.
     """
 
     def __init__(self, urdf: str | Path, dt: float, integrator: str = 'euler',
@@ -85,6 +95,8 @@ class URDFModel(Model):
         pin = pinocchio()
         self.urdf = resolve_urdf(urdf)
         model = load_urdf(pin, self.urdf)
+        if str(urdf).startswith(EXAMPLE_PREFIX):
+            example_rotors(pin, model, str(urdf)[len(EXAMPLE_PREFIX):])
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             msg = f'dt must be a positive number, got {dt!r}'
             raise ModelError(msg)
