@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sioc_core.hamiltonian import pair_control_hessian
 from sioc_core.linalg import EPS
-from sioc_core.models import LinearModel, quadratic_weights
+from sioc_core.models import LinearModel
 from sioc_core.robots import URDFModel
 
 if TYPE_CHECKING:
@@ -26,7 +27,7 @@ if TYPE_CHECKING:
     Array = NDArray[np.float64]
 
 __all__ = ['ADAPTIVE_FACTOR', 'ADAPTIVE_WINDOW', 'DYNAMICS_REL', 'MISMATCH_SHARE',
-           'DynamicsCheck', 'Feasibility', 'control_hessian', 'feasibility', 'mismatch',
+           'DynamicsCheck', 'Feasibility', 'feasibility', 'mismatch',
            'square_features', 'state_features']
 
 #: Default relative tolerance of the dynamics check, ``‖x_{k+1} − f(x_k, u_k)‖_∞ ≤
@@ -201,32 +202,6 @@ def state_features(model: Model) -> list[int]:
     return []
 
 
-def control_hessian(model: Model, q: Array, s: Array | None, x: Array,
-                    u: Array) -> Array:
-    """``∂²H/∂u²`` (m, m) of ``H = qᵀF + λᵀf`` at the pair; ``s = [λ_{k+1}; q]``.
-
-    Linear models and URDF models (``f`` linear in ``u``, quadratic ``u``-features):
-    the control block of the weights. Other models: central differences of the
-    stationarity rows ``S(x, u) s``.
-    """
-    if isinstance(model, LinearModel):
-        return quadratic_weights(q, model.n, model.m, model.kind)[1]
-    if isinstance(model, URDFModel):
-        return np.diag(q[2 * model.nv:3 * model.nv])
-    if s is None:
-        msg = 'the costate is needed for a general model'
-        raise ValueError(msg)
-    m = model.m
-    out = np.empty((m, m))
-    for j in range(m):
-        h = model.fd_step * max(1.0, abs(float(u[j])))
-        up, um = u.copy(), u.copy()
-        up[j] += h
-        um[j] -= h
-        out[:, j] = (model.stage_rows(x, up)[1] @ s - model.stage_rows(x, um)[1] @ s) / (2 * h)
-    return 0.5 * (out + out.T)
-
-
 def feasibility(model: Model, q: Array, x: Array, u: Array, s: Array | None = None,
                 slack: float = 0.0) -> str | None:
     """Why ``q`` makes the cost indefinite (check 7), or ``None`` when it does not.
@@ -244,7 +219,7 @@ def feasibility(model: Model, q: Array, x: Array, u: Array, s: Array | None = No
     if state and all(q[i] <= slack * size for i in state):
         return 'every state feature has zero weight (the cost ignores the state)'
     try:
-        hess = control_hessian(model, q, s, x, u)
+        hess = pair_control_hessian(model, q, s, x, u)
         low = float(np.linalg.eigvalsh(hess)[0])
     except (ValueError, np.linalg.LinAlgError):
         return 'd2H/du2 could not be evaluated'

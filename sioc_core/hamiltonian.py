@@ -16,17 +16,18 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from sioc_core.differences import partials, relative_steps
-from sioc_core.models import quadratic_weights
+from sioc_core.models import LinearModel, quadratic_weights
+from sioc_core.robots import URDFModel
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from sioc_core.models import LinearModel, Model
+    from sioc_core.models import Model
 
     Array = NDArray[np.float64]
 
 __all__ = ['Slopes', 'control_hessian', 'hessian', 'linear_control_hessian',
-           'linear_hessian', 'slopes', 'stacked_jacobians']
+           'linear_hessian', 'pair_control_hessian', 'slopes', 'stacked_jacobians']
 
 
 class Slopes(NamedTuple):
@@ -108,3 +109,23 @@ def linear_hessian(model: LinearModel, q: Array) -> Array:
 def linear_control_hessian(model: LinearModel, q: Array) -> Array:
     """``R`` of ``q``: ``∂²H/∂u²`` of a linear model with quadratic features."""
     return quadratic_weights(q, model.n, model.m, model.kind)[1]
+
+
+def pair_control_hessian(model: Model, q: Array, s: Array | None, x: Array,
+                         u: Array) -> Array:
+    """``∂²H/∂u²`` (m, m) at one pair, the cheapest way the model allows; ``s = [λ_{k+1}; q]``.
+
+    Linear models (:func:`linear_control_hessian`) and URDF models (``f`` linear in ``u``,
+    quadratic ``u``-features: the torque weights): closed form. Other models: central
+    differences in ``u`` only of the stationarity rows ``S(x, u) s`` (``m`` pairs of
+    evaluations, against the ``n + m`` of :func:`slopes`), symmetrised.
+    """
+    if isinstance(model, LinearModel):
+        return linear_control_hessian(model, q)
+    if isinstance(model, URDFModel):
+        return np.diag(q[2 * model.nv:3 * model.nv])
+    if s is None:
+        msg = 'the costate is needed for a general model'
+        raise ValueError(msg)
+    d = partials(lambda uu: model.stage_rows(x, uu)[1] @ s, u, relative_steps(u, model.fd_step))
+    return np.asarray(0.5 * (d + d.T), dtype=float)
