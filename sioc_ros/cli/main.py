@@ -137,13 +137,15 @@ def _lines(items: Sequence[int], word: str) -> str:
 
 
 def estimate_csv(problem: Problem, estimator: OnlineEstimator, path: str,
-                 strict: bool = False) -> list[Estimate]:
+                 strict: bool = False, counts: dict[str, int] | None = None,
+                 ) -> list[Estimate]:
     """The records of a trajectory CSV; bad rows are skipped and counted on stderr.
 
     A row with NaN/Inf or a magnitude above ``MAX_MAGNITUDE`` is skipped (its step is
     then missing: the sequence breaks there), as is a pair the estimator refuses; one
     ``sioc: warning:`` line counts them by reason with their line numbers (or step).
     With ``strict`` the first such row is a :class:`~sioc_core.data.DataError`.
+    ``counts``, when given, receives ``bad_input``: the rows skipped and pairs refused.
     """
     from sioc_core.data import DataError, SkippedRow, read_csv  # noqa: PLC0415
 
@@ -160,6 +162,8 @@ def estimate_csv(problem: Problem, estimator: OnlineEstimator, path: str,
             parts.append(f'{reason} {len(lines)} ({_lines(lines, "line")})')
     if refused:
         parts.append(f'estimator_error {len(refused)} ({_lines(refused, "step")})')
+    if counts is not None:
+        counts['bad_input'] = len(skipped or []) + len(refused)
     if not records:
         msg = f'{path}: no usable row' + (f" (dropped: {', '.join(parts)})" if parts else '')
         raise DataError(msg)
@@ -167,6 +171,26 @@ def estimate_csv(problem: Problem, estimator: OnlineEstimator, path: str,
         print(f"sioc: warning: {path}: {len(records)} pairs; dropped: {', '.join(parts)}; "
               'the sequence breaks at each', file=sys.stderr)
     return records
+
+
+def estimate_records(config: str, data: str, method: str | None = None,
+                     bag_options: dict[str, Any] | None = None, strict: bool = False,
+                     counts: dict[str, int] | None = None) -> tuple[Problem, list[Estimate]]:
+    """The problem of ``config`` and the records of ``data`` (a CSV or a bag), one per pair.
+
+    What ``sioc estimate`` prints and ``sioc fleet`` tabulates. ``counts``, when given,
+    receives ``bad_input`` (rows or messages dropped) and, for a bag, ``missing_steps``.
+    """
+    problem = load_problem(config)
+    estimator = problem.estimator(method)
+    if is_bag(data):
+        from sioc_ros.pipeline import bag  # noqa: PLC0415
+
+        records = bag.estimate_bag(problem, estimator, data, strict=strict, counts=counts,
+                                   **(bag_options or {}))
+    else:
+        records = estimate_csv(problem, estimator, data, strict, counts)
+    return problem, records
 
 
 def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = None,
@@ -178,15 +202,7 @@ def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = No
     the exit code stays 0, as the live node drops, counts and goes on. ``strict``
     refuses them instead (exit 2, naming the file and line or message).
     """
-    problem = load_problem(config)
-    estimator = problem.estimator(method)
-    if is_bag(data):
-        from sioc_ros.pipeline import bag  # noqa: PLC0415
-
-        records = bag.estimate_bag(problem, estimator, data, strict=strict,
-                                   **(bag_options or {}))
-    else:
-        records = estimate_csv(problem, estimator, data, strict)
+    problem, records = estimate_records(config, data, method, bag_options, strict)
     _print_records(records, fmt, problem.model.labels)
     return 0
 
@@ -221,7 +237,7 @@ def paper(name: str, plot: str | None = None, method: str | None = None) -> int:
 
 # ------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
-    """The ``sioc`` argument parser (sub-commands simulate, estimate, paper, crb, bag)."""
+    """The ``sioc`` argument parser (sub-commands simulate, estimate, paper, crb, fleet, bag)."""
     parser = argparse.ArgumentParser(prog='sioc', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
 
@@ -249,8 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--method', help='override estimator.method')
 
     from sioc_ros.cli.crb_command import add_crb_parser  # noqa: PLC0415
+    from sioc_ros.cli.fleet_command import add_fleet_parser  # noqa: PLC0415
 
     add_crb_parser(sub)
+    add_fleet_parser(sub)
 
     try:
         from sioc_ros.cli.bag_commands import add_bag_parser  # noqa: PLC0415

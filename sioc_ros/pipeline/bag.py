@@ -982,11 +982,13 @@ def _drop_summary(live: LiveEstimator) -> str:
 def estimate_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                  state_topic: str | None = None, control_topic: str | None = None,
                  progress: bool | None = None, stream: TextIO | None = None,
-                 strict: bool = False) -> list[Estimate]:
+                 strict: bool = False, counts: dict[str, int] | None = None,
+                 ) -> list[Estimate]:
     """Run ``estimator`` over the pairs of a bag, as the live node would (see :func:`run_bag`).
 
     What was dropped (by reason) and the missing steps are counted in one
-    ``sioc: warning:`` line on ``stream`` (stderr).
+    ``sioc: warning:`` line on ``stream`` (stderr); ``counts``, when given, receives
+    ``bad_input`` (messages dropped, pairs refused) and ``missing_steps``.
 
     Raises
     ------
@@ -1003,6 +1005,9 @@ def estimate_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
         raise BagError(msg)
     dropped = _drop_summary(live)
     c = live.counts
+    if counts is not None:
+        counts['bad_input'] = sum(live.rejected.values())
+        counts['missing_steps'] = live.missing_steps
     if not records:
         got = f"{c['state_messages']} state and {c['control_messages']} control messages"
         msg = f'{path}: no (state, control) pair in the bag ({got}'
