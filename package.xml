@@ -52,6 +52,11 @@
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>crocoddyl</exec_depend>
 
+  <!-- sioc fleet (sioc_ros.fleet; the `fleet` extra of setup.py): dask, distributed and
+       pyarrow have no rosdep key (rosdistro rosdep/python.yaml at the commit above has
+       neither python3-dask, python3-distributed nor python3-pyarrow): install them with
+       pip (scripts/setup.sh, constraints.txt). -->
+
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>     <!-- test/test_properties.py -->
   <test_depend>python3-mypy</test_depend>           <!-- type check of sioc_core (strict) -->

@@ -29,6 +29,9 @@ setup(
         # pins example-robot-data 5.0 (6.0 cannot be installed beside crocoddyl 3.2).
         'robots': ['pin>=4.0,<4.1', 'crocoddyl>=3.2.1,<3.3',
                    'example-robot-data-loaders>=5.0,<6'],
+        # sioc fleet (sioc_ros.fleet): many recordings on dask.distributed, the results
+        # table as Parquet. dask and distributed release together (same version).
+        'fleet': ['dask>=2024.1', 'distributed>=2024.1', 'pyarrow>=14'],
     },
     zip_safe=True,
     maintainer='sioc developers',

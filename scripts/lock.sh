@@ -11,7 +11,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VERSIONS=${LOCK_PYTHONS:-3.11 3.12}
-unset SIOC_NO_ROBOTS  # the lock covers the robots extra too
+unset SIOC_NO_ROBOTS SIOC_NO_FLEET  # the lock covers the robots and fleet extras too
 WORK=.lock
 
 find_python() {  # an interpreter of version $1 (X.Y): pythonX.Y on PATH, else pyenv's
@@ -77,7 +77,8 @@ done
 python3 scripts/lockfile.py merge constraints.txt "$WORK"/freeze-*.txt \
   --note 'constraints.txt, the lock: every package scripts/setup.sh installs (the ROS 2 Jazzy' \
   --note 'wheels and all their dependencies) with the robots extra (pin, crocoddyl,' \
-  --note 'example-robot-data). Installed with `bash scripts/setup.sh`' \
+  --note 'example-robot-data) and the fleet extra (dask, distributed, pyarrow). Installed' \
+  --note 'with `bash scripts/setup.sh`' \
   --note '(pip install -c constraints.txt ...); refreshed with `bash scripts/lock.sh` (never by' \
   --note 'hand). One file for every Python below: a version that differs between them would' \
   --note 'carry a python_version marker.' \

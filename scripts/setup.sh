@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Create the venv (default .venv at the repo root) and install sioc_ros with everything it
 # needs, every package pinned by constraints.txt (idempotent: reinstalls only when
-# setup.py, this script or constraints.txt changed, or the robots extra is newly wanted).
+# setup.py, this script or constraints.txt changed, or an extra is newly wanted).
 #   PYTHON=python3.12           interpreter of a new venv (default python3)
 #   SIOC_VENV=.venv312          venv directory, relative to the repo root (default .venv)
 #   SIOC_NO_ROBOTS=1            skip the robots extra (below)
+#   SIOC_NO_FLEET=1             skip the fleet extra (below)
 #   SIOC_CONSTRAINTS=FILE       constraints file (default constraints.txt); empty: unpinned
 #                               (scripts/lock.sh uses that to resolve a new lock)
 set -euo pipefail
@@ -15,13 +16,17 @@ CONSTRAINTS=${SIOC_CONSTRAINTS-constraints.txt}
 # The robots extra (setup.py extras_require['robots']): Pinocchio, Crocoddyl and the
 # example-robot-data URDFs, about 0.9 GB, for URDF models (sioc_core.robots). Installed by
 # default; SIOC_NO_ROBOTS=1 skips it: sioc_core works without it, and a URDF problem then
-# says what to install.
-if [ "${SIOC_NO_ROBOTS:-0}" = 1 ]; then
+# says what to install. The fleet extra: dask, distributed and pyarrow for `sioc fleet`
+# (about 0.2 GB); SIOC_NO_FLEET=1 skips it, and `sioc fleet` then says what to install.
+wanted=()
+[ "${SIOC_NO_ROBOTS:-0}" = 1 ] || wanted+=(robots)
+[ "${SIOC_NO_FLEET:-0}" = 1 ] || wanted+=(fleet)
+if [ ${#wanted[@]} = 0 ]; then
   extras=core
   project=.
 else
-  extras=robots
-  project='.[robots]'
+  extras=$(IFS=,; echo "${wanted[*]}")
+  project=".[$extras]"
 fi
 
 if [ ! -x "$VENV/bin/python" ]; then
@@ -47,11 +52,18 @@ quiet() {  # run "$@", hiding pip's notes about this machine's local index locat
   fi
   return "$rc"
 }
-# the stamp holds what was installed: core, or robots (core and the robots extra)
+# the stamp holds what was installed: core, or the extras (robots,fleet: core and those)
 stamp=$VENV/.sioc-installed
+lacks_extra() {  # is a wanted extra missing from the stamp?
+  local have e
+  have=$(cat "$stamp")
+  for e in "${wanted[@]}"; do
+    case ",$have," in *",$e,"*) ;; *) return 0 ;; esac
+  done
+  return 1
+}
 if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ] || [ scripts/setup.sh -nt "$stamp" ] \
-   || { [ -n "$CONSTRAINTS" ] && [ "$CONSTRAINTS" -nt "$stamp" ]; } \
-   || { [ "$extras" = robots ] && [ "$(cat "$stamp")" != robots ]; }; then
+   || { [ -n "$CONSTRAINTS" ] && [ "$CONSTRAINTS" -nt "$stamp" ]; } || lacks_extra; then
   rm -f "$stamp"
   quiet "$VENV/bin/python" -m pip install -q "${pin[@]}" --upgrade pip
   # ROS 2 Jazzy from pip wheels (see README): rclpy, the message packages, Fast DDS; the
@@ -66,8 +78,11 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ] || [ scripts/setup.sh -nt "$st
       --no-build-isolation -e "$project"
   "$VENV/bin/python" -m pip check
   "$VENV/bin/python" -c 'import rclpy, sioc_core, sioc_ros, control, rosbags, matplotlib'
-  if [ "$extras" = robots ]; then
-    "$VENV/bin/python" -c 'import pinocchio, crocoddyl, example_robot_data.robots_loader'
-  fi
+  case ",$extras," in *,robots,*)
+    "$VENV/bin/python" -c 'import pinocchio, crocoddyl, example_robot_data.robots_loader' ;;
+  esac
+  case ",$extras," in *,fleet,*)
+    "$VENV/bin/python" -c 'import dask, distributed, pyarrow.parquet' ;;
+  esac
   echo "$extras" >"$stamp"
 fi

@@ -43,6 +43,10 @@ MODULE_KEY: dict[str, str | None] = {
     'pinocchio': 'pinocchio',
     'crocoddyl': 'crocoddyl',
     'example_robot_data': None,
+    # the fleet extra (sioc fleet): no rosdep keys exist
+    'dask': None,
+    'distributed': None,
+    'pyarrow': None,
 }
 #: declared keys that are no ROS package installed here: verified rosdep keys or Jazzy
 #: releases not on PyPI as ROS wheels (launch, ros2cli).

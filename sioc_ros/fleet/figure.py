@@ -17,7 +17,7 @@ __all__ = ['plot_fleet']
 
 def plot_fleet(path: str | Path, rows: Sequence[dict[str, Any]], pooled: Pooled,
                labels: Sequence[str]) -> Path:
-    """One panel per free weight: ``q̂ ± 2 std`` per pooled recording, the pooled band.
+    """One panel per free weight: ``q̂ ± 2 std`` per recording tested, the pooled band.
 
     The recordings that differ are drawn in red; the band is the pooled estimate ± 2
     of its std, the dashed lines ± 2 std of one recording's median std (the spread a
@@ -29,7 +29,7 @@ def plot_fleet(path: str | Path, rows: Sequence[dict[str, Any]], pooled: Pooled,
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     good = [r for r in rows if not r.get('error')]
-    used = [i for i in range(len(good)) if pooled.used[i]]
+    used = [i for i in range(len(good)) if np.isfinite(pooled.distance[i])]  # tested
     free = [j for j in range(len(labels)) if pooled.std[j] > 0.0]
     q = np.array([good[i]['weights'] for i in used])
     s = np.array([good[i]['std'] for i in used])

@@ -12,6 +12,7 @@ at ``scheduler`` — journals each finished row, pools the estimates
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import os
 import sys
@@ -117,10 +118,17 @@ def dask_client(opts: FleetOptions, stream: TextIO) -> Iterator[Any]:
             yield client
         return
     workers = opts.workers or default_workers()
+    if workers < 1:
+        msg = f'--workers must be 1 or more, got {workers}'
+        raise FleetError(msg)
+    dashboard, link = opts.dashboard, 'off'
+    if dashboard is not None and importlib.util.find_spec('bokeh') is None:
+        dashboard, link = None, 'off (needs bokeh: pip install bokeh)'
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host='127.0.0.1', dashboard_address=opts.dashboard,
+                      host='127.0.0.1', dashboard_address=dashboard,
                       silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-        link = 'off' if opts.dashboard is None else cluster.dashboard_link
+        if dashboard is not None:
+            link = cluster.dashboard_link
         stream.write(f'fleet: local cluster of {workers} worker processes at '
                      f'{cluster.scheduler_address}; dashboard {link}\n')
         yield client

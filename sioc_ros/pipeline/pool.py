@@ -203,26 +203,25 @@ def _fit(z: dict[int, Array], precisions: dict[int, Array],
     return total, info, np.linalg.solve(total, info)  # type: ignore[arg-type]
 
 
-def _distances(z: dict[int, Array], precisions: dict[int, Array], members: list[int],
-               r: int) -> dict[int, float]:
+def _distances(z: dict[int, Array], precisions: dict[int, Array],
+               members: list[int]) -> dict[int, float]:
     """``d_i²`` of every recording from the pool of the members other than itself."""
     total, info, z_bar = _fit(z, precisions, members)
     inside = set(members)
     d2 = {}
-    for i in z:
+    for i, zi in z.items():
         if i in inside:
             rest = total - precisions[i]
-            e = z[i] - np.linalg.solve(rest, info - precisions[i] @ z[i])
+            e = zi - np.linalg.solve(rest, info - precisions[i] @ zi)
             v = np.linalg.inv(precisions[i]) + np.linalg.inv(rest)
         else:
-            e = z[i] - z_bar
+            e = zi - z_bar
             v = np.linalg.inv(precisions[i]) + np.linalg.inv(total)
         d2[i] = max(float(e @ np.linalg.solve(v, e)), 0.0)
-    del r
     return d2
 
 
-def _members(z: dict[int, Array], precisions: dict[int, Array], r: int,
+def _members(z: dict[int, Array], precisions: dict[int, Array],
              limit: float) -> tuple[list[int], dict[int, float]]:
     """The recordings that agree: drop the farthest while it differs, readmit the others.
 
@@ -233,7 +232,7 @@ def _members(z: dict[int, Array], precisions: dict[int, Array], r: int,
     """
     members = sorted(z)
     for _ in range(2 * len(z) + 2):
-        d2 = _distances(z, precisions, members, r)
+        d2 = _distances(z, precisions, members)
         worst = max(members, key=lambda i: d2[i])
         if d2[worst] > limit and len(members) > 2:
             members.remove(worst)
@@ -242,7 +241,7 @@ def _members(z: dict[int, Array], precisions: dict[int, Array], r: int,
         if not back:
             return members, d2
         members = sorted(members + back)
-    return members, _distances(z, precisions, members, r)
+    return members, _distances(z, precisions, members)
 
 
 def _pooled(qs: list[Array | None], notes: list[str], precisions: dict[int, Array],
@@ -257,7 +256,7 @@ def _pooled(qs: list[Array | None], notes: list[str], precisions: dict[int, Arra
     dof = (k - 1) * r
     p_value = float(stats.chi2.sf(statistic, dof))
     limit = float(stats.chi2.isf(level / k, r))
-    members, d2 = _members(z, precisions, r, limit)
+    members, d2 = _members(z, precisions, limit)
     total, _, z_bar = _fit(z, precisions, members)
     distance = np.full(count, np.nan)
     distance_p = np.full(count, np.nan)
