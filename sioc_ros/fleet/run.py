@@ -81,6 +81,8 @@ class FleetResult:
     ran: int
     reused: int
     problem: Problem
+    #: Seconds from the first task submitted to the last row received (no cluster start).
+    run_seconds: float = 0.0
 
     @property
     def failed(self) -> int:
@@ -228,11 +230,14 @@ def run_fleet(opts: FleetOptions, stream: TextIO | None = None) -> FleetResult:
                  f'{len(todo)} to run\n')
     journal = Journal(opts.out)
     start = time.perf_counter()
+    run_seconds = 0.0
     try:
         if todo:
             with dask_client(opts, stream) as client:
+                begin = time.perf_counter()
                 for row in _run_jobs(client, todo, opts, journal, stream):
                     done[(row['path'], row['size'], row['mtime_ns'])] = row
+                run_seconds = time.perf_counter() - begin
     finally:
         journal.close()
     rows = [done[rec.key] for rec in recs]
@@ -244,7 +249,7 @@ def run_fleet(opts: FleetOptions, stream: TextIO | None = None) -> FleetResult:
 
         plot_fleet(opts.plot, rows, pooled, problem.model.labels)
     result = FleetResult(rows, pooled, pool_error, len(todo), len(recs) - len(todo),
-                         problem)
+                         problem, run_seconds)
     stream.write(f'fleet: {len(todo)} run in {time.perf_counter() - start:.1f} s\n')
     return result
 
