@@ -15,7 +15,9 @@ import contextlib
 import importlib.util
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TextIO
@@ -99,6 +101,28 @@ def default_workers() -> int:
 
 
 @contextlib.contextmanager
+def _deferred_signals() -> Iterator[None]:
+    """Hold SIGINT / SIGTERM while the cluster starts, then deliver them.
+
+    A LocalCluster interrupted half-started leaves workers Dask cannot close (a traceback
+    at exit); held, the signal arrives once it is up and closes it cleanly.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, _frame: held.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if held:
+            signal.raise_signal(held[0])
+
+
+@contextlib.contextmanager
 def dask_client(opts: FleetOptions, stream: TextIO) -> Iterator[Any]:
     """A ``distributed.Client``: of ``opts.scheduler``, or of an embedded LocalCluster."""
     try:
@@ -126,9 +150,11 @@ def dask_client(opts: FleetOptions, stream: TextIO) -> Iterator[Any]:
     dashboard, link = opts.dashboard, 'off'
     if dashboard is not None and importlib.util.find_spec('bokeh') is None:
         dashboard, link = None, 'off (needs bokeh: pip install bokeh)'
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host='127.0.0.1', dashboard_address=dashboard,
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with _deferred_signals():
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host='127.0.0.1', dashboard_address=dashboard,
+                               silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
         if dashboard is not None:
             link = cluster.dashboard_link
         stream.write(f'fleet: local cluster of {workers} worker processes at '
