@@ -127,7 +127,8 @@ def _precision(cov: Array, basis: Array) -> Array | None:
     w = np.linalg.eigvalsh(s)
     if not np.all(np.isfinite(w)) or w.min() <= SINGULAR * max(float(w.max()), 0.0):
         return None
-    return np.linalg.inv(s)
+    inv: Array = np.linalg.inv(s).astype(np.float64, copy=False)
+    return inv
 
 
 def _check(weights: Array | None, cov: Array | None, n_f: int) -> str:
@@ -198,9 +199,10 @@ def pool(weights: Sequence[Array | None], covariances: Sequence[Array | None],
 def _fit(z: dict[int, Array], precisions: dict[int, Array],
          members: list[int]) -> tuple[Array, Array, Array]:
     """Total precision, information ``Σ P_i z_i`` and ``z̄`` of ``members``."""
-    total = sum(precisions[i] for i in members)
-    info = sum(precisions[i] @ z[i] for i in members)
-    return total, info, np.linalg.solve(total, info)  # type: ignore[arg-type]
+    total: Array = np.sum([precisions[i] for i in members], axis=0)
+    info: Array = np.sum([precisions[i] @ z[i] for i in members], axis=0)
+    z_bar: Array = np.linalg.solve(total, info).astype(np.float64, copy=False)
+    return total, info, z_bar
 
 
 def _distances(z: dict[int, Array], precisions: dict[int, Array],
