@@ -55,7 +55,7 @@
   <!-- sioc fleet (sioc_ros.fleet; the `fleet` extra of setup.py): dask, distributed and
        pyarrow have no rosdep key (rosdistro rosdep/python.yaml at the commit above has
        neither python3-dask, python3-distributed nor python3-pyarrow): install them with
-       pip (scripts/setup.sh, constraints.txt). -->
+       pip (scripts/setup.sh, constraints.txt), with bokeh for Dask's dashboard. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>     <!-- test/test_properties.py -->

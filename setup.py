@@ -30,8 +30,9 @@ setup(
         'robots': ['pin>=4.0,<4.1', 'crocoddyl>=3.2.1,<3.3',
                    'example-robot-data-loaders>=5.0,<6'],
         # sioc fleet (sioc_ros.fleet): many recordings on dask.distributed, the results
-        # table as Parquet. dask and distributed release together (same version).
-        'fleet': ['dask>=2024.1', 'distributed>=2024.1', 'pyarrow>=14'],
+        # table as Parquet, Dask's dashboard (bokeh). dask and distributed release
+        # together (same version).
+        'fleet': ['dask>=2024.1', 'distributed>=2024.1', 'pyarrow>=14', 'bokeh>=3.1'],
     },
     zip_safe=True,
     maintainer='sioc developers',

@@ -77,8 +77,8 @@ done
 python3 scripts/lockfile.py merge constraints.txt "$WORK"/freeze-*.txt \
   --note 'constraints.txt, the lock: every package scripts/setup.sh installs (the ROS 2 Jazzy' \
   --note 'wheels and all their dependencies) with the robots extra (pin, crocoddyl,' \
-  --note 'example-robot-data) and the fleet extra (dask, distributed, pyarrow). Installed' \
-  --note 'with `bash scripts/setup.sh`' \
+  --note 'example-robot-data) and the fleet extra (dask, distributed, pyarrow, bokeh).' \
+  --note 'Installed with `bash scripts/setup.sh`' \
   --note '(pip install -c constraints.txt ...); refreshed with `bash scripts/lock.sh` (never by' \
   --note 'hand). One file for every Python below: a version that differs between them would' \
   --note 'carry a python_version marker.' \

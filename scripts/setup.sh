@@ -82,7 +82,7 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ] || [ scripts/setup.sh -nt "$st
     "$VENV/bin/python" -c 'import pinocchio, crocoddyl, example_robot_data.robots_loader' ;;
   esac
   case ",$extras," in *,fleet,*)
-    "$VENV/bin/python" -c 'import dask, distributed, pyarrow.parquet' ;;
+    "$VENV/bin/python" -c 'import dask, distributed, pyarrow.parquet, bokeh' ;;
   esac
   echo "$extras" >"$stamp"
 fi

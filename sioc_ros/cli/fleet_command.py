@@ -73,7 +73,7 @@ def add_fleet_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help='run on an existing Dask cluster (tcp://HOST:8786) instead')
     p.add_argument('--dashboard', default='127.0.0.1:8787', metavar='HOST:PORT',
                    help="embedded cluster's dashboard address, or 'none' (default "
-                        '127.0.0.1:8787; needs bokeh)')
+                        '127.0.0.1:8787)')
     p.add_argument('--timeout', type=float, default=600.0, metavar='S',
                    help='seconds per recording before it is an error row (0: none; '
                         'default 600)')
