@@ -25,7 +25,7 @@ import pytest
 from sioc_core.constraints import Normalization
 from sioc_ros.cli import main as cli
 from sioc_ros.fleet.inputs import find_recordings
-from sioc_ros.fleet.run import FleetOptions, run_fleet, summary
+from sioc_ros.fleet.run import FleetError, FleetOptions, run_fleet, summary
 from sioc_ros.fleet.synthetic import Q_ODD, make_fleet
 from sioc_ros.fleet.table import Journal, read_table
 from sioc_ros.fleet.task import RecordingTimeout, deadline, run_recording
@@ -241,3 +241,40 @@ def test_the_cli_exit_code_says_some_failed(fleet, tmp_path, capsys):
     assert rows[paths[2]]['kind'] == 'missing' and rows[paths[1]]['error']
     assert cli.main(['fleet', str(fleet.config), str(tmp_path / 'none*.csv'), '--out',
                      str(out), '--workers', '1']) == 2  # nothing to run
+
+
+def test_an_existing_cluster_by_its_address(fleet, job):
+    """--scheduler: the same rows from a cluster the job did not start (loopback here)."""
+    from distributed import LocalCluster
+
+    paths = [fleet.good[0], fleet.good[1], fleet.odd[0], fleet.corrupt[0]]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host='127.0.0.1',
+                      dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith('tcp://127.0.0.1:')
+        stream = io.StringIO()
+        opts = FleetOptions(str(fleet.config), [str(p) for p in paths],
+                            str(fleet.config.parent.parent / 'remote.parquet'),
+                            scheduler=cluster.scheduler_address, progress=False)
+        result = run_fleet(opts, stream)
+    assert f'scheduler {cluster.scheduler_address}, 1 workers' in stream.getvalue()
+    rows, reference = _by_path(result.rows), _by_path(job[0].rows)
+    for path in paths:
+        for column in ('weights', 'std', 'covariance', 'error', 'pairs'):
+            assert rows[str(path)][column] == reference[str(path)][column]
+
+
+def test_results_inside_an_input_directory_and_unreadable_ones(fleet, tmp_path):
+    runs = tmp_path / 'runs'
+    runs.mkdir()
+    for path in fleet.good[:2]:
+        (runs / path.name).write_bytes(path.read_bytes())
+    out = runs / 'results' / 'table.csv'  # its directory is made; a rerun does not read it
+    opts = FleetOptions(str(fleet.config), [str(runs)], str(out), fmt='csv', workers=1,
+                        dashboard=None, progress=False)
+    assert len(run_fleet(opts, io.StringIO()).rows) == 2
+    again = run_fleet(opts, io.StringIO())
+    assert (len(again.rows), again.ran) == (2, 0)
+    bad = FleetOptions(str(fleet.config), [str(runs)], str(out), fmt='parquet', workers=1,
+                       dashboard=None, progress=False)
+    with pytest.raises(FleetError, match='cannot read the earlier results'):
+        run_fleet(bad, io.StringIO())  # a CSV read as Parquet: stop before any work

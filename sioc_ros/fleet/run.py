@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
@@ -220,6 +221,17 @@ def _pool_rows(rows: list[dict[str, Any]], problem: Problem,
     return pooled, None
 
 
+def _previous(opts: FleetOptions) -> dict[tuple[str, int, int], dict[str, Any]]:
+    """The rows of an earlier run with this ``--out`` (its directory is made if needed)."""
+    try:
+        Path(opts.out).parent.mkdir(parents=True, exist_ok=True)
+        return read_previous(opts.out, opts.fmt)
+    except Exception as exc:  # noqa: BLE001 - pyarrow, csv, json, OS: all "cannot read it"
+        msg = (f'--out {opts.out}: cannot read the earlier results ({type(exc).__name__}: '
+               f'{exc}); is --format {opts.fmt} right? Else move the file away')
+        raise FleetError(msg) from None
+
+
 def run_fleet(opts: FleetOptions, stream: TextIO | None = None) -> FleetResult:
     """Run the job (see the module docstring); the summary is :func:`summary`'s.
 
@@ -237,12 +249,14 @@ def run_fleet(opts: FleetOptions, stream: TextIO | None = None) -> FleetResult:
         msg = f'--format {opts.fmt!r}: expected parquet or csv'
         raise FleetError(msg)
     recs, unmatched = find_recordings(opts.inputs)
+    ours = {os.path.abspath(opts.out), str(Journal(os.path.abspath(opts.out)).path)}
+    recs = [rec for rec in recs if rec.path not in ours]  # the results in an input dir
     for item in unmatched:
         stream.write(f'sioc: warning: {item}: no recording (no file matches)\n')
     if not recs:
         msg = 'no recording found in ' + ' '.join(opts.inputs)
         raise FleetError(msg)
-    previous = read_previous(opts.out, opts.fmt)
+    previous = _previous(opts)
     done: dict[tuple[str, int, int], dict[str, Any]] = {}
     todo = []
     for rec in recs:
