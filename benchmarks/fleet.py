@@ -3,7 +3,8 @@
 Usage (the cluster binds 127.0.0.1; run it in the private network namespace)::
 
     . scripts/rosenv.sh
-    in_netns .venv/bin/python benchmarks/fleet.py [--count 200] [--loop 30] [--quick]
+    in_netns .venv/bin/python benchmarks/fleet.py [--count 200] [--loop 30] [--repeat R]
+                                                  [--quick]
 
 One run: :func:`sioc_ros.fleet.synthetic.make_fleet` writes ``--count`` good noisy sim-1
 recordings (50 pairs, a quarter of them ``.mcap`` bags, the rest CSVs; the ``noisy``
@@ -27,6 +28,7 @@ import argparse
 import io
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -68,6 +70,8 @@ def main() -> int:
     parser.add_argument('--count', type=int, default=200, help='recordings (default 200)')
     parser.add_argument('--loop', type=int, default=30,
                         help='recordings timed in the process loop (default 30)')
+    parser.add_argument('--repeat', type=int, default=1,
+                        help='interleaved repetitions, medians reported (default 1)')
     parser.add_argument('--quick', action='store_true', help='60 recordings, a loop of 12')
     args = parser.parse_args()
     count, loop = (60, 12) if args.quick else (args.count, args.loop)
@@ -77,11 +81,17 @@ def main() -> int:
         t0 = time.perf_counter()
         fleet = make_fleet(root, count=count, corrupt=0, odd=0, steps=50)
         made = time.perf_counter() - t0
-        one = _fleet(fleet.config, root, 1, Path(tmp) / 'one.parquet')
-        two = _fleet(fleet.config, root, 2, Path(tmp) / 'two.parquet')
-        procs = _loop(fleet.config, fleet.all[:loop])
+        ones, twos, loops = [], [], []
+        for r in range(args.repeat):  # interleaved, so that a change of load hits both
+            ones.append(_fleet(fleet.config, root, 1, Path(tmp) / f'one{r}.parquet'))
+            twos.append(_fleet(fleet.config, root, 2, Path(tmp) / f'two{r}.parquet'))
+            loops.append(_loop(fleet.config, fleet.all[:loop]))
+        one = (statistics.median(v[0] for v in ones), statistics.median(v[1] for v in ones))
+        two = (statistics.median(v[0] for v in twos), statistics.median(v[1] for v in twos))
+        procs = statistics.median(loops)
     load1 = os.getloadavg()
     print(f'sioc fleet benchmark: {count} recordings (50 pairs, noisy sim 1, '
+          f'{args.repeat} repetition(s), medians; '
           f'{sum(p.suffix == ".mcap" for p in fleet.all)} bags), written in {made:.1f} s; '
           f'{os.cpu_count()} cores')
     print(f'load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, '
