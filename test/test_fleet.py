@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from sioc_core.constraints import Normalization
+from sioc_core.paper import config_path
 from sioc_ros.cli import main as cli
 from sioc_ros.fleet.inputs import find_recordings
 from sioc_ros.fleet.run import FleetError, FleetOptions, run_fleet, summary
@@ -278,3 +279,23 @@ def test_results_inside_an_input_directory_and_unreadable_ones(fleet, tmp_path):
                        dashboard=None, progress=False)
     with pytest.raises(FleetError, match='cannot read the earlier results'):
         run_fleet(bad, io.StringIO())  # a CSV read as Parquet: stop before any work
+
+
+def test_without_covariances_it_says_why_it_cannot_pool(tmp_path):
+    """Noise-free data and the exact method (rows): estimates, but no covariance to pool."""
+    paths = []
+    for i, x0 in enumerate(('1,1,1', '2,-1,0.5')):
+        paths.append(tmp_path / f'clean{i}.csv')
+        assert cli.main(['simulate', str(config_path('sim1')), '--out', str(paths[-1]),
+                         f'--x0={x0}']) == 0
+    opts = FleetOptions(str(config_path('sim1')), [str(p) for p in paths],
+                        str(tmp_path / 'clean.parquet'), workers=1, dashboard=None,
+                        progress=False)
+    result = run_fleet(opts, io.StringIO())
+    assert result.failed == 0 and result.pooled is None
+    assert all(row['method'] == 'rows' and row['covariance'] is None for row in result.rows)
+    assert np.allclose(result.rows[0]['weights'], [1, 4, 2, 3, 1], rtol=1e-6)
+    assert 'cannot pool: 0 of 2 recordings have an estimate with a covariance (no ' \
+           'covariance (the method gives none)); the noisy estimator gives one' in (
+               result.pool_error or '')
+    assert 'no pooled estimate: cannot pool' in summary(result, 'clean.parquet')

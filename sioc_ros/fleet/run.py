@@ -209,9 +209,13 @@ def _pool_rows(rows: list[dict[str, Any]], problem: Problem,
     try:
         pooled = pool(weights, covs, problem.normalization, level)
     except ValueError as exc:
+        text = str(exc)
+        if 'no covariance' in text:
+            text += ('; the noisy estimator gives one: a noise section in the problem file '
+                     '(docs/noise.md)')
         for row in good:
-            row['pool_note'] = str(exc)
-        return None, str(exc)
+            row['pool_note'] = text
+        return None, text
     for i, row in enumerate(good):
         tested = bool(np.isfinite(pooled.distance[i]))
         row.update(pooled=bool(pooled.used[i]), pool_note=pooled.notes[i] or None,
