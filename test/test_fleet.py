@@ -299,3 +299,20 @@ def test_without_covariances_it_says_why_it_cannot_pool(tmp_path):
            'covariance (the method gives none)); the noisy estimator gives one' in (
                result.pool_error or '')
     assert 'no pooled estimate: cannot pool' in summary(result, 'clean.parquet')
+
+
+def test_bad_rows_are_counted_and_their_warning_kept(fleet, tmp_path):
+    """A CSV with a NaN row: the row is skipped and counted, as sioc estimate does."""
+    source = next(p for p in fleet.good if p.suffix == '.csv')
+    lines = source.read_text().splitlines()
+    fields = lines[5].split(',')
+    fields[2] = 'nan'
+    lines[5] = ','.join(fields)
+    path = tmp_path / 'one_nan.csv'
+    path.write_text('\n'.join(lines) + '\n')
+    row = run_recording(find_recordings([str(path)])[0][0], str(fleet.config))
+    assert row['error'] is None
+    assert (row['bad_input'], row['pairs']) == (1, STEPS - 1)
+    assert 'non_finite 1 (line 6)' in row['warning']
+    _, records = cli.estimate_records(str(fleet.config), str(path))
+    assert row['weights'] == [r for r in records if r.identified][-1].weights.tolist()
