@@ -16,8 +16,9 @@ CONSTRAINTS=${SIOC_CONSTRAINTS-constraints.txt}
 # The robots extra (setup.py extras_require['robots']): Pinocchio, Crocoddyl and the
 # example-robot-data URDFs, about 0.9 GB, for URDF models (sioc_core.robots). Installed by
 # default; SIOC_NO_ROBOTS=1 skips it: sioc_core works without it, and a URDF problem then
-# says what to install. The fleet extra: dask, distributed, pyarrow and bokeh for `sioc fleet`
-# (about 0.25 GB); SIOC_NO_FLEET=1 skips it, and `sioc fleet` then says what to install.
+# says what to install. The fleet extra: dask, distributed, pyarrow and bokeh for
+# `sioc fleet` (about 0.25 GB); SIOC_NO_FLEET=1 skips it, and `sioc fleet` then says what
+# to install.
 wanted=()
 [ "${SIOC_NO_ROBOTS:-0}" = 1 ] || wanted+=(robots)
 [ "${SIOC_NO_FLEET:-0}" = 1 ] || wanted+=(fleet)
