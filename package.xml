@@ -39,8 +39,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>            <!-- progress bars of the bag commands (tqdm) -->
   <!-- python-control: the key is python-control-pip (pip package `control`; debian and
-       ubuntu only); no python3-control key exists. -->
-  <exec_depend>python-control-pip</exec_depend>
+       ubuntu only); no python3-control key exists. A test dependency: the tests check
+       sioc_core.lqr against control.dlqr and feed the estimator control.optimal's
+       trajectories; the package itself computes its LQR gains with scipy. -->
+  <test_depend>python-control-pip</test_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>     <!-- pip package `rosbags` -->
 
   <!-- URDF models (sioc_core.robots; the `robots` extra of setup.py): pinocchio and

@@ -18,10 +18,11 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.xml')),
     ],
     python_requires='>=3.10',
-    install_requires=['setuptools', 'numpy', 'scipy', 'control', 'PyYAML', 'matplotlib',
-                      'rosbags', 'tqdm'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML', 'matplotlib', 'rosbags',
+                      'tqdm'],
     extras_require={
-        'test': ['pytest', 'hypothesis'],
+        # python-control: the reference the tests hold sioc_core.lqr and the estimator to
+        'test': ['pytest', 'hypothesis', 'control'],
         # URDF models (sioc_core.robots): Pinocchio for the dynamics, Crocoddyl and the
         # example-robot-data URDFs to make optimal data. pin < 4.1: crocoddyl 3.2.1's
         # wheels are built against libpinocchio 4.0 and, beside 4.1, compute wrong

@@ -74,13 +74,15 @@ def local_modules() -> set[str]:
 
 
 def dynamic_import(node: ast.AST) -> str | None:
-    """The module of ``import_module('m')``, ``__import__('m')`` or a helper ``_import('m')``."""
+    """The module of ``import_module('m')``, ``__import__('m')`` or a helper
+    ``_import('m')`` / ``optional_module('m', ...)``."""
     if not isinstance(node, ast.Call) or not node.args:
         return None
     func = node.func
     name = func.id if isinstance(func, ast.Name) else getattr(func, 'attr', '')
     arg = node.args[0]
-    if (name in ('import_module', '__import__') or name.endswith('_import')) and isinstance(
+    if (name in ('import_module', '__import__', 'optional_module')
+            or name.endswith('_import')) and isinstance(
             arg, ast.Constant) and isinstance(arg.value, str):
         return arg.value
     return None
@@ -136,10 +138,10 @@ ROS_PACKAGES = ament_packages()
 
 def test_the_scan_sees_the_imports():
     """The scan finds what the code is known to import (also imports inside functions)."""
-    assert {'numpy', 'scipy', 'yaml', 'rclpy', 'rosbags', 'control', 'std_msgs',
+    assert {'numpy', 'scipy', 'yaml', 'rclpy', 'rosbags', 'std_msgs',
             'rcl_interfaces'} <= set(RUNTIME_IMPORTS)
     assert {'pinocchio', 'crocoddyl', 'example_robot_data'} <= set(RUNTIME_IMPORTS)  # lazy
-    assert {'pytest', 'hypothesis'} <= set(ALL_IMPORTS) - set(RUNTIME_IMPORTS)
+    assert {'pytest', 'hypothesis', 'control'} <= set(ALL_IMPORTS) - set(RUNTIME_IMPORTS)
     assert not {'os', 'sys', 'sioc_core', 'helpers_nodes', '__future__'} & set(ALL_IMPORTS)
     assert {'rclpy', 'std_msgs', 'rcl_interfaces'} <= ROS_PACKAGES  # the index is found
 
