@@ -485,14 +485,17 @@ def test_wrong_dimension_names_the_reason(tmp_path, capsys):
     assert_clean_error(rc, out, err, 'no (state, control) pair', 'wrong_length 5')
 
 
-def test_undecodable_message_is_a_corrupted_bag(tmp_path, capsys):
+def test_undecodable_message_is_counted_as_malformed(tmp_path, capsys):
+    """A message that does not deserialise is dropped and counted, as the node does."""
     path = tmp_path / 'garbled.db3'
     with bag.BagWriter(path) as writer:
         writer.add_topic('/state', JS)
         writer.add_topic('/control', JS)
         writer.write('/state', T0, b'\x00\x01\x00\x00garbage')
     rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(path)], capsys)
-    assert_clean_error(rc, out, err, "message 1 on '/state'", 'corrupted bag')
+    assert_clean_error(rc, out, err, 'no (state, control) pair', 'malformed 1')
+    rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(path), '--strict'], capsys)
+    assert_clean_error(rc, out, err, "message 1 on '/state'", 'malformed')
 
 
 def test_console_script_exit_code_and_no_traceback(tmp_path):

@@ -118,7 +118,8 @@ class EstimatorNode(Node):
         reader = self.live.reader
         self.subs: list[Subscription] = []
         self._topics: dict[str, str] = {}  # relative name → resolved (remapped) name
-        # JointState subscriptions are raw: the bytes are read by parse_joint_state, which
+        # Every input subscription is raw (a buffer that does not deserialise is counted as
+        # malformed in the callback, _decode). JointState bytes are read by parse_joint_state, which
         # costs a fifth of building the rclpy message (the node's largest cost after the
         # middleware's own)
         if s.mode == 'joint_states':
@@ -135,9 +136,9 @@ class EstimatorNode(Node):
             # No stamps: pair in arrival order; the publish (source) time of each sample
             # from the middleware is its stamp for missing-step detection.
             self.state_sub = self._subscribe(Float64MultiArray, 'state',
-                                             self.state_array_callback, qos)
+                                             self.state_array_callback, qos, raw=True)
             self.control_sub = self._subscribe(Float64MultiArray, 'control',
-                                               self.control_array_callback, qos)
+                                               self.control_array_callback, qos, raw=True)
         # one UInt32 per pair: reliable (serves any subscriber), deep enough for bursts
         self.dim_pub = self.create_publisher(UInt32, '~/intersection_dim',
                                              data_qos(s.qos_depth))
@@ -197,8 +198,8 @@ class EstimatorNode(Node):
 
     def state_callback(self, data: bytes) -> None:
         """A stamped state (serialised JointState): convert, pair, estimate."""
-        msg = parse_joint_state(data) or _joint_state_view(data)
         try:
+            msg = parse_joint_state(data) or _joint_state_view(data)
             x = self._read_state(msg)
         except MessageError as exc:
             self._rejected('state', exc)
@@ -209,8 +210,8 @@ class EstimatorNode(Node):
 
     def control_callback(self, data: bytes) -> None:
         """A stamped control (serialised JointState): convert, pair, estimate."""
-        msg = parse_joint_state(data) or _joint_state_view(data)
         try:
+            msg = parse_joint_state(data) or _joint_state_view(data)
             u = self._read_control(msg)
         except MessageError as exc:
             self._rejected('control', exc)
@@ -221,28 +222,29 @@ class EstimatorNode(Node):
 
     def joint_states_callback(self, data: bytes) -> None:
         """One ``joint_states`` message: x and u by joint name, a pair by itself."""
-        msg = parse_joint_state(data) or _joint_state_view(data)
         read_x, read_u = self._read_pair
         try:
+            msg = parse_joint_state(data) or _joint_state_view(data)
             x, u = read_x(msg), read_u(msg)
         except MessageError as exc:
             self._rejected('joint_states', exc)
             return
         self._publish(self.live.joint_state(msg.stamp_ns, x, u))
 
-    def state_array_callback(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
+    def state_array_callback(self, data: bytes, info: dict[str, Any]) -> None:
         """An array-mode state (its stamp: the middleware's publish time)."""
         try:
-            x = vector_from_multiarray(msg, self.n, 'state data')
+            x = vector_from_multiarray(_decode(data, Float64MultiArray), self.n, 'state data')
         except MessageError as exc:
             self._rejected('state', exc)
             return
         self._publish(self.live.state(_source_ns(info, self._steady), x))
 
-    def control_array_callback(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
+    def control_array_callback(self, data: bytes, info: dict[str, Any]) -> None:
         """An array-mode control."""
         try:
-            u = vector_from_multiarray(msg, self.m, 'control data')
+            u = vector_from_multiarray(_decode(data, Float64MultiArray), self.m,
+                                       'control data')
         except MessageError as exc:
             self._rejected('control', exc)
             return
@@ -333,9 +335,25 @@ class EstimatorNode(Node):
         return response
 
 
+def _decode(data: bytes, msg_type: Any) -> Any:
+    """The message of ``data``; bytes that do not deserialise are a ``malformed`` message.
+
+    Every input subscription is raw so that this runs inside the callback: a
+    subscription that deserialises in the executor raises there (``RMWError: failed to
+    deserialize ROS message``) and ends the spin, so one bad buffer from any participant
+    of the domain would stop the node.
+    """
+    try:
+        return deserialize_message(data, msg_type)
+    except Exception as exc:  # noqa: BLE001 - RMWError, MemoryError, ...: the bytes are bad
+        name = msg_type.__name__
+        raise MessageError('malformed', f'{len(data)} bytes that are not a valid {name} '
+                           f'({type(exc).__name__})') from None
+
+
 def _joint_state_view(data: bytes) -> JointStateView:
     """The slow path of :func:`parse_joint_state`: rclpy deserialises the bytes."""
-    msg = deserialize_message(data, JointState)
+    msg = _decode(data, JointState)
     return JointStateView(stamp_ns(msg.header), list(msg.name), msg.position, msg.velocity,
                           msg.effort)
 

@@ -82,6 +82,7 @@ class DemoMonitor:
         self.xs: list[list[float]] = []
         self.us: list[list[float]] = []
         self.lines: list[str] = []
+        self.malformed = 0  # messages that did not deserialise (dropped)
         self.n_f = n_f
         deep = data_qos(10000)
         self._dim_sub = self.node.create_subscription(
@@ -196,7 +197,12 @@ class DemoMonitor:
         while not done():
             if time.monotonic() > end:
                 return False
-            rclpy.spin_once(self.node, timeout_sec=0.05)
+            try:
+                rclpy.spin_once(self.node, timeout_sec=0.05)
+            except Exception as exc:  # rclpy raises RMWError when a buffer does not deserialise
+                if 'deserialize' not in str(exc):
+                    raise
+                self.malformed += 1  # a malformed message: counted, dropped, go on
         return True
 
     def close(self) -> None:

@@ -876,10 +876,12 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
                 raise BagError(msg)
             try:
                 obj = store.deserialize_cdr(bytes(raw), conn.msgtype)
-            except Exception as exc:  # noqa: BLE001 - any decoding failure: corrupt data
-                msg = (f"{path}: message {count} on '{conn.topic}' (t={timestamp} ns) is not a "
-                       f'valid {conn.msgtype}: corrupted bag? ({exc})')
-                raise BagError(msg) from None
+            except Exception as exc:  # noqa: BLE001 - any decoding failure: a malformed message
+                # as the node does with a buffer it cannot deserialise: counted, dropped
+                error = MessageError('malformed', f"message {count} on '{conn.topic}' is not "
+                                     f'a valid {conn.msgtype} ({type(exc).__name__}: {exc})')
+                yield Sample(kind, int(timestamp), None, error)
+                continue
             yield _sample(obj, kind, int(timestamp), reader, mode == 'array')
         if bar is not None:
             bar.update(count, final=True)

@@ -43,7 +43,7 @@ MAX_MAGNITUDE = 1e150
 
 #: Every reason a message can be rejected for.
 REASONS = ('wrong_length', 'non_finite', 'empty', 'absurd_magnitude',
-           'name_length_mismatch', 'missing_joint')
+           'name_length_mismatch', 'missing_joint', 'malformed')
 
 
 class MessageError(ValueError):
@@ -223,6 +223,7 @@ class JointStateView:
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 _DOUBLES: dict[int, struct.Struct] = {}
+_DOUBLES_CACHE = 64  # distinct array lengths kept (bad messages must not grow it)
 
 
 def parse_joint_state(data: bytes) -> JointStateView | None:
@@ -266,8 +267,12 @@ def parse_joint_state(data: bytes) -> JointStateView | None:
                 arrays.append(())
                 continue
             o += -(o - 4) % 8
+            if o + 8 * count > len(data):  # a count the buffer cannot hold: not parsed
+                return None
             doubles = _DOUBLES.get(count)
             if doubles is None:
+                if len(_DOUBLES) >= _DOUBLES_CACHE:
+                    _DOUBLES.clear()
                 doubles = _DOUBLES.setdefault(count, struct.Struct(f'<{count}d'))
             arrays.append(doubles.unpack_from(data, o))
             o += 8 * count
