@@ -3,8 +3,11 @@
 A row whose values are not all finite, or hold a magnitude above :data:`MAX_MAGNITUDE`,
 is a bad sample, as the live node sees a bad message: :func:`read_csv` skips it and
 reports it (its step is then missing, so the estimator breaks the sequence there), or
-refuses the file naming the line. A row that is not numbers, or has the wrong number of
-columns, means the file is not a trajectory of this problem: always refused.
+refuses the file naming the line. So is a row whose step repeats the previous one or
+goes back (``duplicate_step``, ``step_backwards``: a bag counts such messages as
+``duplicate_stamp`` / ``stamp_backwards``). A row that is not numbers, a step outside
+±2^62, or the wrong number of columns means the file is not a trajectory of this
+problem: always refused. A UTF-8 byte-order mark before the header is accepted.
 """
 
 from __future__ import annotations
@@ -22,12 +25,15 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['MAX_MAGNITUDE', 'DataError', 'SkippedRow', 'csv_header', 'read_csv',
+__all__ = ['MAX_MAGNITUDE', 'MAX_STEP', 'DataError', 'SkippedRow', 'csv_header', 'read_csv',
            'value_fault', 'write_csv']
 
 #: Values beyond this magnitude are refused as absurd (their squares would overflow);
 #: the node's limit for messages (``sioc_ros.pipeline.convert.MAX_MAGNITUDE``).
 MAX_MAGNITUDE = 1e150
+
+#: Largest step label (in magnitude): steps are stored as int64 and differenced.
+MAX_STEP = 2**62
 
 
 class DataError(SiocError):
@@ -56,7 +62,7 @@ class SkippedRow(NamedTuple):
 
     line: int
     step: int
-    reason: str  # 'non_finite' | 'absurd_magnitude' (the node's rejection reasons)
+    reason: str  # 'non_finite' | 'absurd_magnitude' | 'duplicate_step' | 'step_backwards'
 
 
 def value_fault(values: Array) -> str | None:
@@ -78,8 +84,10 @@ def read_csv(path: str | Path, n: int, m: int, skipped: list[SkippedRow] | None 
     n, m : int
         State and control dimensions.
     skipped : list, optional
-        Rows with bad values (NaN, Inf, magnitude above :data:`MAX_MAGNITUDE`) are left
-        out and appended here as :class:`SkippedRow`; without it they are refused.
+        Rows with bad values (NaN, Inf, magnitude above :data:`MAX_MAGNITUDE`), and rows
+        whose step is not after the previous row's (``duplicate_step``,
+        ``step_backwards``), are left out and appended here as :class:`SkippedRow`;
+        without it they are refused.
 
     Returns
     -------
@@ -95,7 +103,7 @@ def read_csv(path: str | Path, n: int, m: int, skipped: list[SkippedRow] | None 
     """
     where = str(path)
     try:
-        with Path(path).open(newline='', encoding='utf-8') as fh:
+        with Path(path).open(newline='', encoding='utf-8-sig') as fh:
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError) as exc:
         msg = f'{where}: cannot read ({exc})'
@@ -105,7 +113,8 @@ def read_csv(path: str | Path, n: int, m: int, skipped: list[SkippedRow] | None 
         got = ','.join(rows[0]) if rows else '(empty file)'
         msg = f"{where}: header must be '{','.join(expected)}' for n={n}, m={m}; got '{got}'"
         raise DataError(msg)
-    steps, values = [], []
+    steps: list[int] = []
+    values = []
     for line, row in enumerate(rows[1:], start=2):
         if not row:
             continue
@@ -118,12 +127,20 @@ def read_csv(path: str | Path, n: int, m: int, skipped: list[SkippedRow] | None 
         except ValueError:
             msg = f'{where}:{line}: not a number in {row!r}'
             raise DataError(msg) from None
+        if abs(step) > MAX_STEP:
+            msg = f'{where}:{line}: step {row[0][:30]} is beyond ±2^62'
+            raise DataError(msg)
         fault = value_fault(np.array(vals, dtype=float))
+        if fault is None and steps and step <= steps[-1]:
+            fault = 'duplicate_step' if step == steps[-1] else 'step_backwards'
         if fault is not None:
             if skipped is None:
-                what = ('NaN or Inf' if fault == 'non_finite'
-                        else f'a magnitude above {MAX_MAGNITUDE:g}')
-                msg = f'{where}:{line}: step {step} has {what} ({fault})'
+                what = {'non_finite': 'has NaN or Inf',
+                        'absurd_magnitude': f'has a magnitude above {MAX_MAGNITUDE:g}',
+                        'duplicate_step': 'repeats the previous step',
+                        'step_backwards': f'is before the previous step {steps[-1]}',
+                        }[fault]
+                msg = f'{where}:{line}: step {step} {what} ({fault})'
                 raise DataError(msg)
             skipped.append(SkippedRow(line, step, fault))
             continue

@@ -14,6 +14,7 @@ import numpy as np
 
 from sioc_core.constraints import Box, Normalization
 from sioc_core.errors import ConfigError, ModelError
+from sioc_core.limits import MAX_VALUES
 from sioc_core.models import LinearModel, Model, load_model
 from sioc_core.registry import METHODS
 from sioc_core.schema import load_params, validate
@@ -198,7 +199,14 @@ def _urdf_model(p: Mapping[str, Any]) -> Model:
         raise ConfigError('features.frame', str(exc)) from None
 
 
-def _model(p: Mapping[str, Any]) -> Model:
+#: How ``system.model`` is refused without the opt-in (the CLI and the node say how).
+CODE_REFUSED = ('names Python code to import and run ({spec!r}); a problem file runs code '
+                'only when allowed: sioc ... --allow-code, or the node parameter '
+                'node.allow_code:=true (built-in models, system.A/B and system.urdf need '
+                'no opt-in)')
+
+
+def _model(p: Mapping[str, Any], allow_code: bool = False) -> Model:
     if p.get('system.urdf') is not None:
         return _urdf_model(p)
     for key in URDF_KEYS:
@@ -212,6 +220,8 @@ def _model(p: Mapping[str, Any]) -> Model:
     if spec is not None:
         if linear_keys:
             raise ConfigError(linear_keys[0], 'give either system.model or n, m, A, B')
+        if not allow_code:
+            raise ConfigError('system.model', CODE_REFUSED.format(spec=str(spec)))
         kwargs = {k[len('system.params.'):]: v for k, v in p.items()
                   if k.startswith('system.params.')}
         try:
@@ -230,10 +240,13 @@ def _model(p: Mapping[str, Any]) -> Model:
 
 
 def problem_from_params(flat: Mapping[str, Any],
-                        keys: Mapping[str, Key] | None = None) -> Problem:
+                        keys: Mapping[str, Key] | None = None, *,
+                        allow_code: bool = False) -> Problem:
     """Validate a flat parameter mapping (file or ROS node) into a :class:`Problem`.
 
     ``keys`` defaults to :data:`sioc_core.schema.KEYS`; a consumer passes its own on top.
+    ``allow_code`` lets ``system.model`` import and call its factory (arbitrary Python
+    code: ``"os:system"`` would run a shell command); without it that key is refused.
 
     Raises
     ------
@@ -242,7 +255,8 @@ def problem_from_params(flat: Mapping[str, Any],
         unknown, or missing.
     """
     p = validate(flat, keys)
-    model = _model(p)
+    model = _model(p, allow_code)
+    _check_demo(p, model)
     index, norm = p.get('normalization.index'), p.get('normalization.norm')
     if index is None and norm is None:
         raise ConfigError('normalization', 'missing: give normalization.index (with value) '
@@ -267,6 +281,17 @@ def problem_from_params(flat: Mapping[str, Any],
     return Problem(model, normalization, box, p, _noise(p, model))
 
 
+def _check_demo(p: Mapping[str, Any], model: Model) -> None:
+    """The demo section's lengths against the model, and the size of its trajectory."""
+    _length(p, 'demo.q_true', model.n_f, f'one per feature, n_f={model.n_f}')
+    _length(p, 'demo.q_switch', model.n_f, f'one per feature, n_f={model.n_f}')
+    _length(p, 'demo.x0', model.n, f'the state dimension n={model.n}')
+    steps = int(p.get('demo.steps') or 0)
+    if steps * (model.n + model.m) > MAX_VALUES:
+        raise ConfigError('demo.steps', f'{steps} steps of n + m = {model.n + model.m} '
+                                        f'values exceed the limit of {MAX_VALUES} values')
+
+
 def _noise(p: Mapping[str, Any], model: Model) -> Noise | None:
     """The ``noise`` section: both stds (one value or one per coordinate), or none."""
     state, control = p.get('noise.state_std'), p.get('noise.control_std')
@@ -287,6 +312,7 @@ def _noise(p: Mapping[str, Any], model: Model) -> Noise | None:
 
 
 def load_problem(path: str | Path, node_name: str | None = None,
-                 keys: Mapping[str, Key] | None = None) -> Problem:
+                 keys: Mapping[str, Key] | None = None, *,
+                 allow_code: bool = False) -> Problem:
     """Read and validate a problem file; see :func:`problem_from_params`."""
-    return problem_from_params(load_params(path, node_name), keys)
+    return problem_from_params(load_params(path, node_name), keys, allow_code=allow_code)

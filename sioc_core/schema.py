@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
 from sioc_core.errors import ConfigError
+from sioc_core.limits import MAX_STEPS, read_yaml
 from sioc_core.registry import METHODS
 
 if TYPE_CHECKING:
@@ -31,6 +31,7 @@ __all__ = ['KEYS', 'PATH_KEYS', 'REQUIRED', 'Key', 'flatten', 'keys_table', 'loa
            'relative_to', 'validate']
 
 REQUIRED = object()
+
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,9 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     Key('system.A', 'floats', None, 'row-major n*n dynamics matrix of x+ = A x + B u'),
     Key('system.B', 'floats', None, 'row-major n*m input matrix'),
     Key('system.model', 'str', None,
-       "user model 'package.module:factory' instead of n, m, A, B (see README)"),
+       "user model 'package.module:factory' instead of n, m, A, B (see README): imports "
+       'and runs that Python code, so it is refused unless allowed (sioc --allow-code; '
+       'node parameter node.allow_code)'),
     # --- robots from their URDF (sioc_core.robots; needs the robots extra) ---
     Key('system.urdf', 'str', None,
         'URDF file of a fixed-base robot instead of A, B or model: x = [q; v], u = tau, '
@@ -105,7 +108,7 @@ KEYS: dict[str, Key] = {k.name: k for k in [
        'jin2021, batch: peers. Default: noisy with a noise section, else rows',
        choices=tuple(METHODS)),
     Key('estimator.max_cycle_steps', 'int', 200,
-       'a cycle longer than this restarts (bounds memory and work)', low=1),
+       'a cycle longer than this restarts (bounds memory and work)', low=1, high=MAX_STEPS),
     Key('estimator.gap_min', 'float', 1e3,
        'singular-value ratio that marks the edge of the null space', low=1.0, low_open=True),
     Key('estimator.floor', 'float', None,
@@ -114,7 +117,7 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     # --- peers and the robust SIOC ---
     Key('estimator.window', 'int', 20,
        'batch: pairs stacked; robust: effective window 1/(1-forgetting) when forgetting '
-       'is not given', low=1),
+       'is not given', low=1, high=MAX_STEPS),
     Key('estimator.forgetting', 'float', None,
        'robust: forgetting factor beta in (0, 1] of the row form (default 1 - 1/window)',
        low=0.0, low_open=True, high=1.0),
@@ -149,7 +152,7 @@ KEYS: dict[str, Key] = {k.name: k for k in [
         'scale factor is estimated from the residuals', choices=('given', 'estimate')),
     Key('demo.q_true', 'floats', None, 'true weights used by simulate and the demo publisher'),
     Key('demo.x0', 'floats', None, 'initial state, length n'),
-    Key('demo.steps', 'int', 50, 'number of time steps to simulate', low=1),
+    Key('demo.steps', 'int', 50, 'number of time steps to simulate', low=1, high=MAX_STEPS),
     Key('demo.noise_std', 'float', 0.0,
        'std of Gaussian noise added to observed x and u (a noise section gives the '
        'stds per coordinate instead)', low=0.0),
@@ -165,7 +168,7 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     Key('demo.episode_steps', 'int', 100,
        'demo publisher: re-excite with a new random x0 after this many steps (0: never; '
        'robot_planner: pairs per episode, 0: demo.steps)',
-       low=0),
+       low=0, high=MAX_STEPS),
     Key('demo.min_norm', 'float', 1e-3,
        'demo publisher: re-excite when ||x|| falls below this', low=0.0),
     Key('demo.max_steps', 'int', 0,
@@ -234,22 +237,11 @@ def load_params(path: str | Path, node_name: str | None = None, *,
     Raises
     ------
     ConfigError
-        Unreadable file, malformed YAML, or no ``ros__parameters`` section; the key
-        named is the file path.
+        Unreadable file, malformed YAML, beyond a limit of :func:`read_yaml`, or no
+        ``ros__parameters`` section; the key named is the file path.
     """
     where = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except OSError as exc:
-        raise ConfigError(where, f'cannot read the file ({exc.strerror or exc})') from None
-    except UnicodeDecodeError as exc:  # a binary or non-UTF-8 file
-        raise ConfigError(where, f'not a UTF-8 text file (byte {exc.start})') from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        at = f' at line {mark.line + 1}' if mark is not None else ''
-        raise ConfigError(where, f'malformed YAML{at}: {getattr(exc, "problem", exc)}') from None
+    doc = read_yaml(path)
     if not isinstance(doc, dict):
         raise ConfigError(where, "expected a mapping like '/**: {ros__parameters: {...}}'")
     names = ['/**', '**']

@@ -109,9 +109,9 @@ def test_simulate_user_model(tmp_path: Path) -> None:
                    '    normalization: {index: 2}\n'
                    '    demo: {q_true: [2.0, 0.5, 1.0], x0: [1.5, 0.0], steps: 30}\n')
     out = tmp_path / 'p.csv'
-    run('simulate', str(cfg), '--out', str(out))
+    run('simulate', str(cfg), '--out', str(out), '--allow-code')
     assert out.read_text().splitlines()[0] == 'step,x1,x2,u1'
-    proc = run('estimate', str(cfg), '--data', str(out))
+    proc = run('estimate', str(cfg), '--data', str(out), '--allow-code')
     ids = [json.loads(line) for line in proc.stdout.splitlines()]
     ids = [r for r in ids if r['identified']]
     assert ids and max(abs(r['weights'][0] - 2.0) for r in ids) < 1e-6

@@ -312,12 +312,12 @@ def test_cli_user_model_demo(tmp_path: Path) -> None:
                    '    noise: {state_std: [1.0e-3, 2.0e-3], control_std: 1.0e-3}\n'
                    '    demo: {q_true: [2.0, 0.5, 1.0], x0: [1.5, 0.0], steps: 50}\n',
                    encoding='utf-8')
-    proc = run('crb', str(cfg), '--format', 'json')
+    proc = run('crb', str(cfg), '--format', 'json', '--allow-code')
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc['models']['lqr']['applicable'] is False
     assert 0.0 < doc['models']['pmp']['rms'] < 0.05
-    proc = run('crb', str(cfg), '--model', 'lqr')
+    proc = run('crb', str(cfg), '--model', 'lqr', '--allow-code')
     assert proc.returncode == 2 and 'needs a linear system' in proc.stderr
 
 

@@ -167,7 +167,7 @@ def test_cli_refuses_bad_value_naming_the_key(tmp_path: Path, csv_data: Path, ke
     flat[key] = value
     path = write_params(tmp_path / 'bad.yaml', flat)
     if key in MODEL_KEYS:
-        rc, err = run_cli('estimate', str(path), '--data', str(csv_data))
+        rc, err = run_cli('estimate', str(path), '--data', str(csv_data), '--allow-code')
     else:  # simulate checks the demo section too (lengths of q_true, x0)
         rc, err = run_cli('simulate', str(path), '--out', str(tmp_path / 'out.csv'))
     assert rc == 2, f'{key} = {value!r} ({what}) accepted: {err}'
@@ -183,7 +183,7 @@ def test_model_spec_errors_name_system_model(tmp_path: Path, csv_data: Path) -> 
         flat = base_params('system.model')
         flat['system.model'] = spec
         rc, err = run_cli('estimate', str(write_params(tmp_path / 'm.yaml', flat)),
-                          '--data', str(csv_data))
+                          '--data', str(csv_data), '--allow-code')
         assert rc == 2 and 'system.model' in err, (spec, err)
 
 
@@ -243,4 +243,4 @@ def load_problem_from(flat: dict[str, Any]) -> Any:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        return load_problem(write_params(Path(tmp) / 'p.yaml', flat))
+        return load_problem(write_params(Path(tmp) / 'p.yaml', flat), allow_code=True)

@@ -64,7 +64,7 @@ def test_nonlinear_pendulum_end_to_end(analytic: bool, bound: float) -> None:
     xs, us = optimal_trajectory(pendulum(), q, np.array([1.5, 0.0]), 40)
     params = {'system.model': 'sioc_core.examples:pendulum',
               'system.params.analytic': analytic, 'normalization.index': 2}
-    problem = problem_from_params(params)
+    problem = problem_from_params(params, allow_code=True)
     records = problem.estimator().batch(xs, us)
     assert [r.dim for r in records][:6] == [None, 3, 2, 1, 2, 1]
     ids = [r for r in records if r.identified]

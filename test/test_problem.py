@@ -129,9 +129,10 @@ def test_bounds_must_be_ordered(tmp_path: Path) -> None:
 
 
 def test_demo_section_checked_when_used(tmp_path: Path) -> None:
-    problem = load_problem(write(tmp_path, {**BASE, 'demo.q_true': [1.0, 2.0]}))
+    # a wrong length is refused by every command (estimate too), naming the key
     with pytest.raises(ConfigError, match='demo.q_true: expected 5 values'):
-        problem.demo()
+        load_problem(write(tmp_path, {**BASE, 'demo.q_true': [1.0, 2.0]}))
+    # a missing demo section only where it is used (simulate, the demo publisher)
     with pytest.raises(ConfigError, match='demo.x0'):
         load_problem(write(tmp_path, {**BASE, 'demo.q_true': [1.0] * 5})).demo()
 

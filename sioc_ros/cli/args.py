@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['floats', 'positive']
+__all__ = ['add_allow_code', 'floats', 'positive']
 
 
 def positive(text: str) -> float:
@@ -31,3 +31,11 @@ def floats(text: str) -> NDArray[np.float64]:
     except ValueError:
         msg = f'expected comma-separated numbers, got {text!r}'
         raise argparse.ArgumentTypeError(msg) from None
+
+
+def add_allow_code(parser: argparse.ArgumentParser) -> None:
+    """``--allow-code``: the opt-in that lets a problem file's ``system.model`` run code."""
+    parser.add_argument('--allow-code', action='store_true',
+                        help="let system.model 'package.module:factory' import and run that "
+                             'Python code (refused without it; built-in models and '
+                             'system.urdf need no opt-in)')

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sioc_core.errors import ConfigError, NotApplicableError, SiocError
-from sioc_ros.cli.args import positive
+from sioc_ros.cli.args import add_allow_code, positive
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -310,12 +310,13 @@ def print_table(res: Result, target: float, known: int | None) -> None:
 
 # ------------------------------------------------------------------------ command
 def crb(config: str, data: str | None = None, sigma: float | None = None,
-        model: str = 'both', fmt: str = 'table', target: float = 0.1) -> int:
+        model: str = 'both', fmt: str = 'table', target: float = 0.1, *,
+        allow_code: bool = False) -> int:
     """Print the Cramér–Rao bound of the problem's demo trajectory or of ``data``."""
     from sioc_core.crb import relative_noise  # noqa: PLC0415
     from sioc_ros.pipeline.params import load_problem  # noqa: PLC0415
 
-    problem = load_problem(config)
+    problem = load_problem(config, allow_code=allow_code)
     traj = demo_trajectory(problem) if data is None else data_trajectory(problem, data)
     noise = problem.noise
     if sigma is not None:
@@ -355,7 +356,8 @@ def _vec(v: Array) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    return crb(args.config, args.data, args.sigma, args.model, args.format, args.target)
+    return crb(args.config, args.data, args.sigma, args.model, args.format, args.target,
+               allow_code=args.allow_code)
 
 
 def add_crb_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -372,5 +374,6 @@ def add_crb_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument('--format', choices=('table', 'json'), default='table')
     p.add_argument('--target', type=positive, default=0.1, metavar='R',
                    help='relative std the "data x" column aims at (default 0.1)')
+    add_allow_code(p)
     p.set_defaults(run=_run)
     return p

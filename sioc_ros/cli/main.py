@@ -22,7 +22,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sioc_core.errors import SiocError
-from sioc_ros.cli.args import floats
+from sioc_core.limits import MAX_STEPS
+from sioc_ros.cli.args import add_allow_code, floats
 from sioc_ros.pipeline.params import load_problem
 
 if TYPE_CHECKING:
@@ -50,7 +51,7 @@ def is_bag(path: str | Path) -> bool:
 
 # ------------------------------------------------------------------------ commands
 def simulate(config: str, out: str, steps: int | None = None,
-             x0: np.ndarray | None = None) -> int:
+             x0: np.ndarray | None = None, *, allow_code: bool = False) -> int:
     """Optimal data on ``demo.q_true`` to a CSV (or a bag when ``out`` says so).
 
     A linear system runs the closed loop ``u = clip(-K x)``, ``K`` from ``control.dlqr``;
@@ -64,13 +65,13 @@ def simulate(config: str, out: str, steps: int | None = None,
     from sioc_core.data import write_csv  # noqa: PLC0415
     from sioc_ros.pipeline.demo_data import clean_run, measurement_stds  # noqa: PLC0415
 
-    problem = load_problem(config)
+    problem = load_problem(config, allow_code=allow_code)
     demo = problem.demo()
     model = problem.model
     if x0 is not None and x0.shape[0] != model.n:
         return _error(f'--x0 has {x0.shape[0]} values, the state has n={model.n}')
-    if steps is not None and steps < 1:
-        return _error(f'--steps must be 1 or greater, got {steps}')
+    if steps is not None and not 1 <= steps <= MAX_STEPS:
+        return _error(f'--steps must be in [1, {MAX_STEPS}], got {steps}')
     start = demo.x0 if x0 is None else x0
     count = demo.steps if steps is None else steps
     try:
@@ -154,7 +155,7 @@ def estimate_csv(problem: Problem, estimator: OnlineEstimator, path: str,
         msg = f'{path}: the estimator refused the pair of step {refused[0]} (estimator_error)'
         raise DataError(msg)
     parts = []
-    for reason in ('non_finite', 'absurd_magnitude'):
+    for reason in ('non_finite', 'absurd_magnitude', 'duplicate_step', 'step_backwards'):
         lines = [row.line for row in skipped or [] if row.reason == reason]
         if lines:
             parts.append(f'{reason} {len(lines)} ({_lines(lines, "line")})')
@@ -170,7 +171,8 @@ def estimate_csv(problem: Problem, estimator: OnlineEstimator, path: str,
 
 
 def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = None,
-             bag_options: dict[str, Any] | None = None, strict: bool = False) -> int:
+             bag_options: dict[str, Any] | None = None, strict: bool = False, *,
+             allow_code: bool = False) -> int:
     """Run the estimator over a CSV (or bag) and print one record per pair.
 
     Bad samples (NaN, Inf, absurd magnitudes; in a bag also every message the node
@@ -178,7 +180,7 @@ def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = No
     the exit code stays 0, as the live node drops, counts and goes on. ``strict``
     refuses them instead (exit 2, naming the file and line or message).
     """
-    problem = load_problem(config)
+    problem = load_problem(config, allow_code=allow_code)
     estimator = problem.estimator(method)
     if is_bag(data):
         from sioc_ros.pipeline import bag  # noqa: PLC0415
@@ -230,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='trajectory .csv (or .mcap/.db3 bag)')
     p.add_argument('--steps', type=int)
     p.add_argument('--x0', type=floats, help='initial state a,b,c (default demo.x0)')
+    add_allow_code(p)
 
     p = sub.add_parser('estimate', help='estimate q from a trajectory CSV or a bag')
     p.add_argument('config')
@@ -241,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--strict', action='store_true',
                    help='refuse bad rows/messages (exit 2) instead of skipping and counting '
                         'them')
+    add_allow_code(p)
 
     p = sub.add_parser('paper', help="reproduce the paper's simulations")
     p.add_argument('name', choices=('sim1', 'sim2'))
@@ -297,12 +301,13 @@ def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == 'simulate':
-            return simulate(args.config, args.out, args.steps, args.x0)
+            return simulate(args.config, args.out, args.steps, args.x0,
+                            allow_code=args.allow_code)
         if args.command == 'estimate':
             bag_options = {k: v for k, v in (('state_topic', args.state_topic),
                                              ('control_topic', args.control_topic)) if v}
             return estimate(args.config, args.data, args.format, args.method, bag_options,
-                            args.strict)
+                            args.strict, allow_code=args.allow_code)
         if args.command == 'paper':
             return paper(args.name, args.plot, args.method)
         return int(args.run(args))

@@ -38,6 +38,7 @@ __all__ = [
     'DIAGNOSTICS_QOS',
     'LATCHED_QOS',
     'ROS_OWNED',
+    'check_params_files',
     'collect_params',
     'covariance_message',
     'data_qos',
@@ -220,7 +221,7 @@ def node_problem(node: Node, argv: Sequence[str] | None = None) -> Problem:
     argv = list(sys.argv if argv is None else argv)
     files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
     params = _paths_from_files(params, files, node.get_name())
-    problem = problem_from_params(params)
+    problem = problem_from_params(params, allow_code=params.get('node.allow_code') is True)
     declare_problem_parameters(node, problem.params)
     return problem
 
@@ -313,6 +314,23 @@ def explain_params_files(argv: Sequence[str], name: str) -> str | None:
     return None
 
 
+def check_params_files(argv: Sequence[str]) -> str | None:
+    """Why a ``--params-file`` of ``argv`` is beyond the problem-file limits, or ``None``.
+
+    :func:`sioc_core.schema.read_yaml` bounds the file size, the nesting depth and the
+    aliases (an alias bomb, 500 nested lists); the message names the file.
+    """
+    from sioc_core.limits import read_yaml  # noqa: PLC0415
+
+    files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
+    for path in files:
+        try:
+            read_yaml(path)
+        except ConfigError as exc:
+            return str(exc)
+    return None
+
+
 def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
     """Jazzy ``main()`` pattern: init, build, spin, clean shutdown; returns the exit code.
 
@@ -335,6 +353,10 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: PLC0415
 
     argv = list(sys.argv if args is None else args)
+    too_much = check_params_files(argv)
+    if too_much is not None:  # before rcl parses them: rcl has none of these limits
+        print(f'[FATAL] [{name}]: bad parameters file {too_much}', file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - rcl raises RCLError/RuntimeError on bad --ros-args

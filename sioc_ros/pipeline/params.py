@@ -40,7 +40,8 @@ NODE_KEYS: dict[str, Key] = {k.name: k for k in [
     Key('input.slop', 'float', 0.0,
        'largest state/control stamp difference (s) still paired; 0: exact match', low=0.0),
     Key('input.buffer', 'int', 10,
-       'unpaired messages kept per stream; older ones are dropped and counted', low=1),
+       'unpaired messages kept per stream; older ones are dropped and counted', low=1,
+       high=100_000),
     Key('input.max_age', 'float', 1.0,
        'an unpaired message this much (s) older than the newest stamp is dropped, counted',
        low=0.0, low_open=True),
@@ -55,7 +56,12 @@ NODE_KEYS: dict[str, Key] = {k.name: k for k in [
        'reliable gets retransmissions but never matches a best-effort publisher',
        choices=('best_effort', 'reliable')),
     Key('input.qos_depth', 'int', 100,
-       'depth (KEEP_LAST) of the input subscriptions and of ~/intersection_dim', low=1),
+       'depth (KEEP_LAST) of the input subscriptions and of ~/intersection_dim', low=1,
+       high=100_000),
+    Key('node.allow_code', 'bool', False,
+       'let system.model import and run its Python factory (the problem file then runs '
+       'code; a params file can set this too: use system.model only with files you '
+       'trust)'),
     Key('node.executor', 'choice', 'events',
        'estimator node executor: events (rclpy.experimental.EventsExecutor, less overhead '
        'per message; stamped and joint_states modes) | single (SingleThreadedExecutor; '
@@ -71,11 +77,12 @@ NODE_KEYS: dict[str, Key] = {k.name: k for k in [
 KEYS: dict[str, Key] = {**CORE_KEYS, **NODE_KEYS}
 
 
-def problem_from_params(flat: Mapping[str, Any]) -> core.Problem:
+def problem_from_params(flat: Mapping[str, Any], *, allow_code: bool = False) -> core.Problem:
     """:func:`sioc_core.problem.problem_from_params` with the node keys."""
-    return core.problem_from_params(flat, KEYS)
+    return core.problem_from_params(flat, KEYS, allow_code=allow_code)
 
 
-def load_problem(path: str | Path, node_name: str | None = None) -> core.Problem:
+def load_problem(path: str | Path, node_name: str | None = None, *,
+                 allow_code: bool = False) -> core.Problem:
     """:func:`sioc_core.problem.load_problem` with the node keys."""
-    return core.load_problem(path, node_name, KEYS)
+    return core.load_problem(path, node_name, KEYS, allow_code=allow_code)
