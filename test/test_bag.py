@@ -428,7 +428,8 @@ def test_corrupted_bag(tmp_path, good_bags, capsys, ext):
     data[mid:mid + 64] = bytes(range(64, 128))  # scribble over the middle
     bad = tmp_path / f'bad.{ext}'
     bad.write_bytes(bytes(data))
-    rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(bad)], capsys)
+    # (a scribble inside one message's payload makes it malformed: counted, unless strict)
+    rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(bad), '--strict'], capsys)
     assert_clean_error(rc, out, err, str(bad))
     assert 'corrupted' in err
 

@@ -1,4 +1,4 @@
-"""``sioc bag info``, ``sioc bag record`` and ``sioc bag play``: the argument parser."""
+"""``sioc bag info | record | play | reindex``: the argument parser."""
 
 from __future__ import annotations
 
@@ -21,6 +21,18 @@ def _run_info(args: argparse.Namespace) -> int:
 
 def _run_record(args: argparse.Namespace) -> int:
     return record(args.out, args.topics, args.duration, args.storage, args.ros_args)
+
+
+def _run_reindex(args: argparse.Namespace) -> int:
+    from sioc_ros.pipeline.recording import recover  # noqa: PLC0415
+
+    try:
+        done = recover(args.bag)
+    except OSError as exc:
+        msg = f'{args.bag}: cannot repair the bag ({exc.strerror or exc})'
+        raise BagError(msg) from None
+    print(f'sioc bag reindex: {done}', file=sys.stderr)
+    return 0
 
 
 def _run_play(args: argparse.Namespace) -> int:
@@ -78,4 +90,13 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument('--ros-args', nargs=argparse.REMAINDER, dest='ros_args', default=[],
                    help='ROS arguments (remaps, ...); must come last')
     p.set_defaults(run=_run_play)
+
+    p = sub.add_parser('reindex', help='make a bag readable after its recorder was killed',
+                       description='Repair a bag whose recorder was killed (kill -9, power '
+                                   'loss) or stopped by a full disk: an MCAP gets a footer '
+                                   'after its last complete record, a db3 its WAL folded in, '
+                                   'a directory bag its metadata.yaml. A complete bag is '
+                                   'left unchanged.')
+    p.add_argument('bag', help='bag to repair (.mcap / .db3 file or rosbag2 directory)')
+    p.set_defaults(run=_run_reindex)
     return bag

@@ -25,11 +25,17 @@ environment as given (``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE``: sour
 caught by the command itself (rclpy's handlers are not installed, so the ROS context
 stays valid until the command shuts it down): waiting, playing and recording end at
 once, a bag being written is closed and readable, no traceback. Exit 0 on success and
-after SIGINT/SIGTERM, 2 on bad input with a one-line ``sioc: error: ...``.
+after SIGINT/SIGTERM, 2 on bad input with a one-line ``sioc: error: ...``, and
+:data:`WRITE_FAILED` (3) when ``record`` stopped because the bag could not be written (a
+full disk): what was written is kept, readable (the message says if ``sioc bag reindex``
+is needed). The bag is written as it comes (:mod:`sioc_ros.pipeline.recording`): a
+recorder killed with SIGKILL loses at most its last 100 messages or 1 s, and ``sioc bag
+reindex`` makes what it wrote readable.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import signal
 import sys
@@ -38,6 +44,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 from sioc_ros.pipeline.bag import (
     BagError,
+    BagWriteError,
     BagWriter,
     PlayClock,
     Progress,
@@ -53,8 +60,11 @@ if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
     from rosbags.interfaces import Qos
 
-__all__ = ['WAIT_TIMEOUT', 'Stop', 'message_class', 'play', 'qos_from_rosbags',
+__all__ = ['WAIT_TIMEOUT', 'WRITE_FAILED', 'Stop', 'message_class', 'play', 'qos_from_rosbags',
            'qos_to_rosbags', 'record', 'subscription_qos']
+
+#: Exit code of ``sioc bag record`` when writing the bag failed (a full disk).
+WRITE_FAILED = 3
 
 #: Publisher depth used when replaying (only affects how many samples DDS keeps for
 #: retransmission; compatible with any subscriber).
@@ -362,8 +372,12 @@ def record(out: str, topics: list[str], duration: float | None = None,
         bar = (Progress(None, stream or sys.stderr, 'recording', 'msgs') if duration is None
                else Progress(max(round(duration), 1), stream or sys.stderr, 'recording', 's'))
         while not stop and (end is None or time.monotonic() < end):
-            rclpy.spin_once(node, timeout_sec=0.05 if end is None
-                            else max(0.0, min(0.05, end - time.monotonic())))
+            try:
+                rclpy.spin_once(node, timeout_sec=0.05 if end is None
+                                else max(0.0, min(0.05, end - time.monotonic())))
+                bag.flush_due()  # nothing pending longer than CHUNK_SECONDS
+            except BagWriteError:
+                break  # a full disk: stop, keep what was written (below)
             if bar.tty and duration is None:
                 bar.update(rec.total)
             elif bar.tty:
@@ -375,16 +389,29 @@ def record(out: str, topics: list[str], duration: float | None = None,
     except BaseException:
         if bar is not None:
             bar.close()
-        bag.close()  # whatever was written stays a readable bag
+        with contextlib.suppress(BagWriteError):
+            bag.close()  # whatever was written stays a readable bag
         _finish(node)
         stop.restore()
         raise
-    bag.close()
+    failed = None
+    try:
+        bag.close()
+    except BagWriteError as exc:
+        failed = str(exc)
     _finish(node)
     stop.restore()
+    return _summary(bag, out, failed)
+
+
+def _summary(bag: BagWriter, out: str, failed: str | None) -> int:
+    """The last lines of ``record`` and its exit code (:data:`WRITE_FAILED` if ``failed``)."""
     counts = ', '.join(f'{t} {bag.counts[t]}' for t in bag.connections)
     _err(f'sioc bag record: {sum(bag.counts.values())} messages ({counts or "no topics"}) '
          f'-> {out}')
+    if failed is not None:
+        _err(f'sioc bag record: recording stopped: {failed}')
+        return WRITE_FAILED
     return 0
 
 

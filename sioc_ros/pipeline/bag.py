@@ -29,8 +29,8 @@ missing-step decisions (:class:`sioc_core.pairing.StepClock`) and counters.
 from __future__ import annotations
 
 import shutil
+import sqlite3
 import sys
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -55,12 +55,13 @@ if TYPE_CHECKING:
 
     from numpy.typing import NDArray
     from rosbags.interfaces import Connection, Qos
-    from rosbags.rosbag2 import Reader, Writer
+    from rosbags.rosbag2 import Reader
     from rosbags.typesys.store import Typestore
 
     from sioc_core.base import OnlineEstimator
     from sioc_core.problem import Problem
     from sioc_core.records import Estimate
+    from sioc_ros.pipeline.recording import InPlaceWriter
 
     Array = NDArray[np.float64]
 
@@ -71,6 +72,7 @@ __all__ = [
     'STATE_TOPIC',
     'BagError',
     'BagLayout',
+    'BagWriteError',
     'BagWriter',
     'PlayClock',
     'Progress',
@@ -191,9 +193,12 @@ class BagWriter:
 
     Notes
     -----
-    A single file is written as a directory bag in a temporary directory beside
-    ``path`` and its storage file moved into place on :meth:`close`, so an interrupted
-    write never leaves a half file under the requested name.
+    The bag is written where asked, as it goes (:mod:`sioc_ros.pipeline.recording`):
+    MCAP in chunks of at most ``CHUNK_MESSAGES`` messages or ``CHUNK_SECONDS`` s flushed
+    to the file, sqlite3 in WAL mode committed as often. A process killed while writing
+    leaves a bag that ``sioc bag reindex`` (:func:`~sioc_ros.pipeline.recording.recover`)
+    makes readable; a failed write (a full disk) raises :class:`BagWriteError`, and
+    :meth:`close` then keeps what was written.
     """
 
     def __init__(self, path: str | Path, storage: str | None = None) -> None:
@@ -202,28 +207,24 @@ class BagWriter:
         if self.path.exists():
             msg = f'{self.path} exists already; bags are never overwritten'
             raise BagError(msg)
-        self._tmp: Path | None = None
-        self._writer: Writer | None = None
+        self._writer: InPlaceWriter | None = None
+        self.failed: str | None = None  # why writing stopped (a full disk), if it did
         self.connections: dict[str, Connection] = {}
         self.counts: Counter[str] = Counter()
 
     def open(self) -> BagWriter:
         """Create the bag; returns ``self``."""
-        from rosbags.rosbag2 import StoragePlugin, Writer, WriterError  # noqa: PLC0415
+        from rosbags.rosbag2 import StoragePlugin, WriterError  # noqa: PLC0415
+
+        from sioc_ros.pipeline.recording import InPlaceWriter  # noqa: PLC0415
 
         plugin = StoragePlugin.MCAP if self.storage == 'mcap' else StoragePlugin.SQLITE3
-        parent = self.path.parent
         try:
-            parent.mkdir(parents=True, exist_ok=True)
-            if self.single:
-                self._tmp = Path(tempfile.mkdtemp(prefix=f'.{self.path.name}.', dir=parent))
-                target = self._tmp / self.path.stem
-            else:
-                target = self.path
-            self._writer = Writer(target, version=VERSION, storage_plugin=plugin)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = InPlaceWriter(self.path, plugin, self.single, VERSION)
             self._writer.open()
-        except (OSError, WriterError) as exc:
-            self._cleanup()
+        except (OSError, WriterError, sqlite3.Error) as exc:
+            self._writer = None
             msg = f'{self.path}: cannot create the bag ({exc})'
             raise BagError(msg) from None
         return self
@@ -236,62 +237,100 @@ class BagWriter:
         ``msgdef``/``rihs01`` for a type the store lacks. ``qos`` are the offered
         profiles stored in the metadata (default: one :func:`default_qos`).
         """
-        if self._writer is None:
-            msg = 'the bag is not open'
-            raise BagError(msg)
+        writer = self._open_writer()
         store = typestore()
         known = msgtype in store.types
         if not known and not rihs01:
             msg = (f"topic '{topic}': type {msgtype!r} is not in the Jazzy type store and the "
                    'publisher reported no type hash')
             raise BagError(msg)
-        conn = self._writer.add_connection(
-            topic, msgtype, typestore=store if known and msgdef is None else None,
-            msgdef=None if known and msgdef is None else (msgdef or ''),
-            rihs01=None if known and msgdef is None else rihs01,
-            serialization_format='cdr',
-            offered_qos_profiles=list(qos) if qos is not None else [default_qos()])
+        try:
+            conn = writer.add_connection(
+                topic, msgtype, typestore=store if known and msgdef is None else None,
+                msgdef=None if known and msgdef is None else (msgdef or ''),
+                rihs01=None if known and msgdef is None else rihs01,
+                serialization_format='cdr',
+                offered_qos_profiles=list(qos) if qos is not None else [default_qos()])
+        except (OSError, sqlite3.Error) as exc:
+            raise self._failure(exc) from None
         self.connections[topic] = conn
         return conn
 
     def write(self, topic: str, timestamp: int, data: bytes | memoryview) -> None:
-        """Write one serialised (CDR) message of ``topic`` received at ``timestamp`` (ns)."""
+        """Write one serialised (CDR) message of ``topic`` received at ``timestamp`` (ns).
+
+        Raises :class:`BagWriteError` when the storage refuses it (a full disk); every
+        message written before stays in the bag.
+        """
+        writer = self._open_writer()
+        try:
+            writer.write(self.connections[topic], int(timestamp), data)
+        except (OSError, sqlite3.Error) as exc:
+            raise self._failure(exc) from None
+        self.counts[topic] += 1
+
+    def flush_due(self) -> None:
+        """Flush pending messages older than ``CHUNK_SECONDS`` (call it when idle)."""
+        if self._writer is not None and self.failed is None:
+            try:
+                self._writer.flush_due()
+            except (OSError, sqlite3.Error) as exc:
+                raise self._failure(exc) from None
+
+    def _open_writer(self) -> InPlaceWriter:
         if self._writer is None:
             msg = 'the bag is not open'
             raise BagError(msg)
-        self._writer.write(self.connections[topic], int(timestamp), data)
-        self.counts[topic] += 1
+        if self.failed is not None:
+            raise BagWriteError(self.failed)
+        return self._writer
+
+    def _failure(self, exc: BaseException) -> BagWriteError:
+        text = (exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc))
+        self.failed = f'{self.path}: writing failed ({text})'
+        return BagWriteError(self.failed)
 
     def close(self) -> None:
-        """Finish the bag (metadata, indexes); a single file is moved into place."""
+        """Finish the bag (index, metadata); after a failed write, keep what was written.
+
+        Raises :class:`BagWriteError` if the bag could not be finished; it then says
+        whether ``sioc bag reindex`` made it readable.
+        """
         writer, self._writer = self._writer, None
         if writer is None:
             return
+        if self.failed is None:
+            try:
+                writer.close()
+            except (OSError, sqlite3.Error) as exc:
+                self._failure(exc)
+            else:
+                return
+        from sioc_ros.pipeline.recording import recover  # noqa: PLC0415
+
+        writer.release_reserve()  # room to finish the bag
+        writer.abort_storage()
         try:
-            writer.close()
-            if self.single and self._tmp is not None:
-                suffix = '.mcap' if self.storage == 'mcap' else '.db3'
-                produced = self._tmp / self.path.stem / f'{self.path.stem}{suffix}'
-                if not produced.exists():  # pragma: no cover - rosbags naming changed
-                    produced = next((self._tmp / self.path.stem).glob(f'*{suffix}'))
-                produced.replace(self.path)
-        except OSError as exc:
-            msg = f'{self.path}: cannot finish the bag ({exc})'
-            raise BagError(msg) from None
-        finally:
-            self._cleanup()
+            done = recover(self.path)
+        except (OSError, sqlite3.Error, SiocError) as exc:
+            msg = (f'{self.failed}; the bag is not finished ({exc}): free some space and run '
+                   f'sioc bag reindex {self.path}')
+            raise BagWriteError(msg) from None
+        msg = f'{self.failed}; kept what was written ({done})'
+        raise BagWriteError(msg)
 
     def abort(self) -> None:
-        """Drop the bag being written (nothing is left under its name when single)."""
+        """Drop the bag being written: nothing is left under its name."""
         writer, self._writer = self._writer, None
-        if writer is not None:
-            writer.abort()
-        self._cleanup()
-
-    def _cleanup(self) -> None:
-        if self._tmp is not None:
-            shutil.rmtree(self._tmp, ignore_errors=True)
-            self._tmp = None
+        if writer is None:
+            return
+        writer.abort_storage()
+        writer.release_reserve()
+        if self.path.is_dir():
+            shutil.rmtree(self.path, ignore_errors=True)
+        else:
+            for extra in ('', '-wal', '-shm', '-journal'):
+                self.path.with_name(self.path.name + extra).unlink(missing_ok=True)
 
     def __enter__(self) -> BagWriter:
         return self.open()
@@ -302,6 +341,10 @@ class BagWriter:
             self.close()
         else:
             self.abort()
+
+
+class BagWriteError(BagError):
+    """Writing a bag failed (a full disk); what was written before is kept."""
 
 
 def _time(ns: int) -> Any:
@@ -446,8 +489,11 @@ def open_reader(path: str | Path) -> Reader:
         msg = f'{path}: no such bag (file or rosbag2 directory)'
         raise BagError(msg)
     if p.is_dir() and not (p / 'metadata.yaml').exists():
-        msg = f'{path}: a directory without metadata.yaml is not a rosbag2 bag'
+        msg = (f'{path}: a directory without metadata.yaml is not a rosbag2 bag (if its '
+               f'recorder was killed: sioc bag reindex {path})')
         raise BagError(msg)
+    if p.is_file() and p.suffix == '.mcap':
+        _check_mcap_ends(p)
     try:
         reader = Reader(p)
         reader.open()
@@ -457,6 +503,24 @@ def open_reader(path: str | Path) -> Reader:
     except Exception as exc:  # noqa: BLE001 - rosbags, sqlite (apsw), yaml, struct... all mean "bad bag"
         raise read_error(path, exc) from None
     return reader
+
+
+def _check_mcap_ends(path: Path) -> None:
+    """A clear :class:`BagError` for an MCAP file cut short (its recorder killed)."""
+    magic = b'\x89MCAP0\r\n'
+    size = path.stat().st_size
+    try:
+        with path.open('rb') as fh:
+            head = fh.read(8)
+            fh.seek(max(0, size - 8))
+            tail = fh.read(8)
+    except OSError as exc:
+        msg = f'{path}: cannot read the bag ({exc.strerror or exc})'
+        raise BagError(msg) from None
+    if head == magic and (size < 8 + 37 or tail != magic):
+        msg = (f'{path}: truncated MCAP ({size} bytes, no footer): if its recorder was '
+               f'killed, sioc bag reindex {path} makes what it wrote readable')
+        raise BagError(msg)
 
 
 def list_topics(reader: Reader) -> dict[str, tuple[str, int]]:
@@ -879,7 +943,8 @@ def read_samples(path: str | Path, n: int, m: int, *, state_topic: str | None = 
             except Exception as exc:  # noqa: BLE001 - any decoding failure: a malformed message
                 # as the node does with a buffer it cannot deserialise: counted, dropped
                 error = MessageError('malformed', f"message {count} on '{conn.topic}' is not "
-                                     f'a valid {conn.msgtype} ({type(exc).__name__}: {exc})')
+                                     f'a valid {conn.msgtype}, corrupted? '
+                                     f'({type(exc).__name__}: {exc})')
                 yield Sample(kind, int(timestamp), None, error)
                 continue
             yield _sample(obj, kind, int(timestamp), reader, mode == 'array')
