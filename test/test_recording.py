@@ -32,7 +32,7 @@ STRING = 'std_msgs/msg/String'
 
 #: A child that writes messages ``data=<k>`` to the bag ``argv[1]``; after ``KILL_AT``
 #: messages it says so on stdout and waits to be killed.
-WRITER = textwrap.dedent(f'''
+WRITER = textwrap.dedent(f"""
     import sys, time
     from sioc_ros.pipeline import bag
     store = bag.typestore()
@@ -44,7 +44,7 @@ WRITER = textwrap.dedent(f'''
         if k + 1 == {KILL_AT}:
             print('ready', flush=True)
             time.sleep(60)
-''')
+""")
 
 
 def read_back(path: Path) -> list[str]:
@@ -111,7 +111,7 @@ def test_a_closed_bag_needs_no_reindex(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------ full disk
-FULL_DISK = textwrap.dedent(f'''
+FULL_DISK = textwrap.dedent(f"""
     set -e
     mount -t tmpfs -o size=8m tmpfs "$DIR"
     set +e
@@ -139,7 +139,7 @@ FULL_DISK = textwrap.dedent(f'''
     with Reader(sys.argv[1]) as reader:
         print(sum(1 for _ in reader.messages()))
     " "$DIR/$NAME"
-''')
+""")
 
 
 @pytest.mark.skipif(os.geteuid() != 0 or not shutil.which('unshare'),
