@@ -413,7 +413,10 @@ def test_truncated_bag(tmp_path, good_bags, capsys, ext):
     cut = tmp_path / f'cut.{ext}'
     cut.write_bytes(data[: len(data) // 2])
     rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(cut)], capsys)
-    assert_clean_error(rc, out, err, str(cut), 'truncated or corrupted')
+    # an MCAP cut short (a killed recorder) names the repair
+    needles = ('truncated MCAP', 'sioc bag reindex') if ext == 'mcap' else (
+        'truncated or corrupted',)
+    assert_clean_error(rc, out, err, str(cut), *needles)
 
 
 @pytest.mark.parametrize('ext', ['mcap', 'db3'])

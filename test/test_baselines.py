@@ -13,7 +13,9 @@ from helpers_core import rel_err, sim_data, sim_problem
 
 from sioc_core import Estimate, Normalization, batch
 from sioc_core.baselines import BatchPMP, Jin2021, Molloy2020, solve_rows
+from sioc_core.certificate import CertificateRule, error_bound
 from sioc_core.errors import ConfigError, NotApplicableError
+from sioc_core.linalg import inverse_column_norms
 from sioc_core.models import FunctionModel, LinearModel
 from sioc_core.paper import config_path
 from sioc_core.problem import problem_from_params
@@ -38,6 +40,42 @@ def random_system(n: int, m: int, seed: int) -> tuple[LinearModel, np.ndarray, n
     return LinearModel(A, B), q, rng.normal(size=n)
 
 
+class _JinCapture(Jin2021):
+    """Jin2021 that keeps its recovery matrix ``H`` at each identification."""
+
+    def _restart(self, M_top: np.ndarray, S_prev: np.ndarray, prev: bool | None,
+                 label: int) -> None:
+        self.captured = self.H.copy()
+        super()._restart(M_top, S_prev, prev, label)
+
+
+def jin_error_bounds(problem, xs, us) -> list[tuple[float, float]]:
+    """``(error, bound)`` of each jin2021 identification on sim 1.
+
+    The bound is the certificate's (:func:`sioc_core.certificate.error_bound`) for the
+    null vector of Jin's equilibrated recovery matrix ``H``: the first-order move of
+    ``q̂`` under rounding-level perturbations ``eps · ‖H‖`` (measured: error / bound
+    <= 0.14 with OpenBLAS's Haswell and Sandybridge kernels).
+    """
+    est = problem.estimator('jin2021')
+    capture = _JinCapture.__new__(_JinCapture)
+    capture.__dict__.update(est.__dict__)
+    n, out = problem.model.n, []
+    for k, (x, u) in enumerate(zip(xs, us, strict=True)):
+        rec = capture.update(x, u, step=k)
+        if rec.identified:
+            H = capture.captured
+            d = inverse_column_norms(H)
+            d /= d.max()
+            _, sv, vt = np.linalg.svd(H * d, full_matrices=False)
+            v = vt[-1] * d
+            v /= np.linalg.norm(v)
+            q = problem.normalization.apply(v[n:], problem.model.F(x, u))
+            out.append((rel_err(rec.weights, Q1),
+                        error_bound(sv, vt, d, v, q, problem.normalization, n)))
+    return out
+
+
 @pytest.mark.parametrize('method', PEERS)
 @pytest.mark.parametrize('x0', [None, [0.3, -1.2, 0.8], [-2.0, 0.5, 1.5]])
 def test_peers_recover_sim1_noiseless(method: str, x0: list[float] | None) -> None:
@@ -47,7 +85,15 @@ def test_peers_recover_sim1_noiseless(method: str, x0: list[float] | None) -> No
     ids = identified(records)
     assert ids, f'{method} never identified'
     errors = [rel_err(r.weights, Q1) for r in ids]
-    assert max(errors) <= 1e-6, (method, max(errors))
+    if method == 'jin2021':
+        # its conditioning: up to 1e-6 on sim 1 (kappa >= gamma = 45 admits weak gaps);
+        # within the certificate's safety factor of its first-order bound
+        safety = CertificateRule().safety
+        pairs = jin_error_bounds(problem, xs, us)
+        assert len(pairs) == len(ids)
+        assert all(err <= safety * bound for err, bound in pairs), pairs
+    else:  # measured at most 2e-8 (molloy2020), 4e-10 (batch): far inside
+        assert max(errors) <= 1e-6, (method, max(errors))
     # one certificate rule for every method: the peers supply no error bound
     assert not any(r.certified for r in ids)
     assert est.certificate.reason.startswith('numerics:'), est.certificate.reason

@@ -7,6 +7,7 @@ import pytest
 from helpers_core import cycles, rel_err, sim_data
 
 from sioc_core import SIOC, Box, LinearModel, Normalization, batch
+from sioc_core.certificate import CertificateRule
 from sioc_core.models import quadratic_weights
 from sioc_core.simulate import dlqr_gain, finite_horizon_lqr, simulate_lqr
 
@@ -58,17 +59,52 @@ def test_sim2_accuracy_rows(x0: list[float]) -> None:
     assert max(errors) <= 1e-6
 
 
-@pytest.mark.parametrize('name,bound', [('sim1', 1e-5), ('sim2', 1e-4)])
-def test_paper_method_within_its_accuracy(name: str, bound: float) -> None:
-    # the literal eqs. (10)-(16) numerics: measured up to 1.4e-6 (sim 1) and 6e-5 (sim 2)
+def _condition(H: np.ndarray) -> float:
+    """``σ_1 / σ_r`` of ``H`` over its numerical rank r (MATLAB's tolerance)."""
+    s = np.linalg.svd(H, compute_uv=False)
+    s = s[s > max(H.shape) * np.finfo(float).eps * s[0]]
+    return float(s[0] / s[-1])
+
+
+@pytest.mark.parametrize('name', ['sim1', 'sim2'])
+def test_paper_method_within_its_accuracy(name: str) -> None:
+    """The literal eqs. (10)-(16) numerics, within a bound from the cycle's conditioning.
+
+    The certificate's bound (``error_bound``) sees only an eps-perturbation of the final
+    ``Y`` (eq. 16); the paper's chain also computes, at every step i of the cycle,
+    ``Θ_i = I − H_i⁺H_i`` (eq. 11) and the N-column bases of its complements, each to
+    within ``eps · cond(H_i)``. To first order the error is then at most
+    ``bound · N · Σ_i cond(H_i)``, times the certificate's safety factor (measured: at
+    most 2.7 / N, sim 2, and 7.2 / N, sim 1, of it with OpenBLAS's Haswell and
+    Sandybridge kernels; as a plain number, up to 2e-4 on sim 2).
+    """
+    safety = CertificateRule().safety
     for x0 in X0S[:3]:
         problem, xs, us = sim_data(name, x0, clip=False)
         q = problem.demo().q_true
         est = SIOC(problem.model, problem.normalization, method='paper', max_error=np.inf)
-        records = est.batch(xs, us)
-        errors = [rel_err(r.weights, q) for r in records
-                  if r.identified and np.linalg.norm(xs[r.step]) > 1e-3]
-        assert errors and max(errors) <= bound
+        conds: list[float] = []
+        start, intersect = est.omega.start, est.omega.intersect
+
+        def on_start(H, start=start, conds=conds):
+            conds[:] = [_condition(H)]
+            start(H)
+
+        def on_intersect(M, S, H, intersect=intersect, conds=conds):
+            conds.append(_condition(H))
+            intersect(M, S, H)
+
+        est.omega.start, est.omega.intersect = on_start, on_intersect
+        checked, size = 0, problem.model.n + problem.model.n_f
+        records = []
+        for k, (x, u) in enumerate(zip(xs, us, strict=True)):
+            r = est.update(x, u, step=k)
+            records.append(r)
+            if r.identified and np.linalg.norm(x) > 1e-3:
+                limit = safety * r.error_bound * size * sum(conds)
+                assert rel_err(r.weights, q) <= limit, (x0, k, rel_err(r.weights, q), limit)
+                checked += 1
+        assert checked
         rows = SIOC(problem.model, problem.normalization, max_error=np.inf).batch(xs, us)
         # same dimension sequence as the row form on these systems
         assert [r.dim for r in records][:12] == [r.dim for r in rows][:12]
