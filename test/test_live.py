@@ -155,3 +155,26 @@ def test_every_estimator_method_runs_live(method, data):
         p.demo().q_true)
     live.reset(0.0)
     assert live.last is None
+
+
+@pytest.mark.parametrize('period', [P * 1e-9, None])  # given, or learned from the stamps
+def test_pairs_lost_are_counted_from_the_stamp_gaps(period, data):
+    """Holes of 3 and 1 pairs, and a pair whose control was lost: 5 pairs lost."""
+    p, xs, us = data
+    overrides = {} if period is None else {'input.period': period}
+    live = LiveEstimator(problem(**overrides))
+    for k in range(30):
+        if k in (10, 11, 12, 20):
+            continue  # the whole pair lost (the network, a full queue)
+        live.state(T0 + k * P, xs[k])
+        if k != 25:  # only the state arrived: no pair at k
+            live.control(T0 + k * P, us[k])
+    live.flush()
+    first = live.statuses(1.0)[0]
+    inputs = dict(first.values)
+    assert first.level == WARN and first.message.startswith('5 pairs lost (stamp gaps)')
+    assert inputs['pairs_lost'] == '5'
+    assert inputs['missing_steps'] == '3'
+    assert inputs['pairs_processed'] == str(30 - 5)
+    status = live.statuses(2.0)[0]
+    assert 'pairs lost' not in status.message  # reported once, in the window it happened

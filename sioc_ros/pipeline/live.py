@@ -207,6 +207,7 @@ class _Window:
     pairs: int = 0
     rejected: int = 0
     errors: int = 0
+    lost: int = 0
 
 
 class LiveEstimator:
@@ -350,6 +351,8 @@ class LiveEstimator:
         for pair, follows in decided:
             if self._prev_stamp is not None:
                 self.last_stamp_gap = (pair.stamp - self._prev_stamp) * 1e-9
+                if not follows:
+                    self._count_lost(pair.stamp - self._prev_stamp)
             self._prev_stamp = pair.stamp
             if not follows:
                 self.estimator.break_sequence()  # never intersect across a hole
@@ -371,6 +374,17 @@ class LiveEstimator:
             self.last = est
             out.append(Processed(pair, est, follows))
         return out
+
+    def _count_lost(self, diff_ns: int) -> None:
+        """Pairs lost in a stamp gap of ``diff_ns``: ``round(gap / period) - 1``.
+
+        The sampling grid says how many steps a hole spans, whatever was lost where
+        (in the network, in a full queue, one message of a pair): loss is counted in
+        pairs, not in the samples that happened to reach the node.
+        """
+        period = self.clock.period
+        if period and diff_ns > 0:
+            self.counts['pairs_lost'] += max(0, round(diff_ns * 1e-9 / period) - 1)
 
     def reset(self, now: float | None = None) -> None:
         """Clear the estimator, the waiting samples and the step clock (counters stay)."""
@@ -419,16 +433,19 @@ class LiveEstimator:
         paired = c['pairs'] + self.clock.held  # held pairs wait for a confirmed period
         d_msg, d_pairs = messages - win.messages, paired - win.pairs
         d_rej, d_err = total_rejected - win.rejected, rejected['estimator_error'] - win.errors
+        d_lost = c['pairs_lost'] - win.lost
         self._window = _Window(messages, paired, total_rejected,
-                               rejected['estimator_error'])
+                               rejected['estimator_error'], c['pairs_lost'])
         if self.qos_incompatible:
             level, summary = ERROR, '; '.join(
                 f'a publisher on {topic} offers an incompatible {policy} QoS'
                 for topic, policy in sorted(self.qos_incompatible.items()))
         elif d_msg and not d_pairs:
             level, summary = ERROR, f'{d_msg} samples since last report, none paired'
-        elif d_rej:
-            level, summary = WARN, f'{d_rej} samples dropped since last report'
+        elif d_rej or d_lost:
+            level, summary = WARN, '; '.join(part for part in (
+                f'{d_lost} pairs lost (stamp gaps)' if d_lost else '',
+                f'{d_rej} samples dropped' if d_rej else '') if part) + ' since last report'
         elif not d_msg:
             level, summary = WARN, 'no input since last report'
         else:
@@ -442,6 +459,7 @@ class LiveEstimator:
         inputs += [('waiting', str(self.pairer.waiting)),
                    ('held_pairs', str(self.clock.held)),
                    ('missing_steps', str(self.missing_steps)),
+                   ('pairs_lost', str(c['pairs_lost'])),
                    ('period', _fmt(self.clock.period)),
                    ('last_stamp_gap', _fmt(self.last_stamp_gap))]
         inputs += [(f'incompatible_qos.{topic}', policy)
