@@ -377,10 +377,15 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
         except ValueError as exc:  # rclpy refusing an override, e.g. an untyped empty list
             logger.fatal(f'bad parameter {explain_params_files(argv, name) or exc}')
             return 2
-        if getattr(node, 'executor_kind', 'single') == 'events':
+        kind = getattr(node, 'executor_kind', 'single')
+        if kind == 'events':
             from rclpy.experimental import EventsExecutor  # noqa: PLC0415
 
             executor = EventsExecutor()
+        elif kind == 'multi':
+            from rclpy.executors import MultiThreadedExecutor  # noqa: PLC0415
+
+            executor = MultiThreadedExecutor(num_threads=2)
         else:
             executor = SingleThreadedExecutor()
         executor.add_node(node)

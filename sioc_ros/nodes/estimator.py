@@ -39,12 +39,15 @@ value logs the parameter's name and the node exits with code 2. All math is in
 
 from __future__ import annotations
 
+import inspect
 import sys
+import threading
 import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -106,8 +109,14 @@ class EstimatorNode(Node):
         self.live = LiveEstimator(problem)
         s = self.live.settings
         # the events executor cannot deliver message info (array mode needs its stamps)
-        self.executor_kind = ('events' if problem.params['node.executor'] == 'events'
-                              and s.mode != 'array' else 'single')
+        kind = str(problem.params['node.executor'])
+        self.executor_kind = 'single' if kind == 'events' and s.mode == 'array' else kind
+        # 'multi': inputs in one callback group, diagnostics and ~/reset in another, on a
+        # two-thread executor; a lock keeps the estimator's state consistent between them
+        self._lock = threading.Lock()
+        multi = self.executor_kind == 'multi'
+        self._inputs_group = MutuallyExclusiveCallbackGroup() if multi else None
+        self._service_group = MutuallyExclusiveCallbackGroup() if multi else None
         self.n, self.m, self.N = problem.model.n, problem.model.m, self.live.N
         self.labels = list(problem.model.labels)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -150,11 +159,14 @@ class EstimatorNode(Node):
                                                     LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      DIAGNOSTICS_QOS)
-        self.reset_srv = self.create_service(Trigger, '~/reset', self.reset_callback)
+        self.reset_srv = self.create_service(Trigger, '~/reset',
+                                             self._locked(self.reset_callback),
+                                             callback_group=self._service_group)
         # steady clock: diagnostics keep coming while a replayed /clock is paused
         self.diagnostics_timer = self.create_timer(s.diagnostics_period,
-                                                   self.diagnostics_callback,
-                                                   clock=self._steady)
+                                                   self._locked(self.diagnostics_callback),
+                                                   clock=self._steady,
+                                                   callback_group=self._service_group)
         self._dim = UInt32()
         self._weights = weights_message([0.0] * len(self.labels), self.labels)  # reused
         self._std = weights_message([0.0] * len(self.labels), self.labels)
@@ -171,11 +183,25 @@ class EstimatorNode(Node):
         events = SubscriptionEventCallbacks(incompatible_qos=lambda info, t=topic:
                                             self._incompatible_qos(t, info))
         sub = self.create_subscription(
-            msg_type, topic, callback, qos, event_callbacks=events, raw=raw,
-            qos_overriding_options=QoSOverridingOptions.with_default_policies())
+            msg_type, topic, self._locked(callback), qos, event_callbacks=events, raw=raw,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+            callback_group=self._inputs_group)
         self.subs.append(sub)
         self._topics[topic] = sub.topic_name
         return sub
+
+    def _locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        """``callback`` under the node's lock with the ``multi`` executor, else itself."""
+        if self.executor_kind != 'multi':
+            return callback
+        lock = self._lock
+
+        def locked(*args: Any) -> Any:
+            with lock:
+                return callback(*args)
+
+        locked.__signature__ = inspect.signature(callback)  # type: ignore[attr-defined]
+        return locked
 
     # ------------------------------------------------------------------ input
     def _log_every(self, kind: str) -> bool:

@@ -62,10 +62,13 @@ NODE_KEYS: dict[str, Key] = {k.name: k for k in [
        'let system.model import and run its Python factory (the problem file then runs '
        'code; a params file can set this too: use system.model only with files you '
        'trust)'),
-    Key('node.executor', 'choice', 'events',
-       'estimator node executor: events (rclpy.experimental.EventsExecutor, less overhead '
-       'per message; stamped and joint_states modes) | single (SingleThreadedExecutor; '
-       'array mode always)', choices=('events', 'single')),
+    Key('node.executor', 'choice', 'single',
+       'estimator node executor: single (SingleThreadedExecutor: /diagnostics and ~/reset '
+       'stay responsive under any input rate) | events (rclpy.experimental.EventsExecutor: '
+       'less CPU per message, but a flood delays diagnostics and ~/reset by seconds; '
+       'stamped and joint_states modes, array mode uses single) | multi (two callback '
+       'groups on a two-thread executor); docs/nodes.md, Executor and overload',
+       choices=('single', 'events', 'multi')),
     Key('diagnostics.period', 'float', 1.0, 'seconds between /diagnostics messages',
        low=0.0, low_open=True),
     Key('diagnostics.warn_after', 'float', 10.0,
