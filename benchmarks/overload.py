@@ -21,6 +21,7 @@ Targets (issue 19): gap <= 2.5 s, reset <= 2 s, RSS < 2x. Run (network rule)::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -113,7 +114,7 @@ def run(executor: str, rate: float, duration: float, domain: int, tmp: str) -> d
         spin_for(2.5)  # the counters after the flood
         times = [t for t, _ in diags if flood_start is not None and t >= flood_start - 1.0]
         times.append(min(flood_end, time.monotonic()))
-        gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+        gaps = [b - a for a, b in itertools.pairwise(times)]
         last = diags[-1][1]
         achieved = float(Path(out + '.rate').read_text()) if Path(out + '.rate').exists() else 0
         return {'executor': executor, 'rate': round(achieved), 'sent': count,

@@ -160,7 +160,7 @@ def test_every_estimator_method_runs_live(method, data):
 @pytest.mark.parametrize('period', [P * 1e-9, None])  # given, or learned from the stamps
 def test_pairs_lost_are_counted_from_the_stamp_gaps(period, data):
     """Holes of 3 and 1 pairs, and a pair whose control was lost: 5 pairs lost."""
-    p, xs, us = data
+    _p, xs, us = data
     overrides = {} if period is None else {'input.period': period}
     live = LiveEstimator(problem(**overrides))
     for k in range(30):

@@ -331,6 +331,21 @@ def check_params_files(argv: Sequence[str]) -> str | None:
     return None
 
 
+def _executor(kind: str) -> Any:
+    """The rclpy executor of ``node.executor`` (docs/nodes.md, "Executor and overload")."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+        return EventsExecutor()
+    if kind == 'multi':  # the estimator puts inputs and diagnostics/reset in two groups
+        from rclpy.executors import MultiThreadedExecutor  # noqa: PLC0415
+
+        return MultiThreadedExecutor(num_threads=2)
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+
+    return SingleThreadedExecutor()
+
+
 def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
     """Jazzy ``main()`` pattern: init, build, spin, clean shutdown; returns the exit code.
 
@@ -341,16 +356,17 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
       moment): return 0, no traceback;
     - a node may end itself by setting ``node.finished = True`` (its ``exit_code``,
       default 0, is returned);
-    - ``node.executor_kind == 'events'`` spins it with rclpy's C++
-      ``rclpy.experimental.EventsExecutor`` (about half the per-message overhead of
-      the ``SingleThreadedExecutor``, the default).
+    - ``node.executor_kind`` picks the executor (:func:`_executor`): ``'single'``
+      (default), ``'events'`` (rclpy's C++ ``EventsExecutor``, about half the
+      per-message overhead, but a flood of input delays its timers and services by
+      seconds) or ``'multi'`` (two threads).
     """
     import rclpy  # noqa: PLC0415
     from rclpy.exceptions import (  # noqa: PLC0415
         InvalidParameterTypeException,
         InvalidParameterValueException,
     )
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: PLC0415
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
 
     argv = list(sys.argv if args is None else args)
     too_much = check_params_files(argv)
@@ -377,17 +393,7 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
         except ValueError as exc:  # rclpy refusing an override, e.g. an untyped empty list
             logger.fatal(f'bad parameter {explain_params_files(argv, name) or exc}')
             return 2
-        kind = getattr(node, 'executor_kind', 'single')
-        if kind == 'events':
-            from rclpy.experimental import EventsExecutor  # noqa: PLC0415
-
-            executor = EventsExecutor()
-        elif kind == 'multi':
-            from rclpy.executors import MultiThreadedExecutor  # noqa: PLC0415
-
-            executor = MultiThreadedExecutor(num_threads=2)
-        else:
-            executor = SingleThreadedExecutor()
+        executor = _executor(getattr(node, 'executor_kind', 'single'))
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, 'finished', False):
             executor.spin_once(timeout_sec=0.2)
