@@ -28,7 +28,6 @@ import sqlite3
 import struct
 import time
 from contextlib import suppress
-from io import StringIO
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -318,9 +317,9 @@ def _recover_db3(path: Path) -> str:
 
 def _write_metadata(directory: Path, files: list[Path]) -> int:
     """``metadata.yaml`` of a directory bag, from what its storage files hold."""
+    import yaml  # noqa: PLC0415
     from rosbags.rosbag2 import Reader  # noqa: PLC0415
     from rosbags.rosbag2.metadata import dump_qos_v9  # noqa: PLC0415
-    from ruamel.yaml import YAML  # noqa: PLC0415
 
     topics: dict[tuple[str, str], dict[str, Any]] = {}
     files_meta, total, start, end = [], 0, 2**63 - 1, 0
@@ -354,11 +353,8 @@ def _write_metadata(directory: Path, files: list[Path]) -> int:
             'topics_with_message_count': list(topics.values()),
             'compression_format': '', 'compression_mode': '',
             'files': files_meta, 'custom_data': None, 'ros_distro': 'rosbags'}
-    yaml = YAML(typ='safe')
-    yaml.default_flow_style = False
-    text = StringIO()
-    yaml.dump({'rosbag2_bagfile_information': info}, text)
+    text = yaml.safe_dump({'rosbag2_bagfile_information': info}, default_flow_style=False)
     tmp = directory / 'metadata.yaml.tmp'
-    tmp.write_text(text.getvalue(), encoding='utf-8')
+    tmp.write_text(text, encoding='utf-8')
     tmp.replace(directory / 'metadata.yaml')
     return total
