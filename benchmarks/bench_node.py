@@ -123,7 +123,8 @@ def relay(depth: int, diag_period: float) -> int:
     It subscribes to ``state`` and ``control`` (JointState, the estimator's input QoS),
     pairs them by stamp with a dict and publishes one ``~/intersection_dim`` per pair,
     plus a ``/diagnostics`` message every ``diag_period`` s; no conversion, no
-    estimation. It is spun by the estimator's own ``run`` (events executor).
+    estimation. It is spun by the estimator's own ``run``, with the executor of the
+    node's default ``node.executor`` (``BENCH_EXECUTOR`` overrides it for both).
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.node import Node
@@ -134,8 +135,10 @@ def relay(depth: int, diag_period: float) -> int:
 
     input_qos = getattr(common, 'input_qos', common.data_qos)
 
+    from sioc_ros.pipeline.params import NODE_KEYS
+
     class Relay(Node):
-        executor_kind = 'events'
+        executor_kind = os.environ.get('BENCH_EXECUTOR') or NODE_KEYS['node.executor'].default
 
         def __init__(self) -> None:
             super().__init__('sioc_estimator')
@@ -293,6 +296,8 @@ def start_target(target: str, env: dict, listener: Listener, depth: int) -> subp
         cmd = [sys.executable, '-m', 'sioc_ros.nodes.estimator', '--ros-args',
                '--params-file', str(CONFIG), '-p', f'input.qos_depth:={depth}',
                '-p', f'diagnostics.period:={DIAG_PERIOD}', '--log-level', 'warn']
+        if os.environ.get('BENCH_EXECUTOR'):  # the same executor as the relay's
+            cmd[-2:-2] = ['-p', f"node.executor:={os.environ['BENCH_EXECUTOR']}"]
     else:
         cmd = [sys.executable, __file__, '--role', 'relay', '--count', str(depth)]
     proc = subprocess.Popen(cmd, env=env)
