@@ -14,6 +14,11 @@ Subscribes (relative names: a namespace or a remap moves them)
     QoS: best effort by default (matches reliable and best-effort publishers; see
     :func:`sioc_ros.nodes.common.input_qos`), ``input.reliability: reliable`` on request;
     an incompatible publisher is an ERROR in diagnostics, naming the policy.
+    Every input subscription is raw: a buffer that does not deserialise is counted
+    (``rejected.malformed``) and dropped, never an exception out of the executor.
+Executor (``node.executor``): ``single`` by default, so /diagnostics and ``~/reset`` stay
+    responsive under a flood (docs/nodes.md, "Executor and overload"); pairs lost are
+    counted from the stamps' gaps (``pairs_lost``).
 Publishes
     ``~/intersection_dim`` (``std_msgs/UInt32``) on every processed pair: the dimension
     of the intersection Ω after the pair, eqs. (10)-(16); ``N = n + n_f`` when the
