@@ -69,7 +69,7 @@ def sioc(capsys, *args):
 
 # --------------------------------------------------------------------------- the keys
 @pytest.mark.parametrize(('flat', 'key', 'words'), [
-    ({'demo.q_switch': [1.0, 2.0]}, 'demo.switch_step', 'missing'),
+    ({'demo.q_switch': list(Q_SWITCH)}, 'demo.switch_step', 'missing'),
     ({'demo.switch_step': 10}, 'demo.q_switch', 'missing'),
     ({'demo.q_switch': [1.0, 2.0], 'demo.switch_step': 10}, 'demo.q_switch', 'expected 5'),
     ({'demo.q_switch': list(Q_SWITCH), 'demo.switch_step': 0}, 'demo.switch_step', '>= 1'),
