@@ -413,7 +413,10 @@ def test_truncated_bag(tmp_path, good_bags, capsys, ext):
     cut = tmp_path / f'cut.{ext}'
     cut.write_bytes(data[: len(data) // 2])
     rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(cut)], capsys)
-    assert_clean_error(rc, out, err, str(cut), 'truncated or corrupted')
+    # an MCAP cut short (a killed recorder) names the repair
+    needles = ('truncated MCAP', 'sioc bag reindex') if ext == 'mcap' else (
+        'truncated or corrupted',)
+    assert_clean_error(rc, out, err, str(cut), *needles)
 
 
 @pytest.mark.parametrize('ext', ['mcap', 'db3'])
@@ -428,7 +431,8 @@ def test_corrupted_bag(tmp_path, good_bags, capsys, ext):
     data[mid:mid + 64] = bytes(range(64, 128))  # scribble over the middle
     bad = tmp_path / f'bad.{ext}'
     bad.write_bytes(bytes(data))
-    rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(bad)], capsys)
+    # (a scribble inside one message's payload makes it malformed: counted, unless strict)
+    rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(bad), '--strict'], capsys)
     assert_clean_error(rc, out, err, str(bad))
     assert 'corrupted' in err
 
@@ -485,14 +489,17 @@ def test_wrong_dimension_names_the_reason(tmp_path, capsys):
     assert_clean_error(rc, out, err, 'no (state, control) pair', 'wrong_length 5')
 
 
-def test_undecodable_message_is_a_corrupted_bag(tmp_path, capsys):
+def test_undecodable_message_is_counted_as_malformed(tmp_path, capsys):
+    """A message that does not deserialise is dropped and counted, as the node does."""
     path = tmp_path / 'garbled.db3'
     with bag.BagWriter(path) as writer:
         writer.add_topic('/state', JS)
         writer.add_topic('/control', JS)
         writer.write('/state', T0, b'\x00\x01\x00\x00garbage')
     rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(path)], capsys)
-    assert_clean_error(rc, out, err, "message 1 on '/state'", 'corrupted bag')
+    assert_clean_error(rc, out, err, 'no (state, control) pair', 'malformed 1')
+    rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(path), '--strict'], capsys)
+    assert_clean_error(rc, out, err, "message 1 on '/state'", 'malformed')
 
 
 def test_console_script_exit_code_and_no_traceback(tmp_path):

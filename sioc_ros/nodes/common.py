@@ -38,6 +38,7 @@ __all__ = [
     'DIAGNOSTICS_QOS',
     'LATCHED_QOS',
     'ROS_OWNED',
+    'check_params_files',
     'collect_params',
     'covariance_message',
     'data_qos',
@@ -220,7 +221,7 @@ def node_problem(node: Node, argv: Sequence[str] | None = None) -> Problem:
     argv = list(sys.argv if argv is None else argv)
     files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
     params = _paths_from_files(params, files, node.get_name())
-    problem = problem_from_params(params)
+    problem = problem_from_params(params, allow_code=params.get('node.allow_code') is True)
     declare_problem_parameters(node, problem.params)
     return problem
 
@@ -313,6 +314,38 @@ def explain_params_files(argv: Sequence[str], name: str) -> str | None:
     return None
 
 
+def check_params_files(argv: Sequence[str]) -> str | None:
+    """Why a ``--params-file`` of ``argv`` is beyond the problem-file limits, or ``None``.
+
+    :func:`sioc_core.schema.read_yaml` bounds the file size, the nesting depth and the
+    aliases (an alias bomb, 500 nested lists); the message names the file.
+    """
+    from sioc_core.limits import read_yaml  # noqa: PLC0415
+
+    files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
+    for path in files:
+        try:
+            read_yaml(path)
+        except ConfigError as exc:
+            return str(exc)
+    return None
+
+
+def _executor(kind: str) -> Any:
+    """The rclpy executor of ``node.executor`` (docs/nodes.md, "Executor and overload")."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+        return EventsExecutor()
+    if kind == 'multi':  # the estimator puts inputs and diagnostics/reset in two groups
+        from rclpy.executors import MultiThreadedExecutor  # noqa: PLC0415
+
+        return MultiThreadedExecutor(num_threads=2)
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+
+    return SingleThreadedExecutor()
+
+
 def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
     """Jazzy ``main()`` pattern: init, build, spin, clean shutdown; returns the exit code.
 
@@ -323,18 +356,23 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
       moment): return 0, no traceback;
     - a node may end itself by setting ``node.finished = True`` (its ``exit_code``,
       default 0, is returned);
-    - ``node.executor_kind == 'events'`` spins it with rclpy's C++
-      ``rclpy.experimental.EventsExecutor`` (about half the per-message overhead of
-      the ``SingleThreadedExecutor``, the default).
+    - ``node.executor_kind`` picks the executor (:func:`_executor`): ``'single'``
+      (default), ``'events'`` (rclpy's C++ ``EventsExecutor``, about half the
+      per-message overhead, but a flood of input delays its timers and services by
+      seconds) or ``'multi'`` (two threads).
     """
     import rclpy  # noqa: PLC0415
     from rclpy.exceptions import (  # noqa: PLC0415
         InvalidParameterTypeException,
         InvalidParameterValueException,
     )
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: PLC0415
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
 
     argv = list(sys.argv if args is None else args)
+    too_much = check_params_files(argv)
+    if too_much is not None:  # before rcl parses them: rcl has none of these limits
+        print(f'[FATAL] [{name}]: bad parameters file {too_much}', file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - rcl raises RCLError/RuntimeError on bad --ros-args
@@ -355,12 +393,7 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
         except ValueError as exc:  # rclpy refusing an override, e.g. an untyped empty list
             logger.fatal(f'bad parameter {explain_params_files(argv, name) or exc}')
             return 2
-        if getattr(node, 'executor_kind', 'single') == 'events':
-            from rclpy.experimental import EventsExecutor  # noqa: PLC0415
-
-            executor = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
+        executor = _executor(getattr(node, 'executor_kind', 'single'))
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, 'finished', False):
             executor.spin_once(timeout_sec=0.2)

@@ -14,6 +14,11 @@ Subscribes (relative names: a namespace or a remap moves them)
     QoS: best effort by default (matches reliable and best-effort publishers; see
     :func:`sioc_ros.nodes.common.input_qos`), ``input.reliability: reliable`` on request;
     an incompatible publisher is an ERROR in diagnostics, naming the policy.
+    Every input subscription is raw: a buffer that does not deserialise is counted
+    (``rejected.malformed``) and dropped, never an exception out of the executor.
+Executor (``node.executor``): ``single`` by default, so /diagnostics and ``~/reset`` stay
+    responsive under a flood (docs/nodes.md, "Executor and overload"); pairs lost are
+    counted from the stamps' gaps (``pairs_lost``).
 Publishes
     ``~/intersection_dim`` (``std_msgs/UInt32``) on every processed pair: the dimension
     of the intersection Ω after the pair, eqs. (10)-(16); ``N = n + n_f`` when the
@@ -39,12 +44,15 @@ value logs the parameter's name and the node exits with code 2. All math is in
 
 from __future__ import annotations
 
+import inspect
 import sys
+import threading
 import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -106,8 +114,14 @@ class EstimatorNode(Node):
         self.live = LiveEstimator(problem)
         s = self.live.settings
         # the events executor cannot deliver message info (array mode needs its stamps)
-        self.executor_kind = ('events' if problem.params['node.executor'] == 'events'
-                              and s.mode != 'array' else 'single')
+        kind = str(problem.params['node.executor'])
+        self.executor_kind = 'single' if kind == 'events' and s.mode == 'array' else kind
+        # 'multi': inputs in one callback group, diagnostics and ~/reset in another, on a
+        # two-thread executor; a lock keeps the estimator's state consistent between them
+        self._lock = threading.Lock()
+        multi = self.executor_kind == 'multi'
+        self._inputs_group = MutuallyExclusiveCallbackGroup() if multi else None
+        self._service_group = MutuallyExclusiveCallbackGroup() if multi else None
         self.n, self.m, self.N = problem.model.n, problem.model.m, self.live.N
         self.labels = list(problem.model.labels)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -118,7 +132,8 @@ class EstimatorNode(Node):
         reader = self.live.reader
         self.subs: list[Subscription] = []
         self._topics: dict[str, str] = {}  # relative name → resolved (remapped) name
-        # JointState subscriptions are raw: the bytes are read by parse_joint_state, which
+        # Every input subscription is raw (a buffer that does not deserialise is counted as
+        # malformed in the callback, _decode). JointState bytes are read by parse_joint_state, which
         # costs a fifth of building the rclpy message (the node's largest cost after the
         # middleware's own)
         if s.mode == 'joint_states':
@@ -135,9 +150,9 @@ class EstimatorNode(Node):
             # No stamps: pair in arrival order; the publish (source) time of each sample
             # from the middleware is its stamp for missing-step detection.
             self.state_sub = self._subscribe(Float64MultiArray, 'state',
-                                             self.state_array_callback, qos)
+                                             self.state_array_callback, qos, raw=True)
             self.control_sub = self._subscribe(Float64MultiArray, 'control',
-                                               self.control_array_callback, qos)
+                                               self.control_array_callback, qos, raw=True)
         # one UInt32 per pair: reliable (serves any subscriber), deep enough for bursts
         self.dim_pub = self.create_publisher(UInt32, '~/intersection_dim',
                                              data_qos(s.qos_depth))
@@ -149,11 +164,14 @@ class EstimatorNode(Node):
                                                     LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      DIAGNOSTICS_QOS)
-        self.reset_srv = self.create_service(Trigger, '~/reset', self.reset_callback)
+        self.reset_srv = self.create_service(Trigger, '~/reset',
+                                             self._locked(self.reset_callback),
+                                             callback_group=self._service_group)
         # steady clock: diagnostics keep coming while a replayed /clock is paused
         self.diagnostics_timer = self.create_timer(s.diagnostics_period,
-                                                   self.diagnostics_callback,
-                                                   clock=self._steady)
+                                                   self._locked(self.diagnostics_callback),
+                                                   clock=self._steady,
+                                                   callback_group=self._service_group)
         self._dim = UInt32()
         self._weights = weights_message([0.0] * len(self.labels), self.labels)  # reused
         self._std = weights_message([0.0] * len(self.labels), self.labels)
@@ -170,11 +188,25 @@ class EstimatorNode(Node):
         events = SubscriptionEventCallbacks(incompatible_qos=lambda info, t=topic:
                                             self._incompatible_qos(t, info))
         sub = self.create_subscription(
-            msg_type, topic, callback, qos, event_callbacks=events, raw=raw,
-            qos_overriding_options=QoSOverridingOptions.with_default_policies())
+            msg_type, topic, self._locked(callback), qos, event_callbacks=events, raw=raw,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+            callback_group=self._inputs_group)
         self.subs.append(sub)
         self._topics[topic] = sub.topic_name
         return sub
+
+    def _locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        """``callback`` under the node's lock with the ``multi`` executor, else itself."""
+        if self.executor_kind != 'multi':
+            return callback
+        lock = self._lock
+
+        def locked(*args: Any) -> Any:
+            with lock:
+                return callback(*args)
+
+        locked.__signature__ = inspect.signature(callback)  # type: ignore[attr-defined]
+        return locked
 
     # ------------------------------------------------------------------ input
     def _log_every(self, kind: str) -> bool:
@@ -197,8 +229,8 @@ class EstimatorNode(Node):
 
     def state_callback(self, data: bytes) -> None:
         """A stamped state (serialised JointState): convert, pair, estimate."""
-        msg = parse_joint_state(data) or _joint_state_view(data)
         try:
+            msg = parse_joint_state(data) or _joint_state_view(data)
             x = self._read_state(msg)
         except MessageError as exc:
             self._rejected('state', exc)
@@ -209,8 +241,8 @@ class EstimatorNode(Node):
 
     def control_callback(self, data: bytes) -> None:
         """A stamped control (serialised JointState): convert, pair, estimate."""
-        msg = parse_joint_state(data) or _joint_state_view(data)
         try:
+            msg = parse_joint_state(data) or _joint_state_view(data)
             u = self._read_control(msg)
         except MessageError as exc:
             self._rejected('control', exc)
@@ -221,28 +253,29 @@ class EstimatorNode(Node):
 
     def joint_states_callback(self, data: bytes) -> None:
         """One ``joint_states`` message: x and u by joint name, a pair by itself."""
-        msg = parse_joint_state(data) or _joint_state_view(data)
         read_x, read_u = self._read_pair
         try:
+            msg = parse_joint_state(data) or _joint_state_view(data)
             x, u = read_x(msg), read_u(msg)
         except MessageError as exc:
             self._rejected('joint_states', exc)
             return
         self._publish(self.live.joint_state(msg.stamp_ns, x, u))
 
-    def state_array_callback(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
+    def state_array_callback(self, data: bytes, info: dict[str, Any]) -> None:
         """An array-mode state (its stamp: the middleware's publish time)."""
         try:
-            x = vector_from_multiarray(msg, self.n, 'state data')
+            x = vector_from_multiarray(_decode(data, Float64MultiArray), self.n, 'state data')
         except MessageError as exc:
             self._rejected('state', exc)
             return
         self._publish(self.live.state(_source_ns(info, self._steady), x))
 
-    def control_array_callback(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
+    def control_array_callback(self, data: bytes, info: dict[str, Any]) -> None:
         """An array-mode control."""
         try:
-            u = vector_from_multiarray(msg, self.m, 'control data')
+            u = vector_from_multiarray(_decode(data, Float64MultiArray), self.m,
+                                       'control data')
         except MessageError as exc:
             self._rejected('control', exc)
             return
@@ -333,9 +366,25 @@ class EstimatorNode(Node):
         return response
 
 
+def _decode(data: bytes, msg_type: Any) -> Any:
+    """The message of ``data``; bytes that do not deserialise are a ``malformed`` message.
+
+    Every input subscription is raw so that this runs inside the callback: a
+    subscription that deserialises in the executor raises there (``RMWError: failed to
+    deserialize ROS message``) and ends the spin, so one bad buffer from any participant
+    of the domain would stop the node.
+    """
+    try:
+        return deserialize_message(data, msg_type)
+    except Exception as exc:  # noqa: BLE001 - RMWError, MemoryError, ...: the bytes are bad
+        name = msg_type.__name__
+        raise MessageError('malformed', f'{len(data)} bytes that are not a valid {name} '
+                           f'({type(exc).__name__})') from None
+
+
 def _joint_state_view(data: bytes) -> JointStateView:
     """The slow path of :func:`parse_joint_state`: rclpy deserialises the bytes."""
-    msg = deserialize_message(data, JointState)
+    msg = _decode(data, JointState)
     return JointStateView(stamp_ns(msg.header), list(msg.name), msg.position, msg.velocity,
                           msg.effort)
 
