@@ -90,7 +90,8 @@ class DynamicsCheck:
         self.precision = None if precision is None else np.asarray(precision, dtype=float)
         self._tol: Array | None = None  # constant tolerance vector (linear, declared)
         if self.linear is not None:
-            self._A, self._B = self.linear.A, self.linear.B
+            self._AB = np.hstack((self.linear.A, self.linear.B))
+            self._xu = np.empty(self._AB.shape[1])
             self._norms = (float(np.abs(model.A).sum(axis=1).max()),  # type: ignore[attr-defined]
                            float(np.abs(model.B).sum(axis=1).max()))  # type: ignore[attr-defined]
             if self.precision is not None:
@@ -143,10 +144,11 @@ class DynamicsCheck:
     def predict(self, x: Array, u: Array, Mt: Array, S: Array) -> None:
         """Predict the next state from ``(x, u)``; ``Mt``, ``S``: the pair's stage rows."""
         xn, un = _amax(x), _amax(u)
-        if self.linear is not None:
-            pred = np.dot(self._A, x)
-            pred += np.dot(self._B, u)
-            self._pred = pred
+        if self.linear is not None:  # one product [A B] [x; u]
+            xu, n = self._xu, self.n
+            xu[:n] = x
+            xu[n:] = u
+            self._pred = np.dot(self._AB, xu)
             self._scale = self._norms[0] * xn + self._norms[1] * un
             self._tol_k = self._tol
             return

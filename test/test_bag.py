@@ -380,7 +380,11 @@ def test_progress_goes_to_stderr_only(tmp_path, problem, capsys, monkeypatch):
     # below the threshold: no bar
     monkeypatch.setattr(bag, 'PROGRESS_MIN_MESSAGES', 10_000)
     rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(path)], capsys)
-    assert rc == 0 and err == ''
+    # random pairs: the only other line says they do not follow the model's dynamics
+    assert rc == 0 and err.splitlines() == [
+        f'sioc: warning: {path}: 299 of 299 pairs off the dynamics '
+        + err.split(' pairs off the dynamics ', 1)[1].rstrip('\n')]
+    assert 'the model does not match the data' in err
 
 
 def test_progress_bar_on_a_terminal():

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from helpers_third_party import (
     SIM1_A,
     SIM1_B,
@@ -27,6 +26,7 @@ from helpers_third_party import (
     mpc_loop,
     solve_ocp,
 )
+
 from sioc_core import SIOC, Box, LinearModel, Normalization
 from sioc_core.certificate import CHECKS
 from sioc_core.paper import config_path, run_simulation

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from sioc_core.certificate import mismatch
+from sioc_core.checks import mismatch
 from sioc_core.errors import ConfigError
 from sioc_core.pairing import Pair, StampPairer, StepClock
 from sioc_core.robots import URDFModel
@@ -409,9 +409,9 @@ class LiveEstimator:
         arrived, else OK.
         ``estimate`` is ERROR when the estimator refused pairs since the previous
         report or when so many pairs are off the model's dynamics that the model does
-        not match the data (:func:`sioc_core.certificate.mismatch`; counts
-        ``off_dynamics`` of ``dynamics_checked``), WARN when nothing was identified for ``diagnostics.warn_after`` s,
-        else OK.
+        not match the data (:func:`sioc_core.checks.mismatch`; counts ``off_dynamics``
+        of ``dynamics_checked``), WARN when nothing was identified for
+        ``diagnostics.warn_after`` s, else OK.
         """
         s, c = self.settings, self.counts
         rejected = self.rejected
