@@ -70,10 +70,12 @@ def test_no_certified_wrong_estimate_on_noisy_data(name, method):
 @pytest.mark.parametrize('name', sorted(PROBLEMS))
 def test_the_noisy_data_do_mislead(name):
     """The test above has something to refuse: most of the batch method's estimates on
-    these data are wrong (and none certified, with its reason)."""
+    these data are wrong (and none certified, with its reason), once it is told that the
+    data are this imprecise (else every pair is off the dynamics: nothing is identified)."""
     problem = PROBLEMS[name]()
     q = problem.demo().q_true
-    found = list(identifications(problem, 'batch'))
+    assert not list(identifications(problem, 'batch'))
+    found = list(identifications(problem, 'batch', precision=0.1))
     wrong = [est for _, est, _ in found if rel_err(est.weights, q) > 0.1]
     assert len(wrong) > len(found) / 2 > 10
     assert {reason.split(':')[0] for _, est, reason in found} == {'numerics'}
@@ -122,10 +124,16 @@ def test_the_noisy_estimator_is_never_certified_and_wrong(name, factor):
         assert certified == 0
 
 
-def identifications(problem: Problem, method: str):
-    """``(seed, estimate, certificate reason)`` of every identification over the seeds."""
+def identifications(problem: Problem, method: str, precision: float | None = None):
+    """``(seed, estimate, certificate reason)`` of every identification over the seeds.
+
+    ``precision``: the data's declared absolute precision (``estimator.data_precision``),
+    without which an exact-data method finds every noisy pair off the dynamics.
+    """
     for seed in SEEDS:
         estimator = problem.estimator(method)
+        if precision is not None:
+            estimator.set_precision(precision)
         for xs, us in noisy_episodes(problem, seed):
             estimator.break_sequence()
             for k, (x, u) in enumerate(zip(xs, us, strict=True)):

@@ -66,9 +66,12 @@ def test_nonlinear_pendulum_end_to_end(analytic: bool, bound: float) -> None:
               'system.params.analytic': analytic, 'normalization.index': 2}
     problem = problem_from_params(params)
     records = problem.estimator().batch(xs, us)
-    assert [r.dim for r in records][:6] == [None, 3, 2, 1, 2, 1]
+    # N - 1 = 4 rows after two steps: dimension 1, then one more pair for a spare row
+    # (the certificate's redundancy check) before the identification
+    assert [r.dim for r in records][:7] == [None, 3, 2, 1, 1, 2, 1]
+    assert 'waiting for spare rows' in records[3].reason
     ids = [r for r in records if r.identified]
-    assert len(ids) >= 15
+    assert len(ids) >= 12
     assert max(rel_err(r.weights, q) for r in ids) <= bound
 
 
