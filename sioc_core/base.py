@@ -402,7 +402,8 @@ class CycleEstimator(EstimatorBase):
         bound = None if error_bound is None else rule.scaled_bound(error_bound, precision)
         slack = 1e3 * EPS if bound is None or not math.isfinite(bound) else max(
             1e3 * EPS, 10.0 * bound)
-        s = None if costate is None else np.concatenate((costate, q))
+        s = None if costate is None or self.feasibility.controls is not None else \
+            np.concatenate((costate, q))  # only a general model's ∂²H/∂u² needs it
         evidence = Evidence(dyn.off, dyn.pairs, spare,
                             self.feasibility(q, x, u, s, slack), precision,
                             self._compared, precision > declared * (1.0 + 1e-12))

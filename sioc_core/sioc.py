@@ -291,8 +291,9 @@ class SIOC(CycleEstimator):
                                error_bound=scaled, reason=f'dimension 1, not published: error '
                                f'bound {scaled:.1e} > max_error (precision {precision:.1e})')
         self.publish(q)
-        vq = v[self.n:]  # λ_{k+1} at q's scale (rows: v is s_k)
-        costate = v[:self.n] * (float(q @ vq) / float(vq @ vq)) if self.method == 'rows' else None
+        vq, costate = v[self.n:], None  # λ_{k+1} at q's scale (rows: v is s_k), check 8
+        if self.method == 'rows' and self.feasibility.controls is None:
+            costate = v[:self.n] * (float(q @ vq) / float(vq @ vq))
         return self.identified(label, 'intersect', gap=gap, residual=residual,
                                error_bound=bound, monitor=self.theorem1, spare=spare,
                                costate=costate, precision=precision,
