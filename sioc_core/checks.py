@@ -110,6 +110,7 @@ class DynamicsCheck:
     def forget(self) -> None:
         """The next pair does not follow the last one: it is not checked."""
         self._pred: Array | None = None
+        self._checked: tuple[Array, float] | None = None
         self._scale = 0.0
         self._tol_k: Array | None = None
 
@@ -118,9 +119,11 @@ class DynamicsCheck:
         self.last = 0.0
         pred = self._pred
         if pred is None:
+            self._checked = None
             return False
         diff = x - pred
         xn = _amax(x)
+        self._checked = (x, xn)  # predict() reuses ‖x‖_∞
         if self._tol_k is not None:
             ratio = float((np.abs(diff) / (self._tol_k + 64.0 * EPS * (self._scale + xn))).max())
         else:
@@ -143,7 +146,9 @@ class DynamicsCheck:
 
     def predict(self, x: Array, u: Array, Mt: Array, S: Array) -> None:
         """Predict the next state from ``(x, u)``; ``Mt``, ``S``: the pair's stage rows."""
-        xn, un = _amax(x), _amax(u)
+        checked = self._checked
+        xn = checked[1] if checked is not None and checked[0] is x else _amax(x)
+        un = _amax(u)
         if self.linear is not None:  # one product [A B] [x; u]
             xu, n = self._xu, self.n
             xu[:n] = x
