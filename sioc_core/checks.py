@@ -91,7 +91,8 @@ class DynamicsCheck:
         self.precision = None if precision is None else np.asarray(precision, dtype=float)
         self._tol: Array | None = None  # constant tolerance vector (linear, declared)
         if self.linear is not None:
-            self._A, self._B = self.linear.A, self.linear.B
+            self._AB = np.hstack((self.linear.A, self.linear.B))
+            self._xu = np.empty(self._AB.shape[1])
             self._norms = (float(np.abs(model.A).sum(axis=1).max()),  # type: ignore[attr-defined]
                            float(np.abs(model.B).sum(axis=1).max()))  # type: ignore[attr-defined]
             if self.precision is not None:
@@ -110,6 +111,7 @@ class DynamicsCheck:
     def forget(self) -> None:
         """The next pair does not follow the last one: it is not checked."""
         self._pred: Array | None = None
+        self._checked: tuple[Array, float] | None = None
         self._scale = 0.0
         self._tol_k: Array | None = None
 
@@ -118,9 +120,11 @@ class DynamicsCheck:
         self.last = 0.0
         pred = self._pred
         if pred is None:
+            self._checked = None
             return False
         diff = x - pred
         xn = _amax(x)
+        self._checked = (x, xn)  # predict() reuses ‖x‖_∞
         if self._tol_k is not None:
             ratio = float((np.abs(diff) / (self._tol_k + 64.0 * EPS * (self._scale + xn))).max())
         else:
@@ -143,11 +147,14 @@ class DynamicsCheck:
 
     def predict(self, x: Array, u: Array, Mt: Array, S: Array) -> None:
         """Predict the next state from ``(x, u)``; ``Mt``, ``S``: the pair's stage rows."""
-        xn, un = _amax(x), _amax(u)
-        if self.linear is not None:
-            pred = np.dot(self._A, x)
-            pred += np.dot(self._B, u)
-            self._pred = pred
+        checked = self._checked
+        xn = checked[1] if checked is not None and checked[0] is x else _amax(x)
+        un = _amax(u)
+        if self.linear is not None:  # one product [A B] [x; u]
+            xu, n = self._xu, self.n
+            xu[:n] = x
+            xu[n:] = u
+            self._pred = np.dot(self._AB, xu)
             self._scale = self._norms[0] * xn + self._norms[1] * un
             self._tol_k = self._tol
             return
