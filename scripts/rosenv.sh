@@ -3,7 +3,8 @@
 #    `demo_lqr`, `sioc`, `python -m sioc_ros...`, `colcon` are this checkout's.
 # 2. The network rule for every ROS process started from here: loopback-only discovery,
 #    a private domain id (the same in every shell of this checkout, so nodes started
-#    from two terminals meet; set ROS_DOMAIN_ID first to choose it), logs out of ~/.ros.
+#    from two terminals meet; set ROS_DOMAIN_ID first to choose it), logs out of ~/.ros
+#    (in build/log/ros of the checkout, one directory for every shell).
 _sioc_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 _sioc_venv=${SIOC_VENV:-.venv}
 case $_sioc_venv in /*) ;; *) _sioc_venv=$_sioc_root/$_sioc_venv ;; esac
@@ -18,7 +19,10 @@ else
 fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( $(printf '%s' "$_sioc_root" | cksum | cut -d' ' -f1) % 100 + 101 ))}
-export ROS_LOG_DIR=${ROS_LOG_DIR:-$(mktemp -d /tmp/sioc-roslog.XXXXXX)}
+# one log directory per checkout (build/ is git-ignored), reused by every shell: nothing
+# is left in the system temp dir
+export ROS_LOG_DIR=${ROS_LOG_DIR:-$_sioc_root/build/log/ros}
+mkdir -p "$ROS_LOG_DIR"
 unset _sioc_root _sioc_venv
 # Run "$@" inside a private network namespace (root, unshare -n, lo up) when possible.
 in_netns() {

@@ -6,6 +6,7 @@ Imports rclpy (only the node modules, the demo launcher and tests import this).
 from __future__ import annotations
 
 import math
+import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -26,7 +27,7 @@ from sioc_core.schema import REQUIRED
 from sioc_ros.pipeline.params import KEYS, problem_from_params
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Sequence
+    from collections.abc import Callable, Collection, Mapping, Sequence
 
     from numpy.typing import NDArray
     from rclpy.node import Node
@@ -116,7 +117,7 @@ PARAMETER_TYPES = {'int': Parameter.Type.INTEGER, 'float': Parameter.Type.DOUBLE
                    'vector': Parameter.Type.DOUBLE_ARRAY, 'strs': Parameter.Type.STRING_ARRAY}
 
 
-def _constraints(key: Key) -> str:
+def _constraints(key: Key, runtime: bool = False) -> str:
     """The key's rule in words, for ``ros2 param describe`` (ranges say it only closed)."""
     parts = []
     if key.choices:
@@ -135,20 +136,21 @@ def _constraints(key: Key) -> str:
         parts.append('required')
     elif key.default is None:
         parts.append('optional (unset by default)')
-    parts.append('read at start: restart the node to change it')
+    parts.append('settable while the node runs (ros2 param set), validated' if runtime
+                 else 'read at start: restart the node to change it')
     return '; '.join(parts)
 
 
-def descriptor_of(key: Key) -> ParameterDescriptor:
-    """A read-only ``ParameterDescriptor`` for a problem-file key.
+def descriptor_of(key: Key, runtime: bool = False) -> ParameterDescriptor:
+    """A ``ParameterDescriptor`` for a problem-file key, read-only unless ``runtime``.
 
     Description from the key's doc, its type, and for numbers a range that rclpy
     enforces (closed: rclpy has no open bounds, which the validation keeps checking;
     an unbounded side is ±inf). ``additional_constraints`` states the exact rule.
     """
     desc = ParameterDescriptor(name=key.name, type=PARAMETER_TYPES[key.kind].value,
-                               description=key.doc, read_only=True,
-                               additional_constraints=_constraints(key))
+                               description=key.doc, read_only=not runtime,
+                               additional_constraints=_constraints(key, runtime))
     if key.kind == 'int' and (key.low is not None or key.high is not None):
         desc.integer_range = [IntegerRange(
             from_value=-(2**63) if key.low is None else math.ceil(key.low),
@@ -169,41 +171,50 @@ def _ros_value(value: Any) -> Any:
     return value
 
 
-def declare_problem_parameters(node: Node, params: dict[str, Any]) -> None:
-    """Declare every problem-file key on ``node``, typed, described and read-only.
+def declare_problem_parameters(node: Node, params: dict[str, Any],
+                               keys: Mapping[str, Key] | None = None,
+                               runtime: Collection[str] = ()) -> None:
+    """Declare the node's problem-file keys that have a value, typed, described, read-only.
 
-    ``params`` is the validated mapping (:attr:`sioc_core.problem.Problem.params`):
-    every key of :data:`sioc_ros.pipeline.params.KEYS` gets its value (given or
-    default) in its canonical type (``1`` given for a float key is ``1.0``); an
-    optional key left unset is declared statically typed and unset
-    (``declare_parameter(name, Parameter.Type.DOUBLE, descriptor)``), so ``ros2 param
-    list`` and ``describe`` show it and ``ros2 param get`` says it is not set. The
-    parameters rclpy auto-declared from the overrides are replaced (same value);
-    ``system.params.*`` (a user model's factory arguments) are made read-only too.
-    rclpy then refuses every later change (``Trying to set a read-only parameter``).
+    ``params`` is the validated mapping (:attr:`sioc_core.problem.Problem.params`).
+    Each key of ``keys`` (default every key of :data:`sioc_ros.pipeline.params.KEYS`;
+    the estimator passes its own, without ``demo.*``) that has a value (given or
+    default) is declared with it, in its canonical type (``1`` given for a float key
+    is ``1.0``). An optional key left unset is *not* declared: rclpy answers a
+    ``get_parameters`` request naming an unset parameter with no values at all, so
+    ``ros2 param dump``, rqt_reconfigure and Foxglove (which ask for every listed name
+    in one request) would show nothing. The keys of :data:`KEYS` outside ``keys``
+    (auto-declared from a shared params file) are undeclared. ``system.params.*`` (a
+    user model's factory arguments) are made read-only too. Every key is read-only
+    (rclpy refuses a change: ``Trying to set a read-only parameter``) except those in
+    ``runtime``, which the node validates and applies itself.
     """
+    keys = KEYS if keys is None else keys
     for name, key in KEYS.items():
-        if node.has_parameter(name):
+        if node.has_parameter(name) and not node.describe_parameter(name).read_only:
             node.undeclare_parameter(name)
         value = params.get(name)
-        desc = descriptor_of(key)
-        if value is None:
-            node.declare_parameter(name, PARAMETER_TYPES[key.kind], desc,
-                                   ignore_override=True)
-        else:
-            node.declare_parameter(name, _ros_value(value), desc, ignore_override=True)
+        if name not in keys or value is None or node.has_parameter(name):
+            continue  # (already declared read-only: a lifecycle node configured again)
+        node.declare_parameter(name, _ros_value(value), descriptor_of(key, name in runtime),
+                               ignore_override=True)
     for name, value in params.items():
-        if name.startswith('system.params.') and node.has_parameter(name):
+        if (name.startswith('system.params.') and node.has_parameter(name)
+                and not node.describe_parameter(name).read_only):
             node.undeclare_parameter(name)
             node.declare_parameter(name, _ros_value(value), ParameterDescriptor(
                 name=name, description='argument of the user model factory (system.model)',
                 read_only=True), ignore_override=True)
 
 
-def node_problem(node: Node, argv: Sequence[str] | None = None) -> Problem:
+def node_problem(node: Node, argv: Sequence[str] | None = None,
+                 keys: Mapping[str, Key] | None = None,
+                 runtime: Collection[str] = (),
+                 urdf: Callable[[str], str] | None = None) -> Problem:
     """Validate the node's parameters into a Problem, then declare every problem-file key.
 
-    The declaration is :func:`declare_problem_parameters`. Unknown keys, bad types and
+    The declaration is :func:`declare_problem_parameters` (``keys``, ``runtime``: see
+    there). Every key is validated, also those not declared. Unknown keys, bad types and
     ranges are refused by the validation first, with the same messages as the ``sioc``
     CLI; the descriptors' ranges are rclpy's second line.
 
@@ -220,8 +231,34 @@ def node_problem(node: Node, argv: Sequence[str] | None = None) -> Problem:
     argv = list(sys.argv if argv is None else argv)
     files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
     params = _paths_from_files(params, files, node.get_name())
-    problem = problem_from_params(params)
-    declare_problem_parameters(node, problem.params)
+    topic = params.get('system.urdf_topic')
+    if topic is None or urdf is None:
+        problem = problem_from_params(params)
+    else:
+        problem = _problem_from_topic(params, str(topic), urdf)
+    declare_problem_parameters(node, problem.params, keys, runtime)
+    return problem
+
+
+def _problem_from_topic(params: dict[str, Any], topic: str,
+                        urdf: Callable[[str], str]) -> Problem:
+    """``system.urdf_topic``: validate, wait for the URDF text, build from a file of it."""
+    import shutil  # noqa: PLC0415
+
+    from sioc_ros.nodes.outputs import urdf_file  # noqa: PLC0415
+
+    if params.get('system.urdf') is not None:
+        raise ConfigError('system.urdf_topic', 'give either system.urdf (a file) or '
+                                               'system.urdf_topic, not both')
+    from sioc_core.schema import validate  # noqa: PLC0415
+
+    validate(params, KEYS)  # types and names first: a bad file fails before the wait
+    path = urdf_file(urdf(topic), topic)
+    try:
+        problem = problem_from_params({**params, 'system.urdf': path})
+    finally:
+        shutil.rmtree(Path(path).parent, ignore_errors=True)
+    problem.params['system.urdf'] = None  # the file is gone; system.urdf_topic says where
     return problem
 
 
@@ -313,14 +350,57 @@ def explain_params_files(argv: Sequence[str], name: str) -> str | None:
     return None
 
 
+#: Seconds a node's spin waits at most (also the longest delay from a signal to the end).
+SPIN_TIMEOUT = 0.1
+
+
+class _Stop:
+    """SIGINT / SIGTERM as a flag (:func:`run` polls it between spins); truthy once signalled.
+
+    A node that blocks in its constructor (waiting for ``/robot_description``) polls it
+    too and gives up when it is set.
+    """
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+    def install(self) -> None:
+        """Catch SIGINT and SIGTERM from now on (clears an earlier signal)."""
+        self.signal = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        del frame
+        self.signal = signum
+
+
+#: The signal flag of the running node (:func:`run`).
+STOP = _Stop()
+
+
 def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
     """Jazzy ``main()`` pattern: init, build, spin, clean shutdown; returns the exit code.
 
     - a bad parameter (:class:`ConfigError`, or a parameter rclpy refuses) logs the
       message, which names the parameter, and returns 2 with no traceback;
-    - SIGINT and SIGTERM end the spin (``ExternalShutdownException``, or the
-      ``RCLError`` of an rcl call made after the signal shut the context down, at any
-      moment): return 0, no traceback;
+    - SIGINT and SIGTERM end the spin: return 0, no traceback. rclpy's own handlers
+      are not installed (``SignalHandlerOptions.NO``): they shut the context down from
+      the signal and re-raise it as ``KeyboardInterrupt``, so a second signal a few ms
+      later (``ros2 launch`` forwards the terminal's Ctrl-C: two SIGINTs) landed in the
+      cleanup with a traceback or aborted the process. Here a signal only sets
+      :data:`STOP`; the loop ends within one spin timeout and the node is destroyed
+      once, further signals are ignored;
     - a node may end itself by setting ``node.finished = True`` (its ``exit_code``,
       default 0, is returned);
     - ``node.executor_kind == 'events'`` spins it with rclpy's C++
@@ -332,18 +412,23 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
         InvalidParameterTypeException,
         InvalidParameterValueException,
     )
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: PLC0415
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
     argv = list(sys.argv if args is None else args)
+    STOP.install()
     try:
-        rclpy.init(args=argv)
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl raises RCLError/RuntimeError on bad --ros-args
         why = explain_params_files(argv, name)  # rcl's parser names no key: ours does
         print(f'[FATAL] [{name}]: bad ROS arguments: {why or exc}', file=sys.stderr)
         return 2
     logger = rclpy.logging.get_logger(name)
     node: Any = None
+    executor: Any = None
     try:
+        if STOP:
+            return 0
         try:
             node = factory()
         except ConfigError as exc:
@@ -355,25 +440,47 @@ def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = Non
         except ValueError as exc:  # rclpy refusing an override, e.g. an untyped empty list
             logger.fatal(f'bad parameter {explain_params_files(argv, name) or exc}')
             return 2
-        if getattr(node, 'executor_kind', 'single') == 'events':
-            from rclpy.experimental import EventsExecutor  # noqa: PLC0415
-
-            executor = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not getattr(node, 'finished', False):
-            executor.spin_once(timeout_sec=0.2)
+        executor = _executor(node)
+        while not STOP and rclpy.ok() and not getattr(node, 'finished', False):
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
         return int(getattr(node, 'exit_code', 0))
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     except Exception:
-        # rclpy's signal handler shuts the context down at any moment: an rcl call made
-        # after that (a timer inside spin_once, a publish in a callback) raises RCLError
-        if not rclpy.ok():
+        # a context shut down from outside (another rclpy.shutdown): RCLError in a call
+        if STOP or not rclpy.ok():
             return 0
         raise
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _cleanup(executor, node)
+
+
+def _executor(node: Node) -> Any:
+    """The executor :func:`run` spins ``node`` with (``node.executor_kind``), node added."""
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+
+    executor: Any
+    if getattr(node, 'executor_kind', 'single') == 'events':
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    return executor
+
+
+def _cleanup(executor: Any, node: Node | None) -> None:
+    """Shut the executor down, destroy the node, shut rclpy down, restore the handlers.
+
+    The executor first: the C++ EventsExecutor left to the interpreter's exit, its node
+    already gone, aborted the process (``pybind11::error_already_set``, exit 134).
+    """
+    import rclpy  # noqa: PLC0415
+
+    if executor is not None:
+        executor.shutdown(timeout_sec=1.0)
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    STOP.restore()

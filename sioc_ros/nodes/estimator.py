@@ -45,12 +45,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
+from rclpy.service import Service
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
@@ -58,6 +62,7 @@ from std_srvs.srv import Trigger
 from sioc_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     LATCHED_QOS,
+    STOP,
     covariance_message,
     data_qos,
     input_qos,
@@ -65,6 +70,8 @@ from sioc_ros.nodes.common import (
     run,
     weights_message,
 )
+from sioc_ros.nodes.outputs import estimate_message, wait_for_string
+from sioc_ros.nodes.runtime import ESTIMATOR_KEYS, RUNTIME_KEYS, RuntimeParameters
 from sioc_ros.pipeline.convert import (
     JointStateView,
     MessageError,
@@ -77,8 +84,9 @@ from sioc_ros.pipeline.live import LiveEstimator, Processed
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
+    from rclpy.clock import TimeJump
     from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo
-    from rclpy.subscription import Subscription
+    from rclpy.timer import Timer
 
     from sioc_core.records import Estimate
 
@@ -99,10 +107,34 @@ class EstimatorNode(Node):
         At construction, naming the first bad parameter.
     """
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
+    #: rclpy's executor for this node (``run``); ``_configure`` decides for the plain node.
+    executor_kind = 'single'
+
+    def __init__(self, node_name: str = NODE_NAME, *, start: bool = True,
+                 **kwargs: Any) -> None:
+        super().__init__(node_name, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
-        problem = node_problem(self)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._logged: dict[str, float] = {}  # kind → monotonic time of the last log line
+        self._qos_publishers: dict[str, int] = {}  # topic → publishers when reported
+        self.subs: list[Subscription] = []
+        self._topics: dict[str, str] = {}  # relative name → resolved (remapped) name
+        self._interfaces: list[Any] = []  # what _activate created (_deactivate destroys)
+        self.diagnostics_timer: Timer | None = None
+        self._runtime = RuntimeParameters(self, lambda: getattr(self, 'live', None),
+                                          lambda: self.diagnostics_timer)
+        # a jump back of the ROS clock (a looped bag with use_sim_time): start afresh
+        self._jump = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=False), post_callback=self._clock_jumped)
+        if start:
+            self._configure()
+            self._activate()
+
+    def _configure(self) -> None:
+        """Read and validate the parameters (the estimator's keys), build the estimator."""
+        problem = node_problem(self, keys=ESTIMATOR_KEYS, runtime=RUNTIME_KEYS,
+                               urdf=self._urdf_from_topic)
         self.live = LiveEstimator(problem)
         s = self.live.settings
         # the events executor cannot deliver message info (array mode needs its stamps)
@@ -110,14 +142,14 @@ class EstimatorNode(Node):
                               and s.mode != 'array' else 'single')
         self.n, self.m, self.N = problem.model.n, problem.model.m, self.live.N
         self.labels = list(problem.model.labels)
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.live.start(time.monotonic())
-        self._logged: dict[str, float] = {}  # kind → monotonic time of the last log line
-        self._qos_publishers: dict[str, int] = {}  # topic → publishers when reported
+
+    def _activate(self) -> None:
+        """Subscribe to the input, create the publishers, the service and the timer."""
+        s = self.live.settings
         qos = input_qos(s.qos_depth, s.reliability)
         reader = self.live.reader
-        self.subs: list[Subscription] = []
-        self._topics: dict[str, str] = {}  # relative name → resolved (remapped) name
+        self.subs = []
         # JointState subscriptions are raw: the bytes are read by parse_joint_state, which
         # costs a fifth of building the rclpy message (the node's largest cost after the
         # middleware's own)
@@ -149,11 +181,16 @@ class EstimatorNode(Node):
                                                     LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      DIAGNOSTICS_QOS)
+        # the latest estimate with its stamp, labels, std, covariance, dim, certificate
+        self.estimate_pub = self.create_publisher(DiagnosticArray, '~/estimate', LATCHED_QOS)
         self.reset_srv = self.create_service(Trigger, '~/reset', self.reset_callback)
         # steady clock: diagnostics keep coming while a replayed /clock is paused
         self.diagnostics_timer = self.create_timer(s.diagnostics_period,
                                                    self.diagnostics_callback,
                                                    clock=self._steady)
+        self._interfaces = [*self.subs, self.dim_pub, self.weights_pub, self.std_pub,
+                            self.covariance_pub, self.diagnostics_pub, self.estimate_pub,
+                            self.reset_srv, self.diagnostics_timer]
         self._dim = UInt32()
         self._weights = weights_message([0.0] * len(self.labels), self.labels)  # reused
         self._std = weights_message([0.0] * len(self.labels), self.labels)
@@ -162,13 +199,46 @@ class EstimatorNode(Node):
         self.get_logger().info(
             f"{s.mode} input on {', '.join(sub.topic_name for sub in self.subs)} "
             f'({s.reliability}); n={self.n}, m={self.m}, q = [{", ".join(self.labels)}], '
-            f'method {problem.method}, {self.executor_kind} executor')
+            f'method {self.live.problem.method}, {self.executor_kind} executor')
+
+    def _deactivate(self) -> None:
+        """Destroy what :meth:`_activate` created (a lifecycle node's deactivate)."""
+        for entity in self._interfaces:
+            if isinstance(entity, Subscription):
+                self.destroy_subscription(entity)
+            elif isinstance(entity, Publisher):
+                self.destroy_publisher(entity)
+            elif isinstance(entity, Service):
+                self.destroy_service(entity)
+            else:
+                self.destroy_timer(entity)
+        self._interfaces, self.subs, self.diagnostics_timer = [], [], None
+
+    def _urdf_from_topic(self, topic: str) -> str:
+        """The URDF text latched on ``topic`` (``system.urdf_topic``); waits for it."""
+        return wait_for_string(self, topic, lambda: bool(STOP))
+
+    def _clock_jumped(self, jump: TimeJump) -> None:
+        """The ROS clock jumped back (a bag replayed again, ``--loop``): start afresh.
+
+        Stamps before the newest one would be refused as ``stamp_backwards`` forever;
+        as tf2's buffer, the estimator clears itself (``clock_jumps`` in diagnostics).
+        """
+        live = getattr(self, 'live', None)
+        if live is None or jump.delta.nanoseconds >= 0:
+            return
+        pairs = live.counts['pairs'] - live.counts['pairs_at_reset']
+        live.clock_jumped(time.monotonic())
+        self.get_logger().warning(
+            f'the ROS clock jumped back {-jump.delta.nanoseconds * 1e-9:.3f} s: estimator '
+            f'reset after {pairs} pairs (clock jump {live.counts["clock_jumps"]})')
 
     def _subscribe(self, msg_type: Any, topic: str, callback: Callable[..., None],
                    qos: Any, raw: bool = False) -> Subscription:
         """A subscription whose incompatible-QoS events reach the diagnostics."""
-        events = SubscriptionEventCallbacks(incompatible_qos=lambda info, t=topic:
-                                            self._incompatible_qos(t, info))
+        events = SubscriptionEventCallbacks(
+            incompatible_qos=lambda info, t=topic: self._incompatible_qos(t, info),
+            incompatible_type=lambda _info, t=topic: self._incompatible_type(t))
         sub = self.create_subscription(
             msg_type, topic, callback, qos, event_callbacks=events, raw=raw,
             qos_overriding_options=QoSOverridingOptions.with_default_policies())
@@ -259,6 +329,33 @@ class EstimatorNode(Node):
             f'never arrive (input.reliability is {self.live.settings.reliability!r}; '
             'best_effort matches every publisher)')
 
+    def _incompatible_type(self, topic: str) -> None:
+        """A publisher on ``topic`` has another message type (rmw's incompatible-type event)."""
+        self._check_types(self._topics.get(topic, topic))
+
+    def _check_types(self, only: str | None = None) -> None:
+        """Compare the publishers' types with ours (every diagnostics period, and on events).
+
+        A publisher of another type never delivers; it is logged once (naming its node
+        and type) and an ERROR in the ``input`` status until it is gone.
+        """
+        for sub in self.subs:
+            topic = sub.topic_name
+            if only is not None and topic != only:
+                continue
+            ours = _type_name(sub.msg_type)
+            wrong = sorted({f'{_node_of(i)} ({i.topic_type})'
+                            for i in self.get_publishers_info_by_topic(topic)
+                            if i.topic_type != ours})
+            text = ', '.join(wrong)
+            if wrong and self.live.type_incompatible.get(topic) != text:
+                self.get_logger().error(f'{topic}: publisher of the wrong type: {text}; '
+                                        f'expected {ours}: its messages never arrive')
+            if wrong:
+                self.live.type_incompatible[topic] = text
+            else:
+                self.live.type_incompatible.pop(topic, None)
+
     def _recheck_qos(self) -> None:
         """Forget an incompatibility once no publisher on the topic still has it."""
         subs = {sub.topic_name: sub for sub in self.subs}
@@ -289,10 +386,15 @@ class EstimatorNode(Node):
                 self.get_logger().warning(f'step {est.step}: {est.reason}; the weights '
                                           'are estimated afresh')
             if est.identified and est.weights is not None:
-                self._publish_estimate(est)
+                self._publish_estimate(est, item.pair.stamp)
 
-    def _publish_estimate(self, est: Estimate) -> None:
-        """``~/weights``, and its std and covariance first when the estimate has them."""
+    def _publish_estimate(self, est: Estimate, stamp: int) -> None:
+        """``~/weights``, and its std and covariance first when the estimate has them.
+
+        ``~/estimate`` first: all of it in one stamped message (the pair's ``stamp``, ns).
+        """
+        self.estimate_pub.publish(estimate_message(est, stamp, self.labels, self._fqn,
+                                                   self.N))
         if est.std is not None and est.covariance is not None:
             self._std.data = est.std.tolist()
             self._covariance.data = est.covariance.reshape(-1).tolist()
@@ -312,6 +414,7 @@ class EstimatorNode(Node):
         """Publish the ``input`` and ``estimate`` statuses, named after the node's FQN."""
         if self.live.qos_incompatible:
             self._recheck_qos()
+        self._check_types()
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         for status in self.live.statuses(time.monotonic(), prefix=self._fqn):
@@ -338,6 +441,18 @@ def _joint_state_view(data: bytes) -> JointStateView:
     msg = deserialize_message(data, JointState)
     return JointStateView(stamp_ns(msg.header), list(msg.name), msg.position, msg.velocity,
                           msg.effort)
+
+
+def _node_of(info: Any) -> str:
+    """The publishing node's full name in a graph entry (``?`` until discovered)."""
+    if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
+        return 'a node not yet discovered'
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
+def _type_name(msg_type: Any) -> str:
+    """``pkg/msg/Name`` of an rclpy message class (as the graph reports types)."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
 
 
 def _policy_name(kind: Any) -> str:

@@ -232,14 +232,18 @@ class LiveEstimator:
         ``state_messages``, ``control_messages``, ``joint_states_messages`` (every
         message offered, also rejected ones), ``pairs`` (reached the estimator),
         ``identifications``, ``certified``, ``intersect``, ``reinit``, ``skip``,
-        ``resets``, ``changes`` (records on which the estimator detected that the
-        weights changed: ``Estimate.change`` set).
+        ``resets``, ``clock_jumps`` (resets because time went back:
+        :meth:`clock_jumped`), ``changes`` (records on which the estimator detected that
+        the weights changed: ``Estimate.change`` set).
     reader : JointStateReader
         Reads ``x`` and ``u`` from JointState messages as the settings say (joint
         names, velocity); the node and bag estimation both use it.
     qos_incompatible : dict
         Input topic → the QoS policy a publisher on it offers incompatibly (kept up to
         date by the node); reported as ERROR in the ``input`` status.
+    type_incompatible : dict
+        Input topic → the publishers of another message type on it (``node (type)``,
+        kept up to date by the node); reported as ERROR in the ``input`` status.
     last : Estimate or None
         The latest estimator record (``None`` before the first pair, after a reset).
     last_change : Estimate or None
@@ -275,6 +279,7 @@ class LiveEstimator:
         self.reader = JointStateReader(model.n, model.m, s.state_joints, s.control_joints,
                                        s.velocity)
         self.qos_incompatible: dict[str, str] = {}
+        self.type_incompatible: dict[str, str] = {}
         self.problem = problem
         self.settings = s
         self.estimator = estimator if estimator is not None else problem.estimator()
@@ -385,6 +390,15 @@ class LiveEstimator:
         if now is not None:
             self.start(now)
 
+    def clock_jumped(self, now: float | None = None) -> None:
+        """Time went back (a replayed bag's ``/clock`` looped): :meth:`reset`, counted.
+
+        The stamps that follow are before the ones seen so far; without the reset every
+        one would be dropped as ``stamp_backwards``.
+        """
+        self.counts['clock_jumps'] += 1
+        self.reset(now)
+
     # ------------------------------------------------------------------ status
     def start(self, now: float) -> None:
         """Start the no-identification timer at ``now`` (steady seconds)."""
@@ -421,10 +435,12 @@ class LiveEstimator:
         d_rej, d_err = total_rejected - win.rejected, rejected['estimator_error'] - win.errors
         self._window = _Window(messages, paired, total_rejected,
                                rejected['estimator_error'])
-        if self.qos_incompatible:
+        if self.qos_incompatible or self.type_incompatible:
             level, summary = ERROR, '; '.join(
-                f'a publisher on {topic} offers an incompatible {policy} QoS'
-                for topic, policy in sorted(self.qos_incompatible.items()))
+                [f'a publisher on {topic} offers an incompatible {policy} QoS'
+                 for topic, policy in sorted(self.qos_incompatible.items())]
+                + [f'wrong message type on {topic}: {who}'
+                   for topic, who in sorted(self.type_incompatible.items())])
         elif d_msg and not d_pairs:
             level, summary = ERROR, f'{d_msg} samples since last report, none paired'
         elif d_rej:
@@ -446,6 +462,8 @@ class LiveEstimator:
                    ('last_stamp_gap', _fmt(self.last_stamp_gap))]
         inputs += [(f'incompatible_qos.{topic}', policy)
                    for topic, policy in sorted(self.qos_incompatible.items())]
+        inputs += [(f'incompatible_type.{topic}', who)
+                   for topic, who in sorted(self.type_incompatible.items())]
         identified = self._last_identified_at
         since = now - (self._since if identified is None else identified)
         if d_err:
@@ -463,6 +481,7 @@ class LiveEstimator:
                ('certified', str(c['certified'])),
                ('intersect', str(c['intersect'])), ('reinit', str(c['reinit'])),
                ('skip', str(c['skip'])), ('resets', str(c['resets'])),
+               ('clock_jumps', str(c['clock_jumps'])),
                ('estimator_errors', str(rejected['estimator_error'])),
                ('dim', '' if last is None else str(published_dim(last, self.N))),
                ('steps_in_cycle', '' if last is None else str(last.steps_in_cycle)),

@@ -60,6 +60,10 @@ NODE_KEYS: dict[str, Key] = {k.name: k for k in [
        'estimator node executor: events (rclpy.experimental.EventsExecutor, less overhead '
        'per message; stamped and joint_states modes) | single (SingleThreadedExecutor; '
        'array mode always)', choices=('events', 'single')),
+    Key('system.urdf_topic', 'str', None,
+       'nodes: read the URDF from this latched std_msgs/String topic (e.g. '
+       '/robot_description, as robot_state_publisher publishes it) instead of system.urdf; '
+       'the node waits for it at start'),
     Key('diagnostics.period', 'float', 1.0, 'seconds between /diagnostics messages',
        low=0.0, low_open=True),
     Key('diagnostics.warn_after', 'float', 10.0,

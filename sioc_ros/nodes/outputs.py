@@ -1,0 +1,155 @@
+"""The estimator's stamped estimate message, and the latched text a node waits for.
+
+``~/estimate`` (``diagnostic_msgs/DiagnosticArray``, transient-local, one per
+identification) carries together what ``~/weights``, ``~/weights_std``,
+``~/weights_covariance`` and ``~/intersection_dim`` publish apart: ``header.stamp`` is
+the stamp of the pair that gave the estimate, and its one status
+(``<node FQN>: estimate``, level OK when certified, else WARN) holds the key/values
+
+``step``, ``dim``, ``certified`` (true/false), ``gap``, ``error_bound``, ``labels``
+(space-separated, the order of every list), ``q.<label>`` per weight, ``std.<label>``
+per weight and ``covariance`` (n_f² numbers, row-major, space-separated) when the
+estimator gives an uncertainty, and ``reason``.
+
+A custom interface package would type these fields, but it is an ``ament_cmake``
+package built by rosidl with CMake and a C compiler and installed as compiled type
+support: it cannot be a part of this ``ament_python`` package, nor be installed by
+``pip`` alone, and every consumer (plot tools, bag readers) would need its definition.
+A standard type reaches all of them; docs/nodes.md says so.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+from sioc_core.errors import ConfigError
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+
+    from rclpy.node import Node
+
+    from sioc_core.records import Estimate
+
+__all__ = ['estimate_message', 'read_estimate', 'urdf_file', 'wait_for_string']
+
+#: Diagnostic levels (the byte values of ``diagnostic_msgs/DiagnosticStatus``).
+_OK, _WARN = b'\x00', b'\x01'
+
+
+def _num(value: float | None) -> str:
+    return '' if value is None else f'{float(value):.17g}'
+
+
+def estimate_message(est: Estimate, stamp: int, labels: Sequence[str], fqn: str,
+                     size: int) -> DiagnosticArray:
+    """The ``~/estimate`` message of an identification (module docstring).
+
+    ``stamp`` is the pair's stamp (ns); ``size`` is ``N = n + n_f`` (the dim published
+    when the cycle holds no constraint, as ``~/intersection_dim``).
+    """
+    weights = [] if est.weights is None else [float(v) for v in est.weights]
+    values = [('step', str(est.step)), ('dim', str(size if est.dim is None else est.dim)),
+              ('certified', 'true' if est.certified else 'false'), ('gap', _num(est.gap)),
+              ('error_bound', _num(est.error_bound)), ('labels', ' '.join(labels))]
+    values += [(f'q.{label}', _num(w)) for label, w in zip(labels, weights, strict=False)]
+    if est.std is not None:
+        values += [(f'std.{label}', _num(s)) for label, s in zip(labels, est.std,
+                                                                   strict=False)]
+    if est.covariance is not None:
+        values.append(('covariance', ' '.join(_num(c) for c in est.covariance.reshape(-1))))
+    values.append(('reason', est.reason))
+    msg = DiagnosticArray()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp), 1_000_000_000)
+    msg.status = [DiagnosticStatus(
+        level=_OK if est.certified else _WARN, name=f'{fqn}: estimate', hardware_id=fqn,
+        message='certified' if est.certified else f'not certified: {est.reason}',
+        values=[KeyValue(key=k, value=v) for k, v in values])]
+    return msg
+
+
+def read_estimate(msg: DiagnosticArray) -> dict[str, Any]:
+    """An ``~/estimate`` message back as numbers.
+
+    Keys: ``stamp`` (ns), ``step``, ``dim``, ``certified``, ``labels``, ``weights``,
+    ``std`` and ``covariance`` (lists, ``None`` when absent), ``gap``, ``error_bound``,
+    ``reason``.
+    """
+    kv = {v.key: v.value for v in msg.status[0].values}
+    labels = kv['labels'].split()
+
+    def numbers(prefix: str) -> list[float] | None:
+        if f'{prefix}{labels[0]}' not in kv:
+            return None
+        return [float(kv[f'{prefix}{label}']) for label in labels]
+
+    cov = kv.get('covariance')
+    n = len(labels)
+    return {
+        'stamp': msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+        'step': int(kv['step']), 'dim': int(kv['dim']), 'certified': kv['certified'] == 'true',
+        'labels': labels, 'weights': numbers('q.'), 'std': numbers('std.'),
+        'covariance': (None if cov is None else
+                       [[float(v) for v in cov.split()[i * n:(i + 1) * n]] for i in range(n)]),
+        'gap': float(kv['gap']) if kv['gap'] else None,
+        'error_bound': float(kv['error_bound']) if kv['error_bound'] else None,
+        'reason': kv['reason']}
+
+
+#: Seconds between two "still waiting" log lines of :func:`wait_for_string`.
+WAIT_LOG_EVERY = 5.0
+
+
+def wait_for_string(node: Node, topic: str, stopped: Callable[[], bool]) -> str:
+    """The latched ``std_msgs/String`` on ``topic``, waiting for it.
+
+    As robot_state_publisher's ``/robot_description``: reliable, transient-local.
+    The subscription is transient-local, so a publisher that started first is heard;
+    one that starts later is waited for, logging every :data:`WAIT_LOG_EVERY` s.
+    ``stopped()`` true (SIGINT / SIGTERM) ends the wait with ``KeyboardInterrupt``.
+    """
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+    from std_msgs.msg import String  # noqa: PLC0415
+
+    got: list[str] = []
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sub = node.create_subscription(String, topic, lambda msg: got.append(msg.data), qos)
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    said = time.monotonic()
+    node.get_logger().info(f'waiting for the URDF on {sub.topic_name}')
+    try:
+        while not got:
+            if stopped():
+                raise KeyboardInterrupt
+            executor.spin_once(timeout_sec=0.1)
+            if time.monotonic() - said > WAIT_LOG_EVERY:
+                said = time.monotonic()
+                node.get_logger().info(f'still waiting for the URDF on {sub.topic_name}')
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=0)
+        node.destroy_subscription(sub)
+    node.get_logger().info(f'URDF from {sub.topic_name}: {len(got[-1])} characters')
+    return got[-1]
+
+
+def urdf_file(text: str, topic: str) -> str:
+    """Write a received URDF to a file of its own (the model loader reads files).
+
+    The file lives in a fresh temporary directory for the node's lifetime.
+    """
+    if '<robot' not in text:
+        raise ConfigError('system.urdf_topic', f'{topic}: the message is not a URDF '
+                                               '(no <robot> element)')
+    folder = Path(tempfile.mkdtemp(prefix='sioc-urdf-'))
+    path = folder / 'robot_description.urdf'
+    path.write_text(text)
+    return str(path)

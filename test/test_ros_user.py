@@ -1,0 +1,275 @@
+"""The tools a ROS user already has, against sioc's nodes over DDS (domains 224-229).
+
+- the parameter services as ``ros2 param dump`` / rqt_reconfigure / Foxglove use them:
+  every listed name in one ``get_parameters`` request; the estimator declares only its
+  own keys; the diagnostics period and the thresholds set at runtime, validated;
+- signals as a terminal and ``ros2 launch`` send them: two SIGINTs 3 ms apart, SIGTERM;
+- a publisher of the wrong message type, reported by name;
+- the stamped ``~/estimate`` (labels, std, covariance, dim, certificate in one message).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import pytest
+from helpers_nodes import (
+    CONFIG,
+    RosNode,
+    diag_values,
+    finish,
+    joint_states,
+    latched_qos,
+    node_cmd,
+    spawn,
+    stop_all,
+    wait_heard,
+)
+
+from sioc_core.simulate import dlqr_gain, simulate_lqr
+from sioc_ros.nodes.outputs import read_estimate
+from sioc_ros.nodes.runtime import ESTIMATOR_KEYS, RUNTIME_KEYS
+from sioc_ros.pipeline.params import KEYS, load_problem
+
+pytestmark = pytest.mark.ros
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import (  # noqa: E402
+    DescribeParameters,
+    GetParameters,
+    ListParameters,
+    SetParameters,
+)
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+SIM1 = CONFIG / 'sim1.yaml'
+DEMO = CONFIG / 'demo.yaml'
+T0 = 1_700_000_000 * 10**9
+PERIOD = 20_000_000
+
+
+def call(ros, client, request, timeout=10.0):
+    assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+    future = client.call_async(request)
+    assert ros.spin_until(future.done, timeout), client.srv_name
+    return future.result()
+
+
+def dump(ros, node):
+    """What ``ros2 param dump`` does: list every name, then get them all in ONE request."""
+    names = call(ros, ros.node.create_client(ListParameters, f'{node}/list_parameters'),
+                 ListParameters.Request(depth=0)).result.names
+    values = call(ros, ros.node.create_client(GetParameters, f'{node}/get_parameters'),
+                  GetParameters.Request(names=list(names))).values
+    return list(names), values
+
+
+def set_params(ros, node, **values):
+    """``ros2 param set`` (one request); returns the results."""
+    params = []
+    for name, value in values.items():
+        pv = (ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+              if isinstance(value, float) else
+              ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value))
+        params.append(Parameter(name=name.replace('__', '.'), value=pv))
+    return call(ros, ros.node.create_client(SetParameters, f'{node}/set_parameters'),
+                SetParameters.Request(parameters=params)).results
+
+
+def test_param_dump_returns_every_parameter_and_only_the_nodes_own(tmp_path):
+    """One get_parameters for every listed name answers them all (unset optional keys
+    are not declared); the estimator has no ``demo.*`` key although the file gives them;
+    the demo publisher has its ``demo.*``."""
+    domain = 224
+    procs = [spawn(node_cmd('nodes.estimator', DEMO), domain, tmp_path),
+             spawn(node_cmd('nodes.demo_lqr', DEMO, '-p', 'demo.rate:=5.0'), domain,
+                   tmp_path)]
+    ros = RosNode('param_dump', domain, tmp_path)
+    given = load_problem(DEMO).params
+    try:
+        est_names, est_values = dump(ros, '/sioc_estimator')
+        demo_names, demo_values = dump(ros, '/demo_lqr')
+        described = call(ros, ros.node.create_client(
+            DescribeParameters, '/sioc_estimator/describe_parameters'),
+            DescribeParameters.Request(names=est_names)).descriptors
+    finally:
+        ros.close()
+        stop_all(*procs)
+    assert len(est_values) == len(est_names) and len(demo_values) == len(demo_names)
+    assert all(v.type != ParameterType.PARAMETER_NOT_SET for v in est_values + demo_values)
+    est = dict(zip(est_names, est_values, strict=True))
+    expected = {k for k in ESTIMATOR_KEYS if given[k] is not None}
+    assert {k for k in est if k in KEYS} == expected
+    assert not any(k.startswith('demo.') for k in est)
+    assert list(est['system.A'].double_array_value) == list(given['system.A'])
+    assert est['diagnostics.period'].double_value == 1.0
+    demo = dict(zip(demo_names, demo_values, strict=True))
+    assert demo['demo.rate'].double_value == 5.0
+    assert list(demo['demo.q_true'].double_array_value) == list(given['demo.q_true'])
+    read_only = {d.name: d.read_only for d in described}
+    assert {k for k in expected if not read_only[k]} == expected & set(RUNTIME_KEYS)
+
+
+def test_runtime_parameters_are_validated_and_applied(tmp_path):
+    """diagnostics.period changes the diagnostics rate at once; a bad value is refused
+    with a reason naming the key; a read-only key is refused; a threshold restarts the
+    estimator (a reset in diagnostics) and the estimation goes on."""
+    domain = 225
+    proc = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=1.0'),
+                 domain, tmp_path)
+    ros = RosNode('param_set', domain, tmp_path)
+    diags = []
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
+    try:
+        assert wait_heard(ros, diags, 30)
+        node = '/sioc_estimator'
+        bad = set_params(ros, node, diagnostics__period=-1.0)
+        assert not bad[0].successful and 'diagnostics.period' in bad[0].reason, bad
+        bad = set_params(ros, node, estimator__gap_min=0.5)
+        assert not bad[0].successful and 'estimator.gap_min' in bad[0].reason, bad
+        ro = set_params(ros, node, input__slop=0.5)
+        assert not ro[0].successful and 'read-only' in ro[0].reason, ro
+        ok = set_params(ros, node, diagnostics__period=0.1)
+        assert ok[0].successful, ok
+        start = len(diags)
+        ros.spin_for(2.0)
+        fast = len(diags) - start  # 0.1 s period: about 20 in 2 s (1 with the old one)
+        ok = set_params(ros, node, estimator__gap_min=1e4)
+        assert ok[0].successful, ok
+        assert wait_heard(ros, diags, 10)
+        values, _ = diag_values(diags[-1], ': estimate')
+        got = call(ros, ros.node.create_client(GetParameters, f'{node}/get_parameters'),
+                   GetParameters.Request(names=['diagnostics.period',
+                                                'estimator.gap_min'])).values
+    finally:
+        ros.close()
+        rc, _, err = finish(proc, signal.SIGINT)
+    assert fast >= 10, fast
+    assert values['resets'] == '1', values
+    assert [v.double_value for v in got] == [0.1, 1e4]
+    assert rc == 0, err
+    assert 'estimator.gap_min=10000: the estimator starts afresh' in err
+
+
+# ------------------------------------------------------------------ signals
+NODES = {
+    'estimator': (node_cmd('nodes.estimator', SIM1), 'stamped input on'),
+    'demo_lqr': (node_cmd('nodes.demo_lqr', SIM1), 'LQR demo:'),
+}
+
+
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_two_sigints_3ms_apart_and_sigterm_exit_0(name, tmp_path):
+    """As ``ros2 launch`` on Ctrl-C (the terminal's SIGINT and the one launch forwards):
+    exit 0, no traceback, no abort, three times each; and SIGTERM."""
+    domain = 226
+    args, ready = NODES[name]
+    for sigs in [[signal.SIGINT, signal.SIGINT]] * 3 + [[signal.SIGTERM]]:
+        proc = spawn(args, domain, tmp_path)
+        lines = []
+        end = time.monotonic() + 60
+        while time.monotonic() < end and proc.poll() is None:
+            line = proc.stderr.readline().decode(errors='replace')
+            lines.append(line)
+            if ready in line:
+                break
+        assert proc.poll() is None, ''.join(lines)
+        time.sleep(0.3)  # spinning (publishing, for the demo)
+        for i, sig in enumerate(sigs):
+            if i:
+                time.sleep(0.003)
+            proc.send_signal(sig)
+        rc, _, err = finish(proc, timeout=20, fail_on_hang=True)
+        assert rc == 0, (sigs, err[-3000:])
+        assert 'Traceback' not in err and 'Fatal' not in err, err
+
+
+# ------------------------------------------------------------------ wrong type
+def test_wrong_type_publisher_is_named_in_the_log_and_diagnostics(tmp_path):
+    domain = 227
+    proc = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2'),
+                 domain, tmp_path)
+    ros = RosNode('wrong_type', domain, tmp_path)
+    diags = []
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
+    pub = ros.node.create_publisher(Float64MultiArray, '/state', 10)
+    try:
+        assert wait_heard(ros, diags, 30)
+
+        def reported():
+            values, _ = diag_values(diags[-1], ': input')
+            # named once discovery has the node's name (a first report may lack it)
+            return values is not None and '/wrong_type' in values.get(
+                'incompatible_type./state', '')
+
+        assert ros.spin_until(lambda: diags and reported(), 20)
+        values, status = diag_values(diags[-1], ': input')
+        ros.node.destroy_publisher(pub)
+
+        def cleared():
+            values, _ = diag_values(diags[-1], ': input')
+            return 'incompatible_type./state' not in values
+
+        assert ros.spin_until(cleared, 20)
+    finally:
+        ros.close()
+        rc, _, err = finish(proc, signal.SIGINT)
+    assert status.level == b'\x02'
+    assert 'wrong message type on /state' in status.message
+    assert values['incompatible_type./state'] == '/wrong_type (std_msgs/msg/Float64MultiArray)'
+    assert rc == 0
+    assert ('/state: publisher of the wrong type: /wrong_type (std_msgs/msg/Float64MultiArray)'
+            '; expected sensor_msgs/msg/JointState') in err
+
+
+# ------------------------------------------------------------------ ~/estimate
+def test_stamped_estimate_carries_everything(tmp_path):
+    """One ~/estimate per identification, stamped with the identifying pair's stamp,
+    with the labels, the weights (= ~/weights), dim, certified; std and covariance for
+    the noisy estimator, consistent with ~/weights_std and ~/weights_covariance."""
+    domain = 228
+    problem = load_problem(SIM1)
+    model = problem.linear
+    q = np.array(problem.params['demo.q_true'])
+    K = dlqr_gain(model, q)
+    X, U = simulate_lqr(model, K, np.array(problem.params['demo.x0']), 30)
+    proc = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'diagnostics.period:=0.2'),
+                 domain, tmp_path)
+    ros = RosNode('estimate_check', domain, tmp_path)
+    got, weights, diags = [], [], []
+    qos = latched_qos()
+    qos.depth = 100
+    ros.node.create_subscription(DiagnosticArray, '/sioc_estimator/estimate', got.append, qos)
+    ros.node.create_subscription(Float64MultiArray, '/sioc_estimator/weights',
+                                 weights.append, qos)
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
+    state = ros.node.create_publisher(type(joint_states(0)), '/state', 100)
+    control = ros.node.create_publisher(type(joint_states(0)), '/control', 100)
+    try:
+        assert wait_heard(ros, diags, 30)
+        assert ros.spin_until(lambda: state.get_subscription_count() >= 1
+                              and control.get_subscription_count() >= 1, 20)
+        for k in range(len(U)):
+            state.publish(joint_states(T0 + k * PERIOD, x=X[k]))
+            control.publish(joint_states(T0 + k * PERIOD, u=U[k]))
+            ros.spin_for(0.01)
+        ros.spin_until(lambda: len(got) >= 3 and len(weights) >= 3, 20)
+    finally:
+        ros.close()
+        rc, _, err = finish(proc, signal.SIGINT)
+    assert rc == 0, err
+    assert len(got) >= 3 and len(got) == len(weights), (len(got), len(weights), err)
+    first = read_estimate(got[0])
+    assert first['labels'] == list(model.labels)
+    assert first['certified'] and first['dim'] == 1
+    steps = [read_estimate(m)['step'] for m in got]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    for msg, w in zip(got, weights, strict=False):
+        e = read_estimate(msg)
+        assert e['stamp'] == T0 + e['step'] * PERIOD  # the identifying pair's stamp
+        assert e['weights'] == list(w.data)
+        assert np.linalg.norm(np.array(e['weights']) - q) <= 1e-6 * np.linalg.norm(q)
+        assert e['std'] is None and e['covariance'] is None  # exact-data estimator
