@@ -39,6 +39,7 @@ setup(
         'console_scripts': [
             'sioc = sioc_ros.cli.main:main',
             'estimator = sioc_ros.nodes.estimator:main',
+            'lifecycle_estimator = sioc_ros.nodes.lifecycle_estimator:main',
             'demo_lqr = sioc_ros.nodes.demo_lqr:main',
             'robot_planner = sioc_ros.nodes.robot_planner:main',
         ],

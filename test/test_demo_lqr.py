@@ -178,6 +178,13 @@ def test_main_job_runs_and_cleans_up(tmp_path):
     assert 'ROS_DOMAIN_ID=123' in out and 'discovery LOCALHOST' in out
     assert sum(line.startswith('step ') for line in out.splitlines()) == 40, out
     assert 'step    5  dim 1' in out
+    # each estimate is printed with its own step (from ~/estimate), a step whose dim is 1
+    dims = {int(line.split()[1]): int(line.split()[3]) for line in out.splitlines()
+            if line.startswith('step ')}
+    est_steps = [int(line.split('(step')[1].split(')')[0]) for line in out.splitlines()
+                 if line.lstrip().startswith('q̂ (step')]
+    assert est_steps and all(dims[k] == 1 for k in est_steps), out
+    assert est_steps == sorted(est_steps)
     assert 'pairs processed: 40 of 40' in out
     assert 'exit codes: demo_lqr 0, estimator 0' in out
     final = [line for line in out.splitlines() if line.startswith('relative error: final')]

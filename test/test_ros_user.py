@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import itertools
 import signal
 import time
 
@@ -273,3 +274,138 @@ def test_stamped_estimate_carries_everything(tmp_path):
         assert e['weights'] == list(w.data)
         assert np.linalg.norm(np.array(e['weights']) - q) <= 1e-6 * np.linalg.norm(q)
         assert e['std'] is None and e['covariance'] is None  # exact-data estimator
+
+
+# ------------------------------------------------------------------ clock jumps
+def test_looped_bag_with_clock_is_estimated_after_each_loop(tmp_path):
+    """``sioc bag play --loop --clock`` and an estimator with ``use_sim_time``: each jump
+    back of /clock resets the estimator (logged, ``clock_jumps`` counted), and every
+    loop identifies the weights again (no ``stamp_backwards`` pile-up)."""
+    from sioc_ros.pipeline import bag
+
+    domain = 229
+    problem = load_problem(SIM1)
+    q = np.array(problem.params['demo.q_true'])
+    X, U = simulate_lqr(problem.linear, dlqr_gain(problem.linear, q),
+                        np.array(problem.params['demo.x0']), 25)
+    path = bag.write_trajectory(tmp_path / 'loop.mcap', X, U, progress=False)
+    est = spawn(node_cmd('nodes.estimator', SIM1, '-p', 'use_sim_time:=true',
+                         '-p', 'diagnostics.period:=0.2', '-p', 'node.executor:=single'),
+                domain, tmp_path)
+    ros = RosNode('loop_check', domain, tmp_path)
+    got, diags = [], []
+    qos = latched_qos()
+    qos.depth = 1000
+    ros.node.create_subscription(DiagnosticArray, '/sioc_estimator/estimate', got.append, qos)
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 100)
+    player = None
+    try:
+        assert wait_heard(ros, diags, 30)
+        player = spawn(['-m', 'sioc_ros.cli', 'bag', 'play', str(path), '--loop', '--clock',
+                        '100', '-r', '2', '--wait-for-subscribers', '1'], domain, tmp_path)
+
+        def jumps():
+            values, _ = diag_values(diags[-1], ': estimate')
+            return int(values['clock_jumps'])
+
+        assert ros.spin_until(lambda: jumps() >= 3, 60)
+        ros.spin_for(0.6)  # the last loop's identifications
+        values, _ = diag_values(diags[-1], ': estimate')
+        inputs, _ = diag_values(diags[-1], ': input')
+    finally:
+        ros.close()
+        rc_play = finish(player, signal.SIGINT)[0] if player is not None else None
+        rc, _, err = finish(est, signal.SIGINT)
+    assert rc == 0 and rc_play == 0, err
+    assert 'the ROS clock jumped back' in err
+    stamps = [read_estimate(m)['stamp'] for m in got]
+    loops = 1 + sum(b < a for a, b in itertools.pairwise(stamps))
+    assert loops >= int(values['clock_jumps']) >= 3, err[-3000:]  # again after each jump
+    for m in got:
+        w = np.array(read_estimate(m)['weights'])
+        assert np.linalg.norm(w - q) <= 1e-6 * np.linalg.norm(q)
+    # a few samples may arrive before the /clock that jumped: not one per loop's pair
+    assert int(inputs['rejected.stamp_backwards']) <= 4 * int(values['clock_jumps'])
+
+
+# ------------------------------------------------------------------ lifecycle
+def test_lifecycle_estimator_through_its_transitions(tmp_path):
+    """Over the lifecycle services: unconfigured (no estimator topics) → configure
+    (parameters read; still no topics) → activate (subscribes, estimates) → deactivate
+    (topics gone) → cleanup → configure → activate (estimates again) → shutdown (exit 0).
+    A bad parameter makes configure fail, naming it."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    domain = 230
+    problem = load_problem(SIM1)
+    q = np.array(problem.params['demo.q_true'])
+    X, U = simulate_lqr(problem.linear, dlqr_gain(problem.linear, q),
+                        np.array(problem.params['demo.x0']), 10)
+    proc = spawn(node_cmd('nodes.lifecycle_estimator', SIM1, '-p', 'diagnostics.period:=0.2'),
+                 domain, tmp_path)
+    ros = RosNode('lifecycle_check', domain, tmp_path)
+    got = []
+    qos = latched_qos()
+    qos.depth = 100
+    est_sub = ros.node.create_subscription(DiagnosticArray, '/sioc_estimator/estimate',
+                                           got.append, qos)
+    state = ros.node.create_publisher(type(joint_states(0)), '/state', 100)
+    control = ros.node.create_publisher(type(joint_states(0)), '/control', 100)
+    change = ros.node.create_client(ChangeState, '/sioc_estimator/change_state')
+    get = ros.node.create_client(GetState, '/sioc_estimator/get_state')
+
+    def transition(tid):
+        return call(ros, change, ChangeState.Request(transition=Transition(id=tid))).success
+
+    def label():
+        return call(ros, get, GetState.Request()).current_state.label
+
+    def feed(t0):
+        assert ros.spin_until(lambda: state.get_subscription_count() >= 1
+                              and control.get_subscription_count() >= 1, 20)
+        ros.spin_for(0.5)
+        count = len(got)
+        for k in range(len(U)):
+            state.publish(joint_states(t0 + k * PERIOD, x=X[k]))
+            control.publish(joint_states(t0 + k * PERIOD, u=U[k]))
+            ros.spin_for(0.01)
+        return ros.spin_until(lambda: len(got) > count, 20)
+
+    try:
+        assert label() == 'unconfigured'
+        assert est_sub.get_publisher_count() == 0
+        assert transition(Transition.TRANSITION_CONFIGURE) and label() == 'inactive'
+        ros.spin_for(0.5)
+        assert est_sub.get_publisher_count() == 0 and state.get_subscription_count() == 0
+        assert transition(Transition.TRANSITION_ACTIVATE) and label() == 'active'
+        assert feed(T0)
+        assert transition(Transition.TRANSITION_DEACTIVATE) and label() == 'inactive'
+        assert ros.spin_until(lambda: state.get_subscription_count() == 0
+                              and est_sub.get_publisher_count() == 0, 20)
+        assert transition(Transition.TRANSITION_CLEANUP) and label() == 'unconfigured'
+        assert transition(Transition.TRANSITION_CONFIGURE) and label() == 'inactive'
+        assert transition(Transition.TRANSITION_ACTIVATE) and label() == 'active'
+        assert feed(T0 + 10**9)
+        assert transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+        assert ros.spin_until(lambda: proc.poll() is not None, 20)
+    finally:
+        ros.close()
+        rc, _, err = finish(proc, signal.SIGINT)
+    assert rc == 0 and 'Traceback' not in err, err
+    for msg in got:
+        w = np.array(read_estimate(msg)['weights'])
+        assert np.linalg.norm(w - q) <= 1e-6 * np.linalg.norm(q)
+    # a bad parameter: configure fails (the node stays unconfigured), naming it
+    bad = spawn(node_cmd('nodes.lifecycle_estimator', SIM1, '-p', 'input.buffer:=0'), domain,
+                tmp_path)
+    ros = RosNode('lifecycle_bad', domain, tmp_path)
+    change = ros.node.create_client(ChangeState, '/sioc_estimator/change_state')
+    get = ros.node.create_client(GetState, '/sioc_estimator/get_state')
+    try:
+        assert not transition(Transition.TRANSITION_CONFIGURE)
+        assert label() == 'unconfigured'
+    finally:
+        ros.close()
+        rc, _, err = finish(bad, signal.SIGINT)
+    assert rc == 0 and 'configure failed: bad parameter input.buffer' in err, err

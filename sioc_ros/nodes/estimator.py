@@ -228,7 +228,8 @@ class EstimatorNode(Node):
         if live is None or jump.delta.nanoseconds >= 0:
             return
         pairs = live.counts['pairs'] - live.counts['pairs_at_reset']
-        live.clock_jumped(time.monotonic())
+        live.clock_jumped(time.monotonic(), self.get_clock().now().nanoseconds,
+                          -jump.delta.nanoseconds)
         self.get_logger().warning(
             f'the ROS clock jumped back {-jump.delta.nanoseconds * 1e-9:.3f} s: estimator '
             f'reset after {pairs} pairs (clock jump {live.counts["clock_jumps"]})')

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from numpy.typing import NDArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -15,7 +16,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 
-from sioc_ros.nodes.common import LATCHED_QOS, data_qos, matrix_of
+from sioc_ros.nodes.common import LATCHED_QOS, data_qos
+from sioc_ros.nodes.outputs import read_estimate
 
 __all__ = ['INTERRUPTS', 'DemoMonitor']
 
@@ -86,12 +88,9 @@ class DemoMonitor:
         deep = data_qos(10000)
         self._dim_sub = self.node.create_subscription(
             UInt32, 'sioc_estimator/intersection_dim', self._dim, deep)
+        # ~/estimate: the weights with their step, std and covariance in one message
         self._weights_sub = self.node.create_subscription(
-            Float64MultiArray, 'sioc_estimator/weights', self._weights, ESTIMATES_QOS)
-        self.node.create_subscription(Float64MultiArray, 'sioc_estimator/weights_std',
-                                      self._std, ESTIMATES_QOS)
-        self.node.create_subscription(Float64MultiArray, 'sioc_estimator/weights_covariance',
-                                      self._covariance, ESTIMATES_QOS)
+            DiagnosticArray, 'sioc_estimator/estimate', self._estimate, ESTIMATES_QOS)
         self.node.create_subscription(Float64MultiArray, 'true_weights', self._truth,
                                       LATCHED_QOS)
         self.joints = list(joints or [])
@@ -110,25 +109,23 @@ class DemoMonitor:
         self.dims.append(int(msg.data))
         print(f'step {len(self.dims) - 1:4d}  dim {msg.data}', flush=True)
 
-    def _weights(self, msg: Any) -> None:
-        q = np.array(msg.data, dtype=float)
-        self.identified.append((len(self.dims) - 1, q))
+    def _estimate(self, msg: Any) -> None:
+        """One ``~/estimate``: the step it identified at, q̂, its std and covariance."""
+        est = read_estimate(msg)
+        self.identified.append((est['step'], np.array(est['weights'], dtype=float)))
+        if est['std'] is not None:
+            self.stds.append(np.array(est['std'], dtype=float))
+        if est['covariance'] is not None:
+            self.covariances.append(np.array(est['covariance'], dtype=float))
         self._print_estimates()
-
-    def _std(self, msg: Any) -> None:
-        self.stds.append(np.array(msg.data, dtype=float))
-        self._print_estimates()
-
-    def _covariance(self, msg: Any) -> None:
-        self.covariances.append(matrix_of(msg))
 
     def _print_estimates(self) -> None:
-        """One line per estimate, in order: q̂, its error and (``with_std``) its std."""
-        ready = len(self.identified)
-        if self.with_std:
-            ready = min(ready, len(self.stds))
-        while self._printed < ready:
-            q = self.identified[self._printed][1]
+        """One line per estimate: its own step, q̂, its error and (``with_std``) its std.
+
+        The step is the estimate's (from ``~/estimate``), not the arrival order of topics.
+        """
+        while self._printed < len(self.identified):
+            step, q = self.identified[self._printed]
             std = self.std_of(self._printed)
             self._printed += 1
             err = ''
@@ -138,7 +135,7 @@ class DemoMonitor:
                 err = f'  rel.err {np.linalg.norm(q - truth) / size:.1e}'
                 if std is not None and std.shape == q.shape:
                     err += f'  rel.std {np.linalg.norm(std) / size:.1e}'
-            print(f'           q̂ = {_fmt(q)}{err}', flush=True)
+            print(f'  q̂ (step {step:4d}) = {_fmt(q)}{err}', flush=True)
 
     def std_of(self, i: int) -> NDArray[np.float64] | None:
         """The std of the ``i``-th identification (``None`` if the method gave none)."""

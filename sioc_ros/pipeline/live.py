@@ -21,6 +21,7 @@ Per state/control sample:
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -49,6 +50,7 @@ if TYPE_CHECKING:
 __all__ = [
     'DROP_REASONS',
     'ERROR',
+    'JUMP_WINDOW',
     'OK',
     'WARN',
     'ArrivalPairer',
@@ -62,7 +64,11 @@ __all__ = [
 #: Reasons a sample is dropped after conversion (pairing, estimator), in addition to
 #: :data:`sioc_ros.pipeline.convert.REASONS`.
 DROP_REASONS = ('unpaired_state', 'unpaired_control', 'duplicate_stamp', 'stamp_backwards',
-                'estimator_error')
+                'estimator_error', 'before_clock_jump')
+
+#: Seconds (steady) after a clock jump during which samples stamped from before it are
+#: dropped (:meth:`LiveEstimator.clock_jumped`): those still queued when it came.
+JUMP_WINDOW = 1.0
 
 #: Diagnostic levels (the byte values of ``diagnostic_msgs/DiagnosticStatus``).
 OK, WARN, ERROR = 0, 1, 2
@@ -295,6 +301,7 @@ class LiveEstimator:
         self.last_change: Estimate | None = None
         self.last_stamp_gap: float | None = None
         self._rejected: Counter[str] = Counter()
+        self._stale: tuple[int, float] | None = None  # (stamp above, until): clock_jumped
         self._prev_stamp: int | None = None
         self._window = _Window()
         self._since = 0.0
@@ -319,9 +326,24 @@ class LiveEstimator:
         self.counts[f'{kind}_messages'] += 1
         self._rejected[reason] += 1
 
+    def _before_jump(self, stamp: int) -> bool:
+        """A sample stamped from before the latest clock jump (dropped, counted)."""
+        if self._stale is None:
+            return False
+        above, until = self._stale
+        if time.monotonic() > until:
+            self._stale = None
+            return False
+        if stamp > above:
+            self._rejected['before_clock_jump'] += 1
+            return True
+        return False
+
     def state(self, stamp: int, x: Array) -> list[Processed]:
         """Offer a converted state with its stamp (ns); returns the pairs processed."""
         self.counts['state_messages'] += 1
+        if self._stale is not None and self._before_jump(stamp):
+            return []
         return self._process(self.pairer.add_state(stamp, x))
 
     def joint_state(self, stamp: int, x: Array, u: Array) -> list[Processed]:
@@ -331,6 +353,8 @@ class LiveEstimator:
         ``stamp_backwards``), as the stamp pairer does.
         """
         self.counts['joint_states_messages'] += 1
+        if self._stale is not None and self._before_jump(stamp):
+            return []
         last = self.clock.last  # (held pairs included)
         if last is not None and stamp <= last:
             self._rejected['duplicate_stamp' if stamp == last else 'stamp_backwards'] += 1
@@ -340,6 +364,8 @@ class LiveEstimator:
     def control(self, stamp: int, u: Array) -> list[Processed]:
         """Offer a converted control with its stamp (ns); returns the pairs processed."""
         self.counts['control_messages'] += 1
+        if self._stale is not None and self._before_jump(stamp):
+            return []
         return self._process(self.pairer.add_control(stamp, u))
 
     def flush(self) -> list[Processed]:
@@ -390,14 +416,21 @@ class LiveEstimator:
         if now is not None:
             self.start(now)
 
-    def clock_jumped(self, now: float | None = None) -> None:
+    def clock_jumped(self, now: float | None = None, to: int | None = None,
+                     back: int = 0) -> None:
         """Time went back (a replayed bag's ``/clock`` looped): :meth:`reset`, counted.
 
         The stamps that follow are before the ones seen so far; without the reset every
-        one would be dropped as ``stamp_backwards``.
+        one would be dropped as ``stamp_backwards``. ``to`` (ns) is the time jumped to and
+        ``back`` (ns) how far: for :data:`JUMP_WINDOW` s, a sample stamped more than
+        ``back / 2`` after ``to`` was sent before the jump (still queued when the clock
+        message came) and is dropped (``before_clock_jump``), or it would pair and make
+        every later stamp look backwards.
         """
         self.counts['clock_jumps'] += 1
         self.reset(now)
+        if to is not None and back > 0:
+            self._stale = (to + back // 2, time.monotonic() + JUMP_WINDOW)
 
     # ------------------------------------------------------------------ status
     def start(self, now: float) -> None:
