@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 from sioc_ros.cli.args import positive
+from sioc_ros.nodes.bag_control import PlayStart, topic_selector
 from sioc_ros.nodes.bag_tools import WAIT_TIMEOUT, play, record
 from sioc_ros.pipeline.bag import BagError, bag_info
 
@@ -20,15 +23,52 @@ def _run_info(args: argparse.Namespace) -> int:
 
 
 def _run_record(args: argparse.Namespace) -> int:
-    return record(args.out, args.topics, args.duration, args.storage, args.ros_args)
+    if args.out is not None and args.output is not None:
+        msg = 'give the bag name once: OUT or -o/--output'
+        raise BagError(msg)
+    out = args.output or args.out or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+    if not (args.topics or args.all or args.regex):
+        msg = 'nothing to record: give --topics, -a/--all or -e/--regex'
+        raise BagError(msg)
+    try:
+        select = topic_selector(args.all, args.regex, args.exclude_regex)
+    except re.error as exc:
+        msg = f'bad regular expression: {exc}'
+        raise BagError(msg) from None
+    ros_args = list(args.ros_args)
+    if args.use_sim_time:
+        ros_args += ['-p', 'use_sim_time:=true']
+    return record(out, args.topics or [], args.duration, args.storage, ros_args,
+                  select=select)
 
 
 def _run_play(args: argparse.Namespace) -> int:
     if not Path(args.bag).exists():
         msg = f'{args.bag}: no such bag (file or rosbag2 directory)'
         raise BagError(msg)
+    ros_args = [*(a for rule in args.remap for a in ('-r', rule)), *args.ros_args]
     return play(args.bag, args.rate, args.clock, args.loop, args.topics, args.delay,
-                args.wait_for_subscribers, args.ros_args)
+                args.wait_for_subscribers, ros_args,
+                start=PlayStart(args.start_paused, args.start_offset))
+
+
+def _remap(text: str) -> str:
+    if ':=' not in text:
+        msg = f'expected FROM:=TO, got {text!r}'
+        raise argparse.ArgumentTypeError(msg)
+    return text
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        msg = f'expected a number of seconds, got {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    if not 0.0 <= value < float('inf'):
+        msg = f'must be >= 0, got {text}'
+        raise argparse.ArgumentTypeError(msg)
+    return value
 
 
 def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -50,9 +90,20 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = sub.add_parser('record', help='record topics (serialized) into a bag',
                        description='Record topics into OUT: a .mcap/.db3 file or a '
                                    'rosbag2 directory. Stops on Ctrl-C or after --duration.')
-    p.add_argument('out', help='bag to write (.mcap / .db3 file, or a directory name)')
-    p.add_argument('--topics', nargs='+', required=True, metavar='T',
+    p.add_argument('out', nargs='?',
+                   help='bag to write (.mcap / .db3 file, or a directory name)')
+    p.add_argument('-o', '--output', metavar='NAME',
+                   help='bag to write, as ros2 bag record -o (default rosbag2_<date-time>)')
+    p.add_argument('--topics', nargs='+', metavar='T',
                    help='topics to record (relative names are resolved from the root)')
+    p.add_argument('-a', '--all', action='store_true',
+                   help='record every topic that has a publisher (hidden ones left out)')
+    p.add_argument('-e', '--regex', metavar='RE',
+                   help='record the topics whose name matches RE (re.search)')
+    p.add_argument('--exclude-regex', metavar='RE',
+                   help='leave out the topics matching RE (with --all / --regex)')
+    p.add_argument('--use-sim-time', action='store_true',
+                   help='receive stamps from /clock; wait for it before recording')
     p.add_argument('--duration', type=positive, metavar='S', help='stop after S seconds')
     p.add_argument('-s', '--storage', choices=('mcap', 'sqlite3'),
                    help='storage of a directory bag (default mcap; a suffix decides for files)')
@@ -61,7 +112,9 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.set_defaults(run=_run_record)
 
     p = sub.add_parser('play', help='publish a bag with its original timing',
-                       description='Publish the messages of BAG with their original timing.')
+                       description='Publish the messages of BAG with their original timing. '
+                                   'Services of the node sioc_bag_player (std_srvs/Trigger): '
+                                   '~/pause, ~/resume, ~/toggle_paused, ~/play_next.')
     p.add_argument('bag', help='bag to play (.mcap / .db3 file or rosbag2 directory)')
     p.add_argument('-r', '--rate', type=positive, default=1.0, metavar='R',
                    help='speed factor (default 1)')
@@ -72,6 +125,12 @@ def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument('--topics', nargs='+', metavar='T', help='play only these topics')
     p.add_argument('-d', '--delay', type=float, default=0.0, metavar='S',
                    help='sleep S seconds before playing (and before each loop)')
+    p.add_argument('-p', '--start-paused', action='store_true',
+                   help='start paused: ~/resume or ~/play_next (std_srvs/Trigger) go on')
+    p.add_argument('--start-offset', type=_seconds, default=0.0, metavar='S',
+                   help='start S seconds into the bag (every pass)')
+    p.add_argument('--remap', nargs='+', type=_remap, default=[], metavar='FROM:=TO',
+                   help='remap topics, e.g. /state:=/robot/state (as -r in --ros-args)')
     p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
                    help='first wait until each topic is matched with N subscriptions '
                         f'(at most {WAIT_TIMEOUT:g} s; DDS matching can take seconds)')

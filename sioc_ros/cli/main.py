@@ -220,6 +220,19 @@ def paper(name: str, plot: str | None = None, method: str | None = None) -> int:
 
 
 # ------------------------------------------------------------------------ parser
+def _subparser(parser: argparse.ArgumentParser,
+               args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The deepest sub-command parser ``args`` went through (``sioc bag play``'s ...)."""
+    for dest in ('command', 'bag_command'):
+        actions = [a for a in parser._actions
+                   if isinstance(a, argparse._SubParsersAction)]
+        name = getattr(args, dest, None)
+        if not actions or name not in actions[0].choices:
+            break
+        parser = actions[0].choices[name]
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``sioc`` argument parser (sub-commands simulate, estimate, paper, crb, bag)."""
     parser = argparse.ArgumentParser(prog='sioc', description=__doc__.splitlines()[0])
@@ -294,7 +307,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # the sub-command's usage, not the top-level one
+        _subparser(parser, args).error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
         if args.command == 'simulate':
             return simulate(args.config, args.out, args.steps, args.x0)

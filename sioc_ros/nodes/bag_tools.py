@@ -36,6 +36,7 @@ import sys
 import time
 from typing import TYPE_CHECKING, Any, TextIO
 
+from sioc_ros.nodes.bag_control import PlayerControl, PlayStart
 from sioc_ros.pipeline.bag import (
     BagError,
     BagWriter,
@@ -49,6 +50,8 @@ from sioc_ros.pipeline.bag import (
 )
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from rosbags.interfaces import Qos
@@ -260,10 +263,13 @@ class _Recorder:
         Topic → ``(subscription, requested QoS)``.
     """
 
-    def __init__(self, node: Node, bag: BagWriter, topics: list[str]) -> None:
+    def __init__(self, node: Node, bag: BagWriter, topics: list[str],
+                 select: Callable[[str], bool] | None = None) -> None:
         self.node = node
         self.bag = bag
         self.pending = {node.resolve_topic_name(t): t for t in topics}
+        self.select = select  # --all / --regex: topics discovered on the graph
+        self._passed: set[str] = set()
         self.subscriptions: dict[str, tuple[Any, QoSProfile]] = {}
         self.types: dict[str, str] = {}
         self.sim_time = bool(node.get_parameter('use_sim_time').value)
@@ -273,6 +279,13 @@ class _Recorder:
         """Subscribe to requested topics that now have publishers; adapt to new publishers."""
         if self.sim_time and self.node.get_clock().now().nanoseconds == 0:
             return  # as rosbag2: with sim time, nothing is recorded before /clock starts
+        if self.select is not None:
+            for name, _ in self.node.get_topic_names_and_types():
+                if name in self._passed or name in self.subscriptions:
+                    continue
+                self._passed.add(name)
+                if self.select(name):
+                    self.pending.setdefault(name, name)
         for topic in list(self.pending):
             infos = self.node.get_publishers_info_by_topic(topic)
             if infos:
@@ -330,8 +343,12 @@ class _Recorder:
 
 def record(out: str, topics: list[str], duration: float | None = None,
            storage: str | None = None, ros_args: list[str] | None = None,
-           stream: TextIO | None = None) -> int:
+           stream: TextIO | None = None,
+           select: Callable[[str], bool] | None = None) -> int:
     """Record ``topics`` into the bag ``out`` until SIGINT/SIGTERM or ``duration`` s.
+
+    ``select`` (``--all``, ``--regex``: :func:`sioc_ros.nodes.bag_control.topic_selector`)
+    adds every topic seen on the graph that it accepts, once it has a publisher.
 
     The bag is closed (readable) however the recording ends; a progress counter (count,
     rate; with ``duration`` also the time left) shows on a terminal.
@@ -352,7 +369,7 @@ def record(out: str, topics: list[str], duration: float | None = None,
             return 0
         bag.open()
         node = rclpy.create_node('sioc_bag_recorder')
-        rec = _Recorder(node, bag, topics)
+        rec = _Recorder(node, bag, topics, select)
         # steady clock: with use_sim_time the ROS clock stands still until /clock arrives
         node.create_timer(0.1, rec.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rec.discover()
@@ -371,7 +388,8 @@ def record(out: str, topics: list[str], duration: float | None = None,
                 bar.update(min(int(time.monotonic() - start), bar.total or 1))
         bar.close()
         for topic in rec.pending:
-            _err(f"sioc bag record: topic '{topic}' had no publisher; not recorded")
+            if select is None or topic in topics:
+                _err(f"sioc bag record: topic '{topic}' had no publisher; not recorded")
     except BaseException:
         if bar is not None:
             bar.close()
@@ -413,8 +431,13 @@ def _play_connections(reader: Any, path: str, topics: list[str] | None,
 
 def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = False,
          topics: list[str] | None = None, delay: float = 0.0, wait_for: int = 0,
-         ros_args: list[str] | None = None, stream: TextIO | None = None) -> int:
+         ros_args: list[str] | None = None, stream: TextIO | None = None,
+         start: PlayStart | None = None) -> int:
     """Publish the messages of a bag with their original timing scaled by ``rate``.
+
+    The player's services (``~/pause``, ``~/resume``, ``~/toggle_paused``,
+    ``~/play_next``) and ``start`` (paused; the seconds of the bag every pass skips):
+    :mod:`sioc_ros.nodes.bag_control`.
 
     Parameters
     ----------
@@ -451,6 +474,10 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
     if clock is not None and not clock > 0.0:
         msg = f'--clock rate must be positive, got {clock}'
         raise BagError(msg)
+    start = start or PlayStart()
+    if not 0.0 <= start.offset < float('inf'):
+        msg = f'--start-offset must be a non-negative number of seconds, got {start.offset}'
+        raise BagError(msg)
     if delay < 0.0 or wait_for < 0:
         msg = f'--delay and --wait-for-subscribers must not be negative, got {delay}, {wait_for}'
         raise BagError(msg)
@@ -477,13 +504,14 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
             # what rclpy's TimeSource subscribes with: depth 1, best effort
             clock_pub = node.create_publisher(
                 Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-        start_bag = reader.start_time if reader.message_count else 0
+        control = PlayerControl(node, start)
+        start_bag = (reader.start_time if reader.message_count else 0) + control.offset_ns
         held = _Held(clock_pub, start_bag, clock)
         _wait_for_subscribers({**pubs, '/clock': clock_pub} if clock_pub else pubs, wait_for,
                               stop, held)
         total = sum(c.msgcount for c in conns)
         count = _play_loop(reader, pubs, rate, clock, clock_pub, loop, delay, stop,
-                           make_progress(total, stream or sys.stderr, 'playing'))
+                           make_progress(total, stream or sys.stderr, 'playing'), control)
         # a reliable sample still in flight is lost if the publisher exits at once
         unacked = [t for t, pub in pubs.items() if not _acked(pub, ACK_TIMEOUT, stop)]
         if unacked and not stop:
@@ -575,26 +603,47 @@ class _Ticker:
         self.period = 1.0 / hz if (hz and pub is not None) else None
         self.next = time.monotonic()
 
-    def wait(self, bag_clock: PlayClock, stamp: int, stop: Stop) -> None:
-        """Until the message of bag time ``stamp`` is due (or a signal), ticking."""
-        target = bag_clock.due(stamp)
+    def wait(self, bag_clock: PlayClock, stamp: int, stop: Stop,
+             control: PlayerControl | None = None) -> None:
+        """Until the message of bag time ``stamp`` is due (or a signal), ticking.
+
+        While ``control`` is paused the clock stands still and the due times move on
+        with the pause; ``play_next`` makes the message due at once.
+        """
         while not stop:
             now = time.monotonic()
+            if control is not None:
+                bag_clock.steady0 += control.take_paused_time()
+                if control.paused and control.next_requested:
+                    control.next_requested = False
+                    bag_clock.steady0 = now - (stamp - bag_clock.start) / 1e9 / bag_clock.rate
+                    return
+            paused = control is not None and control.paused
             if self.period is not None and now >= self.next:
-                _publish_clock(self.pub, bag_clock.tick(now, stamp))
+                value = bag_clock.last if paused else bag_clock.tick(now, stamp)
+                _publish_clock(self.pub, value)
                 self.next = max(self.next + self.period, now)  # no burst after a stall
+            target = float('inf') if paused else bag_clock.due(stamp)
             if now >= target:
                 return
             wake = target if self.period is None else min(target, self.next)
-            time.sleep(min(0.02, max(0.0, wake - now)))
+            pause = min(0.02, max(0.0, wake - now))
+            if control is None:
+                time.sleep(pause)
+            else:
+                control.sleep(pause)  # serves the player's services
 
 
 def _play_loop(reader: Any, pubs: dict[str, Any], rate: float, clock: float | None,
                clock_pub: Any, loop: bool, delay: float, stop: Stop,
-               bar: Progress | None) -> int:
-    """Publish until the end (or forever with ``loop``); returns the messages published."""
+               bar: Progress | None, control: PlayerControl | None = None) -> int:
+    """Publish until the end (or forever with ``loop``); returns the messages published.
+
+    Each pass skips the first ``control.offset_ns`` of the bag (``--start-offset``).
+    """
     topics = [c.topic for c in reader.connections if c.topic in pubs]
-    start_bag = reader.start_time if reader.message_count else 0
+    offset = control.offset_ns if control is not None else 0
+    start_bag = (reader.start_time if reader.message_count else 0) + offset
     end_bag = max(reader.end_time - 1, start_bag)  # rosbags' end_time is last + 1
     held = _Held(clock_pub, start_bag, clock)
     count = 0
@@ -607,7 +656,9 @@ def _play_loop(reader: Any, pubs: dict[str, Any], rate: float, clock: float | No
         ticker = _Ticker(clock_pub, clock)
         done = 0
         for conn, stamp, raw in bag_messages(reader, reader.path, topics):
-            ticker.wait(bag_clock, stamp, stop)
+            if stamp < start_bag:
+                continue  # --start-offset
+            ticker.wait(bag_clock, stamp, stop, control)
             if stop:
                 break
             if clock_pub is not None:
