@@ -409,3 +409,53 @@ def test_lifecycle_estimator_through_its_transitions(tmp_path):
         ros.close()
         rc, _, err = finish(bad, signal.SIGINT)
     assert rc == 0 and 'configure failed: bad parameter input.buffer' in err, err
+
+
+# ------------------------------------------------------------------ /robot_description
+def test_urdf_from_robot_description(tmp_path):
+    """``system.urdf_topic: /robot_description``: the estimator waits for the latched
+    URDF (published after it started, transient-local as robot_state_publisher does)
+    and builds the model from it: the UR5's n = 12, m = 6, its joints on joint_states."""
+    import yaml
+
+    pytest.importorskip('pinocchio')
+    from std_msgs.msg import String
+
+    from sioc_core.robots import example_urdf
+    from sioc_core.schema import load_params
+
+    params = {k: v for k, v in load_params(CONFIG / 'ur5.yaml').items()
+              if k != 'system.urdf' and not k.startswith('demo.')}
+    params['system.urdf_topic'] = '/robot_description'
+    nested: dict = {}
+    for key, value in params.items():
+        *head, last = key.split('.')
+        d = nested
+        for part in head:
+            d = d.setdefault(part, {})
+        d[last] = value
+    config = tmp_path / 'ur5_topic.yaml'
+    config.write_text(yaml.safe_dump({'/**': {'ros__parameters': nested}}))
+    domain = 229
+    proc = spawn(node_cmd('nodes.estimator', config), domain, tmp_path)
+    ros = RosNode('robot_description', domain, tmp_path)
+    try:
+        assert ros.spin_until(lambda: ros.node.count_subscribers('/robot_description') >= 1,
+                              60)
+        ros.spin_for(1.0)  # it waits
+        assert proc.poll() is None
+        pub = ros.node.create_publisher(String, '/robot_description', latched_qos())
+        pub.publish(String(data=example_urdf('ur5').read_text()))
+        ok = ros.spin_until(lambda: ros.node.count_subscribers('/joint_states') >= 1
+                            or proc.poll() is not None, 60)
+        assert ok and proc.poll() is None, finish(proc)[2]
+        names, values = dump(ros, '/sioc_estimator')
+    finally:
+        ros.close()
+        rc, _, err = finish(proc, signal.SIGINT)
+    assert rc == 0, err
+    assert 'waiting for the URDF on /robot_description' in err
+    assert 'joint_states input on /joint_states' in err and 'n=12, m=6' in err, err
+    got = dict(zip(names, values, strict=True))
+    assert got['system.urdf_topic'].string_value == '/robot_description'
+    assert 'system.urdf' not in got

@@ -121,10 +121,11 @@ def wait_for_string(node: Node, topic: str, stopped: Callable[[], bool]) -> str:
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
     sub = node.create_subscription(String, topic, lambda msg: got.append(msg.data), qos)
+    name = sub.topic_name
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     said = time.monotonic()
-    node.get_logger().info(f'waiting for the URDF on {sub.topic_name}')
+    node.get_logger().info(f'waiting for the URDF on {name}')
     try:
         while not got:
             if stopped():
@@ -132,12 +133,12 @@ def wait_for_string(node: Node, topic: str, stopped: Callable[[], bool]) -> str:
             executor.spin_once(timeout_sec=0.1)
             if time.monotonic() - said > WAIT_LOG_EVERY:
                 said = time.monotonic()
-                node.get_logger().info(f'still waiting for the URDF on {sub.topic_name}')
+                node.get_logger().info(f'still waiting for the URDF on {name}')
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0)
         node.destroy_subscription(sub)
-    node.get_logger().info(f'URDF from {sub.topic_name}: {len(got[-1])} characters')
+    node.get_logger().info(f'URDF from {name}: {len(got[-1])} characters')
     return got[-1]
 
 
