@@ -281,9 +281,9 @@ def _number(key: str, value: Any, allow_inf: bool = False) -> float:
 
 
 def _integer(spec: Key, value: Any) -> int:
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int):
+    # 4.0 is refused as a float for an int key (as rclpy refuses a double for an
+    # integer parameter): a typed file must not change meaning by a decimal point
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise ConfigError(spec.name, f'expected an integer, got {value!r}')
     _in_range(spec, int(value), value)
     return int(value)

@@ -170,3 +170,11 @@ def test_key_table_in_the_docs_is_current() -> None:
     text = doc.read_text(encoding='utf-8')
     block = text.split('<!-- keys:begin -->\n', 1)[1].split('<!-- keys:end -->', 1)[0]
     assert block == keys_table(KEYS), 'run: .venv/bin/python scripts/keys_table.py'
+
+
+def test_an_integer_key_refuses_a_float() -> None:
+    """``normalization.index: 4.0`` is a float: refused as rclpy refuses a double for an
+    integer parameter, naming the key (4 is fine)."""
+    with pytest.raises(ConfigError, match=r'normalization.index.*expected an integer, got 4\.0'):
+        problem_from_params({**BASE, 'normalization.index': 4.0})
+    assert problem_from_params({**BASE, 'normalization.index': 4}).normalization.index == 4
