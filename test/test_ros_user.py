@@ -459,3 +459,47 @@ def test_urdf_from_robot_description(tmp_path):
     got = dict(zip(names, values, strict=True))
     assert got['system.urdf_topic'].string_value == '/robot_description'
     assert 'system.urdf' not in got
+
+
+# ------------------------------------------------------------------ small things
+def bash_block(doc, first):
+    """The ```bash block of ``doc`` (relative to the repo) holding a line starting ``first``."""
+    from helpers_nodes import ROOT
+
+    text = (ROOT / doc).read_text()
+    for block in text.split('```bash\n')[1:]:
+        body = block.split('```', 1)[0]
+        if any(line.startswith(first) for line in body.splitlines()):
+            return body
+    pytest.fail(f'{doc}: no bash block with a line {first!r}')
+    return ''
+
+
+def test_colcon_block_run_twice_leaves_no_symlink_in_the_repo(tmp_path):
+    """docs/nodes.md's workspace link, run twice from the repo root: one link, in ws/src
+    (``ln -s`` alone put a second one into the linked directory: the repo root)."""
+    import subprocess
+
+    line = next(x for x in bash_block('docs/nodes.md', 'mkdir -p ws/src').splitlines()
+                if x.startswith('mkdir -p ws/src'))
+    link = line.split(' && cd ws')[0]
+    repo = tmp_path / 'repo'
+    repo.mkdir()
+    for _ in range(2):
+        subprocess.run(['bash', '-c', link], cwd=repo, check=True)
+    assert [p.name for p in repo.iterdir() if p.is_symlink()] == []
+    assert (repo / 'ws' / 'src' / 'sioc_ros').resolve() == repo.resolve()
+
+
+def test_readme_bag_block_then_bags_md_block_write_different_files():
+    """The README's bag block and docs/bags.md's first block run one after the other in
+    one directory: no file is written by both (``run.mcap exists already``)."""
+    import re
+
+    def written(body):
+        return set(re.findall(r'(?:--out|-o|record)\s+(\S+\.mcap)', body))
+
+    readme = written(bash_block('README.md', 'sioc bag info run.mcap'))
+    bags = written(bash_block('docs/bags.md', 'sioc bag info rec.mcap'))
+    assert readme and bags
+    assert not readme & bags, (readme, bags)
