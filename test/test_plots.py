@@ -59,3 +59,32 @@ def test_plot_files(tmp_path):
                               identified=ident, truth=q)
     path = plot_live(tmp_path / 'live.png', monitor, problem.model.labels)
     assert path.stat().st_size > 1000
+
+
+def test_live_figure_names_joints_and_keeps_legends_off_the_data():
+    """A URDF arm's live figure: joint names in the x/u legend (not x1…x12), and both
+    legends (x, u and the 19 weights) right of their axes, never over the data."""
+    import matplotlib.pyplot as plt
+
+    from sioc_ros.cli.plots import live_figure
+
+    joints = [f'joint_{k}' for k in range(6)]
+    rng = np.random.default_rng(0)
+    steps = 40
+    labels = [f'w{k}' for k in range(19)]
+    monitor = SimpleNamespace(xs=rng.normal(size=(steps, 12)).tolist(),
+                              us=rng.normal(size=(steps, 6)).tolist(),
+                              dims=[1] * steps, joints=joints,
+                              identified=[(k, np.ones(19) + 0.01 * k) for k in range(5, steps)],
+                              truth=np.ones(19))
+    fig = live_figure(monitor, labels)
+    fig.canvas.draw()
+    axes = fig.axes
+    names = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    assert names == ([f'q {j}' for j in joints] + [f'v {j}' for j in joints]
+                     + [f'τ {j}' for j in joints])
+    for ax in axes[:3:2]:
+        legend = ax.get_legend().get_window_extent()
+        assert legend.x0 >= ax.get_window_extent().x1  # outside, right of the plot
+    assert len(axes[2].get_legend().get_texts()) >= 19
+    plt.close(fig)

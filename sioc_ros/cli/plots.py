@@ -11,13 +11,15 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from numpy.typing import NDArray
 
     from sioc_core.records import Estimate
     from sioc_ros.nodes.monitor import DemoMonitor
 
-__all__ = ['plot_live', 'plot_run', 'plot_weights', 'weight_style']
+__all__ = ['live_figure', 'plot_live', 'plot_run', 'plot_weights', 'signal_names',
+           'weight_style']
 
 #: Line styles and markers cycled per weight, so that weights whose curves coincide
 #: (equal true values: sim 1's x1² and u2² are both 1) stay distinguishable.
@@ -192,17 +194,50 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
     error panel shows the relative rms std ``‖std‖/‖q‖`` beside the error; truths that
     switch mid-run (``demo.q_switch``) are drawn as steps.
     """
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig = live_figure(monitor, labels, title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100, bbox_inches='tight')
+    plt.close(fig)
+    return path
+
+
+def signal_names(monitor: DemoMonitor, n: int, m: int) -> tuple[list[str], list[str]]:
+    """Legend names of x and u: the joints' when the monitor read joints, else x1…, u1….
+
+    A URDF arm's state is the joint positions then velocities and its control the
+    torques: ``q <joint>``, ``v <joint>``, ``τ <joint>``.
+    """
+    joints = list(getattr(monitor, 'joints', None) or [])
+    if joints and n == 2 * len(joints) and m == len(joints):
+        return ([f'q {j}' for j in joints] + [f'v {j}' for j in joints],
+                [f'τ {j}' for j in joints])
+    return [f'x{i + 1}' for i in range(n)], [f'u{i + 1}' for i in range(m)]
+
+
+def _legend_outside(ax: Axes, count: int) -> None:
+    """A legend right of the axes (never over the data), in columns of at most 12."""
+    ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=7,
+              ncol=max(1, -(-count // 12)), frameon=False)
+
+
+def live_figure(monitor: DemoMonitor, labels: Sequence[str],
+                title: str = 'sioc live demo') -> Figure:
+    """The figure of :func:`plot_live` (returned open; the caller closes it)."""
     import matplotlib as mpl  # noqa: PLC0415
 
     mpl.use('Agg')
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
-    for data, sym, style in ((monitor.xs, 'x', '-'), (monitor.us, 'u', ':')):
-        arr = np.array(data, dtype=float)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    xs, us = np.array(monitor.xs, dtype=float), np.array(monitor.us, dtype=float)
+    x_names, u_names = signal_names(monitor, xs.shape[1] if xs.ndim == 2 else 0,
+                                    us.shape[1] if us.ndim == 2 else 0)
+    for arr, names, style in ((xs, x_names, '-'), (us, u_names, ':')):
         for i in range(arr.shape[1] if arr.ndim == 2 else 0):
-            axes[0].plot(np.arange(arr.shape[0]), arr[:, i], style, label=f'{sym}{i + 1}')
-    axes[0].legend(loc='best', fontsize=8, ncol=5)
+            axes[0].plot(np.arange(arr.shape[0]), arr[:, i], style, label=names[i])
+    _legend_outside(axes[0], len(x_names) + len(u_names))
     axes[0].set_ylabel('published x, u')
     axes[1].step(np.arange(len(monitor.dims)), monitor.dims, where='mid', color='tab:red')
     axes[1].set_ylabel('intersection dim')
@@ -219,7 +254,7 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
         if stds is not None:
             _bands(axes[2], steps, qs, stds,
                    [q for _, q in truths] or ([] if truth is None else [truth]))
-        axes[2].legend(loc='best', fontsize=7, ncol=3)
+        _legend_outside(axes[2], len(axes[2].get_legend_handles_labels()[1]))
         if truth is not None:
             want = np.array([_truth_at(monitor, k, truth) for k in steps])
             err = np.linalg.norm(qs - want, axis=1) / np.linalg.norm(want, axis=1)
@@ -237,10 +272,7 @@ def plot_live(path: Path, monitor: DemoMonitor, labels: Sequence[str],
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def _truth_at(monitor: DemoMonitor, step: int, truth: NDArray[np.float64],
