@@ -503,3 +503,12 @@ def test_readme_bag_block_then_bags_md_block_write_different_files():
     bags = written(bash_block('docs/bags.md', 'sioc bag info rec.mcap'))
     assert readme and bags
     assert not readme & bags, (readme, bags)
+
+
+def test_docs_say_what_in_netns_isolates_and_how_to_reach_a_robot():
+    from helpers_nodes import ROOT
+
+    text = (ROOT / 'docs' / 'nodes.md').read_text()
+    section = text.split('## Against a real robot (no `in_netns`)', 1)[1].split('\n## ', 1)[0]
+    assert 'private network namespace' in section and 'never reaches' in section
+    assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET' in section and 'ROS_DOMAIN_ID' in section
