@@ -26,6 +26,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>          <!-- lifecycle_estimator (rclpy.lifecycle) -->
   <!-- launch/demo.launch.xml: `ros2 launch` (ros2launch), <node> and find-pkg-share
        (launch_ros), the XML frontend (launch_xml; ros2launch depends on it too) -->
   <exec_depend>launch_ros</exec_depend>
@@ -59,6 +60,8 @@
        index (ament_index_python, in a child process). -->
   <test_depend>python3-colcon-common-extensions</test_depend>
   <test_depend>ament_index_python</test_depend>
+  <!-- test/launch_runner.py runs the launch files with launch's LaunchService -->
+  <test_depend>launch</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -31,6 +31,7 @@ from helpers_nodes import (
 )
 
 from sioc_core.simulate import dlqr_gain, simulate_lqr
+from sioc_ros.nodes.runtime import RUNTIME_KEYS
 from sioc_ros.pipeline.params import KEYS, load_problem
 
 pytestmark = pytest.mark.ros
@@ -75,7 +76,10 @@ def best_effort(depth=100):
 
 # ------------------------------------------------------------------ parameters
 def test_every_key_is_a_described_read_only_parameter_of_both_nodes(tmp_path):
-    """``ros2 param list/describe/get`` on both nodes: every key, typed and described."""
+    """``ros2 param list/describe/get`` on both nodes: every key with a value (given or
+    default), typed and described; unset optional keys are not declared (one get for
+    every listed name answers them all); the estimator has no ``demo.*``; the runtime
+    keys of the estimator are writable, every other key read-only."""
     domain = 190
     procs = [spawn(node_cmd('nodes.estimator', SIM1, '-p', 'input.slop:=1'), domain,
                    tmp_path),
@@ -83,6 +87,8 @@ def test_every_key_is_a_described_read_only_parameter_of_both_nodes(tmp_path):
                    tmp_path)]
     ros = RosNode('param_client', domain, tmp_path)
     sim1 = load_problem(SIM1).params
+    own = {'/sioc_estimator': {k for k in KEYS if not k.startswith('demo.')},
+           '/demo_lqr': set(KEYS)}
     given = {'/sioc_estimator': {'input.slop'}, '/demo_lqr': {'demo.rate'}}
     found = {}
     try:
@@ -90,29 +96,25 @@ def test_every_key_is_a_described_read_only_parameter_of_both_nodes(tmp_path):
             listed = call(ros, ros.node.create_client(ListParameters,
                                                       f'{node}/list_parameters'),
                           ListParameters.Request(depth=0)).result.names
-            names = sorted(KEYS)
+            names = sorted(k for k in KEYS if k in listed)
             described = call(ros, ros.node.create_client(
                 DescribeParameters, f'{node}/describe_parameters'),
                 DescribeParameters.Request(names=names)).descriptors
-            # rclpy answers a get naming an unset (statically typed) parameter with no
-            # values at all, which ``ros2 param get`` prints as "Parameter not set"
             getter = ros.node.create_client(GetParameters, f'{node}/get_parameters')
-            unset = [k for k in names if sim1[k] is None and k not in given[node]]
-            values = {k: None for k in unset
-                      if not call(ros, getter, GetParameters.Request(names=[k])).values}
-            set_names = [k for k in names if k not in unset]
-            values.update(zip(set_names, call(ros, getter, GetParameters.Request(
-                names=set_names)).values, strict=True))
+            values = dict(zip(names, call(ros, getter, GetParameters.Request(
+                names=names)).values, strict=True))
             found[node] = (set(listed), dict(zip(names, described, strict=True)), values)
     finally:
         ros.close()
         stop_all(*procs)
     for node, (listed, described, values) in found.items():
-        assert set(KEYS) <= listed, (node, sorted(set(KEYS) - listed))
-        for name, key in KEYS.items():
+        expected = {k for k in own[node] if sim1[k] is not None or k in given[node]}
+        assert {k for k in listed if k in KEYS} == expected, (node, expected ^ listed)
+        for name in expected:
+            key = KEYS[name]
             desc = described[name]
             assert desc.name == name and desc.description == key.doc, (node, name)
-            assert desc.read_only, (node, name)
+            assert desc.read_only == (node == '/demo_lqr' or name not in RUNTIME_KEYS)
             assert desc.type == TYPES[key.kind], (node, name, desc.type)
             if key.kind == 'float' and key.low is not None:
                 assert desc.floating_point_range[0].from_value == key.low, (node, name)
@@ -124,11 +126,7 @@ def test_every_key_is_a_described_read_only_parameter_of_both_nodes(tmp_path):
                 assert not desc.floating_point_range and not desc.integer_range, name
             if key.choices:
                 assert 'one of: ' + ', '.join(key.choices) in desc.additional_constraints
-            value = values[name]
-            if sim1[name] is None:  # optional and unset: declared and typed, no value
-                assert value is None, (node, name, value)
-            else:
-                assert value.type == TYPES[key.kind], (node, name, value.type)
+            assert values[name].type == TYPES[key.kind], (node, name, values[name].type)
     _, _, est = found['/sioc_estimator']
     assert est['input.slop'].double_value == 1.0  # given as an integer: stored as a double
     assert list(est['system.A'].double_array_value) == list(sim1['system.A'])

@@ -43,6 +43,8 @@ MODULE_KEY: dict[str, str | None] = {
     'pinocchio': 'pinocchio',
     'crocoddyl': 'crocoddyl',
     'example_robot_data': None,
+    # a Jazzy release (ros2/launch), not on PyPI as a ROS wheel: test/launch_runner.py
+    'launch': 'launch',
 }
 #: declared keys that are no ROS package installed here: verified rosdep keys or Jazzy
 #: releases not on PyPI as ROS wheels (launch, ros2cli).
