@@ -159,6 +159,9 @@ def test_runtime_parameters_are_validated_and_applied(tmp_path):
 NODES = {
     'estimator': (node_cmd('nodes.estimator', SIM1), 'stamped input on'),
     'demo_lqr': (node_cmd('nodes.demo_lqr', SIM1), 'LQR demo:'),
+    'robot_planner': (node_cmd('nodes.robot_planner', CONFIG / 'ur5.yaml'), 'robot planner:'),
+    'lifecycle_estimator': (node_cmd('nodes.lifecycle_estimator', SIM1),
+                            'waiting for configure'),
 }
 
 
@@ -167,6 +170,8 @@ def test_two_sigints_3ms_apart_and_sigterm_exit_0(name, tmp_path):
     """As ``ros2 launch`` on Ctrl-C (the terminal's SIGINT and the one launch forwards):
     exit 0, no traceback, no abort, three times each; and SIGTERM."""
     domain = 226
+    if name == 'robot_planner':
+        pytest.importorskip('crocoddyl')
     args, ready = NODES[name]
     for sigs in [[signal.SIGINT, signal.SIGINT]] * 3 + [[signal.SIGTERM]]:
         proc = spawn(args, domain, tmp_path)

@@ -49,12 +49,9 @@ from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSPolicyKind, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
-from rclpy.service import Service
-from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 from std_srvs.srv import Trigger
@@ -70,7 +67,13 @@ from sioc_ros.nodes.common import (
     run,
     weights_message,
 )
-from sioc_ros.nodes.outputs import estimate_message, wait_for_string
+from sioc_ros.nodes.outputs import (
+    check_types,
+    clock_jumped,
+    destroy_entities,
+    estimate_message,
+    wait_for_string,
+)
 from sioc_ros.nodes.runtime import ESTIMATOR_KEYS, RUNTIME_KEYS, RuntimeParameters
 from sioc_ros.pipeline.convert import (
     JointStateView,
@@ -86,6 +89,7 @@ if TYPE_CHECKING:
 
     from rclpy.clock import TimeJump
     from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo
+    from rclpy.subscription import Subscription
     from rclpy.timer import Timer
 
     from sioc_core.records import Estimate
@@ -203,15 +207,7 @@ class EstimatorNode(Node):
 
     def _deactivate(self) -> None:
         """Destroy what :meth:`_activate` created (a lifecycle node's deactivate)."""
-        for entity in self._interfaces:
-            if isinstance(entity, Subscription):
-                self.destroy_subscription(entity)
-            elif isinstance(entity, Publisher):
-                self.destroy_publisher(entity)
-            elif isinstance(entity, Service):
-                self.destroy_service(entity)
-            else:
-                self.destroy_timer(entity)
+        destroy_entities(self, self._interfaces)
         self._interfaces, self.subs, self.diagnostics_timer = [], [], None
 
     def _urdf_from_topic(self, topic: str) -> str:
@@ -219,20 +215,8 @@ class EstimatorNode(Node):
         return wait_for_string(self, topic, lambda: bool(STOP))
 
     def _clock_jumped(self, jump: TimeJump) -> None:
-        """The ROS clock jumped back (a bag replayed again, ``--loop``): start afresh.
-
-        Stamps before the newest one would be refused as ``stamp_backwards`` forever;
-        as tf2's buffer, the estimator clears itself (``clock_jumps`` in diagnostics).
-        """
-        live = getattr(self, 'live', None)
-        if live is None or jump.delta.nanoseconds >= 0:
-            return
-        pairs = live.counts['pairs'] - live.counts['pairs_at_reset']
-        live.clock_jumped(time.monotonic(), self.get_clock().now().nanoseconds,
-                          -jump.delta.nanoseconds)
-        self.get_logger().warning(
-            f'the ROS clock jumped back {-jump.delta.nanoseconds * 1e-9:.3f} s: estimator '
-            f'reset after {pairs} pairs (clock jump {live.counts["clock_jumps"]})')
+        """The ROS clock jumped (a looped bag): :func:`~outputs.clock_jumped`."""
+        clock_jumped(self, getattr(self, 'live', None), jump)
 
     def _subscribe(self, msg_type: Any, topic: str, callback: Callable[..., None],
                    qos: Any, raw: bool = False) -> Subscription:
@@ -335,27 +319,8 @@ class EstimatorNode(Node):
         self._check_types(self._topics.get(topic, topic))
 
     def _check_types(self, only: str | None = None) -> None:
-        """Compare the publishers' types with ours (every diagnostics period, and on events).
-
-        A publisher of another type never delivers; it is logged once (naming its node
-        and type) and an ERROR in the ``input`` status until it is gone.
-        """
-        for sub in self.subs:
-            topic = sub.topic_name
-            if only is not None and topic != only:
-                continue
-            ours = _type_name(sub.msg_type)
-            wrong = sorted({f'{_node_of(i)} ({i.topic_type})'
-                            for i in self.get_publishers_info_by_topic(topic)
-                            if i.topic_type != ours})
-            text = ', '.join(wrong)
-            if wrong and self.live.type_incompatible.get(topic) != text:
-                self.get_logger().error(f'{topic}: publisher of the wrong type: {text}; '
-                                        f'expected {ours}: its messages never arrive')
-            if wrong:
-                self.live.type_incompatible[topic] = text
-            else:
-                self.live.type_incompatible.pop(topic, None)
+        """Publishers of another type on the inputs: :func:`~outputs.check_types`."""
+        check_types(self, self.subs, self.live.type_incompatible, only)
 
     def _recheck_qos(self) -> None:
         """Forget an incompatibility once no publisher on the topic still has it."""
@@ -442,18 +407,6 @@ def _joint_state_view(data: bytes) -> JointStateView:
     msg = deserialize_message(data, JointState)
     return JointStateView(stamp_ns(msg.header), list(msg.name), msg.position, msg.velocity,
                           msg.effort)
-
-
-def _node_of(info: Any) -> str:
-    """The publishing node's full name in a graph entry (``?`` until discovered)."""
-    if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
-        return 'a node not yet discovered'
-    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-
-
-def _type_name(msg_type: Any) -> str:
-    """``pkg/msg/Name`` of an rclpy message class (as the graph reports types)."""
-    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
 
 
 def _policy_name(kind: Any) -> str:

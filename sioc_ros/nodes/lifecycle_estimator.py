@@ -42,6 +42,7 @@ class LifecycleEstimatorNode(LifecycleNodeMixin, EstimatorNode):
         LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
         self.finished = False
         self._active = False
+        self.get_logger().info('unconfigured: waiting for configure (lifecycle node)')
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         """Read the parameters, build the estimator (FAILURE naming a bad parameter)."""

@@ -32,11 +32,15 @@ from sioc_core.errors import ConfigError
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
+    from rclpy.clock import TimeJump
     from rclpy.node import Node
 
     from sioc_core.records import Estimate
+    from sioc_ros.pipeline.live import LiveEstimator
 
-__all__ = ['estimate_message', 'read_estimate', 'urdf_file', 'wait_for_string']
+__all__ = ['check_types', 'clock_jumped', 'destroy_entities', 'estimate_message',
+           'read_estimate', 'type_name', 'urdf_file', 'wait_for_string',
+           'wrong_type_publishers']
 
 #: Diagnostic levels (the byte values of ``diagnostic_msgs/DiagnosticStatus``).
 _OK, _WARN = b'\x00', b'\x01'
@@ -154,3 +158,80 @@ def urdf_file(text: str, topic: str) -> str:
     path = folder / 'robot_description.urdf'
     path.write_text(text)
     return str(path)
+
+
+def type_name(msg_type: Any) -> str:
+    """``pkg/msg/Name`` of an rclpy message class (as the graph reports types)."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
+def _node_of(info: Any) -> str:
+    """The publishing node's full name in a graph entry (until discovered: says so)."""
+    if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
+        return 'a node not yet discovered'
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
+def wrong_type_publishers(node: Node, sub: Any) -> str:
+    """The publishers on ``sub``'s topic of another type: ``/ns/node (pkg/msg/T), ...``."""
+    ours = type_name(sub.msg_type)
+    return ', '.join(sorted({f'{_node_of(i)} ({i.topic_type})'
+                             for i in node.get_publishers_info_by_topic(sub.topic_name)
+                             if i.topic_type != ours}))
+
+
+def destroy_entities(node: Node, entities: Sequence[Any]) -> None:
+    """Destroy subscriptions, publishers, services and timers of ``node``."""
+    from rclpy.publisher import Publisher  # noqa: PLC0415
+    from rclpy.service import Service  # noqa: PLC0415
+    from rclpy.subscription import Subscription  # noqa: PLC0415
+
+    for entity in entities:
+        if isinstance(entity, Subscription):
+            node.destroy_subscription(entity)
+        elif isinstance(entity, Publisher):
+            node.destroy_publisher(entity)
+        elif isinstance(entity, Service):
+            node.destroy_service(entity)
+        else:
+            node.destroy_timer(entity)
+
+
+def check_types(node: Node, subs: Sequence[Any], found: dict[str, str],
+                only: str | None = None) -> None:
+    """Compare the publishers' types on each input with ours; keep ``found`` current.
+
+    ``found`` (:attr:`LiveEstimator.type_incompatible`) maps a topic to its wrong-type
+    publishers (an ERROR in the ``input`` status); a new or changed entry is logged,
+    naming them. A publisher of another type never delivers. Run at every diagnostics
+    report and on rclpy's incompatible-type event (``only``: that topic).
+    """
+    for sub in subs:
+        topic = sub.topic_name
+        if only is not None and topic != only:
+            continue
+        text = wrong_type_publishers(node, sub)
+        if text and found.get(topic) != text:
+            node.get_logger().error(f'{topic}: publisher of the wrong type: {text}; expected '
+                                    f'{type_name(sub.msg_type)}: its messages never arrive')
+        if text:
+            found[topic] = text
+        else:
+            found.pop(topic, None)
+
+
+def clock_jumped(node: Node, live: LiveEstimator | None, jump: TimeJump) -> None:
+    """The ROS clock jumped back (a bag replayed again, ``--loop``): start afresh.
+
+    Stamps before the newest one would be refused as ``stamp_backwards`` forever; as
+    tf2's buffer, the estimator clears itself (:meth:`LiveEstimator.clock_jumped`,
+    ``clock_jumps`` in diagnostics) and says so.
+    """
+    back = -jump.delta.nanoseconds
+    if live is None or back <= 0:
+        return
+    pairs = live.counts['pairs'] - live.counts['pairs_at_reset']
+    live.clock_jumped(time.monotonic(), node.get_clock().now().nanoseconds, back)
+    node.get_logger().warning(
+        f'the ROS clock jumped back {back * 1e-9:.3f} s: estimator reset after {pairs} '
+        f'pairs (clock jump {live.counts["clock_jumps"]})')
