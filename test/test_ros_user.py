@@ -234,8 +234,8 @@ def test_wrong_type_publisher_is_named_in_the_log_and_diagnostics(tmp_path):
 # ------------------------------------------------------------------ ~/estimate
 def test_stamped_estimate_carries_everything(tmp_path):
     """One ~/estimate per identification, stamped with the identifying pair's stamp,
-    with the labels, the weights (= ~/weights), dim, certified; std and covariance for
-    the noisy estimator, consistent with ~/weights_std and ~/weights_covariance."""
+    with the labels, the weights (= ~/weights), dim and certified (the exact-data
+    estimator: no std or covariance keys)."""
     domain = 228
     problem = load_problem(SIM1)
     model = problem.linear
@@ -517,3 +517,26 @@ def test_docs_say_what_in_netns_isolates_and_how_to_reach_a_robot():
     section = text.split('## Against a real robot (no `in_netns`)', 1)[1].split('\n## ', 1)[0]
     assert 'private network namespace' in section and 'never reaches' in section
     assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET' in section and 'ROS_DOMAIN_ID' in section
+
+
+def test_estimate_message_round_trip_with_std_and_covariance():
+    """The noisy estimator's record: std and covariance survive ~/estimate exactly
+    (17 significant digits), with the pair's stamp, dim and certified flag."""
+    from sioc_ros.nodes.outputs import estimate_message
+
+    problem = load_problem(SIM1)
+    labels = list(problem.model.labels)
+    rng = np.random.default_rng(3)
+    cov = rng.normal(size=(5, 5))
+    cov = cov @ cov.T
+    rec = problem.estimator().batch(*simulate_lqr(
+        problem.linear, dlqr_gain(problem.linear, np.array(problem.params['demo.q_true'])),
+        np.array(problem.params['demo.x0']), 8))[-1]
+    rec = rec._replace(std=np.sqrt(np.diag(cov)), covariance=cov)
+    got = read_estimate(estimate_message(rec, T0 + 7, labels, '/ns/sioc_estimator', 8))
+    assert got['stamp'] == T0 + 7 and got['step'] == rec.step
+    assert got['labels'] == labels and got['certified'] == bool(rec.certified)
+    assert got['dim'] == (8 if rec.dim is None else rec.dim)
+    assert got['weights'] == [float(w) for w in rec.weights]
+    assert got['std'] == [float(v) for v in np.sqrt(np.diag(cov))]
+    assert np.array_equal(np.array(got['covariance']), cov)
