@@ -250,8 +250,8 @@ def test_estimator_launch_namespace_remaps_sim_time_and_ctrl_c(tmp_path):
         rc, out, err = finish(proc, timeout=30, fail_on_hang=True)
     finally:
         ros.close()
-        if proc.poll() is None:
-            proc.kill()
+        if proc.poll() is None:  # SIGINT first: a killed launch orphans its nodes
+            finish(proc, signal.SIGINT, timeout=30)
     assert sim_time.bool_value is True
     assert list(A.double_array_value) == load_params(CONFIG / 'sim1.yaml')['system.A']
     text = out + err
@@ -278,8 +278,8 @@ def test_demo_launch_runs_with_the_configs_mode(tmp_path):
         rc, out, err = finish(proc, timeout=30, fail_on_hang=True)
     finally:
         ros.close()
-        if proc.poll() is None:
-            proc.kill()
+        if proc.poll() is None:  # SIGINT first: a killed launch orphans its nodes
+            finish(proc, signal.SIGINT, timeout=30)
     text = out + err
     assert rc == 0 and 'Traceback' not in text, text
     assert text.count('process has finished cleanly') == 2, text
