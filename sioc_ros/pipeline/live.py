@@ -21,6 +21,7 @@ Per state/control sample:
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -50,6 +51,7 @@ if TYPE_CHECKING:
 __all__ = [
     'DROP_REASONS',
     'ERROR',
+    'JUMP_WINDOW',
     'OK',
     'WARN',
     'ArrivalPairer',
@@ -63,7 +65,11 @@ __all__ = [
 #: Reasons a sample is dropped after conversion (pairing, estimator), in addition to
 #: :data:`sioc_ros.pipeline.convert.REASONS`.
 DROP_REASONS = ('unpaired_state', 'unpaired_control', 'duplicate_stamp', 'stamp_backwards',
-                'estimator_error')
+                'estimator_error', 'before_clock_jump')
+
+#: Seconds (steady) after a clock jump during which samples stamped from before it are
+#: dropped (:meth:`LiveEstimator.clock_jumped`): those still queued when it came.
+JUMP_WINDOW = 1.0
 
 #: Diagnostic levels (the byte values of ``diagnostic_msgs/DiagnosticStatus``).
 OK, WARN, ERROR = 0, 1, 2
@@ -234,14 +240,18 @@ class LiveEstimator:
         ``state_messages``, ``control_messages``, ``joint_states_messages`` (every
         message offered, also rejected ones), ``pairs`` (reached the estimator),
         ``identifications``, ``certified``, ``intersect``, ``reinit``, ``skip``,
-        ``resets``, ``changes`` (records on which the estimator detected that the
-        weights changed: ``Estimate.change`` set).
+        ``resets``, ``clock_jumps`` (resets because time went back:
+        :meth:`clock_jumped`), ``changes`` (records on which the estimator detected that
+        the weights changed: ``Estimate.change`` set).
     reader : JointStateReader
         Reads ``x`` and ``u`` from JointState messages as the settings say (joint
         names, velocity); the node and bag estimation both use it.
     qos_incompatible : dict
         Input topic → the QoS policy a publisher on it offers incompatibly (kept up to
         date by the node); reported as ERROR in the ``input`` status.
+    type_incompatible : dict
+        Input topic → the publishers of another message type on it (``node (type)``,
+        kept up to date by the node); reported as ERROR in the ``input`` status.
     last : Estimate or None
         The latest estimator record (``None`` before the first pair, after a reset).
     last_change : Estimate or None
@@ -277,6 +287,7 @@ class LiveEstimator:
         self.reader = JointStateReader(model.n, model.m, s.state_joints, s.control_joints,
                                        s.velocity)
         self.qos_incompatible: dict[str, str] = {}
+        self.type_incompatible: dict[str, str] = {}
         self.problem = problem
         self.settings = s
         self.estimator = estimator if estimator is not None else problem.estimator()
@@ -292,6 +303,7 @@ class LiveEstimator:
         self.last_change: Estimate | None = None
         self.last_stamp_gap: float | None = None
         self._rejected: Counter[str] = Counter()
+        self._stale: tuple[int, float] | None = None  # (stamp above, until): clock_jumped
         self._prev_stamp: int | None = None
         self._window = _Window()
         self._since = 0.0
@@ -316,9 +328,24 @@ class LiveEstimator:
         self.counts[f'{kind}_messages'] += 1
         self._rejected[reason] += 1
 
+    def _before_jump(self, stamp: int) -> bool:
+        """A sample stamped from before the latest clock jump (dropped, counted)."""
+        if self._stale is None:
+            return False
+        above, until = self._stale
+        if time.monotonic() > until:
+            self._stale = None
+            return False
+        if stamp > above:
+            self._rejected['before_clock_jump'] += 1
+            return True
+        return False
+
     def state(self, stamp: int, x: Array) -> list[Processed]:
         """Offer a converted state with its stamp (ns); returns the pairs processed."""
         self.counts['state_messages'] += 1
+        if self._stale is not None and self._before_jump(stamp):
+            return []
         return self._process(self.pairer.add_state(stamp, x))
 
     def joint_state(self, stamp: int, x: Array, u: Array) -> list[Processed]:
@@ -328,6 +355,8 @@ class LiveEstimator:
         ``stamp_backwards``), as the stamp pairer does.
         """
         self.counts['joint_states_messages'] += 1
+        if self._stale is not None and self._before_jump(stamp):
+            return []
         last = self.clock.last  # (held pairs included)
         if last is not None and stamp <= last:
             self._rejected['duplicate_stamp' if stamp == last else 'stamp_backwards'] += 1
@@ -337,6 +366,8 @@ class LiveEstimator:
     def control(self, stamp: int, u: Array) -> list[Processed]:
         """Offer a converted control with its stamp (ns); returns the pairs processed."""
         self.counts['control_messages'] += 1
+        if self._stale is not None and self._before_jump(stamp):
+            return []
         return self._process(self.pairer.add_control(stamp, u))
 
     def flush(self) -> list[Processed]:
@@ -400,6 +431,22 @@ class LiveEstimator:
         if now is not None:
             self.start(now)
 
+    def clock_jumped(self, now: float | None = None, to: int | None = None,
+                     back: int = 0) -> None:
+        """Time went back (a replayed bag's ``/clock`` looped): :meth:`reset`, counted.
+
+        The stamps that follow are before the ones seen so far; without the reset every
+        one would be dropped as ``stamp_backwards``. ``to`` (ns) is the time jumped to and
+        ``back`` (ns) how far: for :data:`JUMP_WINDOW` s, a sample stamped more than
+        ``back / 2`` after ``to`` was sent before the jump (still queued when the clock
+        message came) and is dropped (``before_clock_jump``), or it would pair and make
+        every later stamp look backwards.
+        """
+        self.counts['clock_jumps'] += 1
+        self.reset(now)
+        if to is not None and back > 0:
+            self._stale = (to + back // 2, time.monotonic() + JUMP_WINDOW)
+
     # ------------------------------------------------------------------ status
     def start(self, now: float) -> None:
         """Start the no-identification timer at ``now`` (steady seconds)."""
@@ -439,10 +486,12 @@ class LiveEstimator:
         d_lost = c['pairs_lost'] - win.lost
         self._window = _Window(messages, paired, total_rejected,
                                rejected['estimator_error'], c['pairs_lost'])
-        if self.qos_incompatible:
+        if self.qos_incompatible or self.type_incompatible:
             level, summary = ERROR, '; '.join(
-                f'a publisher on {topic} offers an incompatible {policy} QoS'
-                for topic, policy in sorted(self.qos_incompatible.items()))
+                [f'a publisher on {topic} offers an incompatible {policy} QoS'
+                 for topic, policy in sorted(self.qos_incompatible.items())]
+                + [f'wrong message type on {topic}: {who}'
+                   for topic, who in sorted(self.type_incompatible.items())])
         elif d_msg and not d_pairs:
             level, summary = ERROR, f'{d_msg} samples since last report, none paired'
         elif d_rej or d_lost:
@@ -467,6 +516,8 @@ class LiveEstimator:
                    ('last_stamp_gap', _fmt(self.last_stamp_gap))]
         inputs += [(f'incompatible_qos.{topic}', policy)
                    for topic, policy in sorted(self.qos_incompatible.items())]
+        inputs += [(f'incompatible_type.{topic}', who)
+                   for topic, who in sorted(self.type_incompatible.items())]
         identified = self._last_identified_at
         since = now - (self._since if identified is None else identified)
         dyn = getattr(self.estimator, 'dynamics', None)
@@ -490,6 +541,7 @@ class LiveEstimator:
                ('certified', str(c['certified'])),
                ('intersect', str(c['intersect'])), ('reinit', str(c['reinit'])),
                ('skip', str(c['skip'])), ('resets', str(c['resets'])),
+               ('clock_jumps', str(c['clock_jumps'])),
                ('estimator_errors', str(rejected['estimator_error'])),
                ('off_dynamics', str(off[0])), ('dynamics_checked', str(off[1])),
                ('dim', '' if last is None else str(published_dim(last, self.N))),
