@@ -564,7 +564,7 @@ def test_bag_info_prints_what_ros2_bag_info_prints(tmp_path, problem):
 Files:             run.mcap
 Bag size:          {size / 1024:.1f} KiB
 Storage id:        mcap
-ROS Distro:        unknown
+ROS Distro:        jazzy
 Duration:          0.950000000s
 Start:             Nov 14 2023 22:13:20.000000000 (1700000000.000000000)
 End:               Nov 14 2023 22:13:20.950000000 (1700000000.950000000)

@@ -235,3 +235,26 @@ def test_sioc_bag_record_on_a_full_disk_exits_3(tmp_path: Path) -> None:
     assert 'recording stopped' in err and 'No space left on device' in err, err
     assert 'Traceback' not in err
     assert 'kept what was written' in err, err
+
+
+@pytest.mark.parametrize(('name', 'storage'), [('a.mcap', None), ('a.db3', None),
+                                               ('dir_mcap', 'mcap'), ('dir_db3', 'sqlite3')])
+def test_the_metadata_says_jazzy(tmp_path, name, storage, capsys):
+    """As Jazzy's rosbag2 writes it (rosbags writes ``rosbags``): the metadata record of an
+    MCAP, the schema and metadata tables of a db3, a directory bag's metadata.yaml."""
+    store = bag.typestore()
+    path = tmp_path / name
+    with bag.BagWriter(path, storage) as writer:
+        writer.add_topic('/text', STRING)
+        writer.write('/text', 1_000_000_000, store.serialize_cdr(
+            store.types[STRING](data='x'), STRING))
+    with Reader(path) as reader:  # rosbags reads the distro from metadata.yaml only
+        assert reader.ros_distro == ('jazzy' if storage else None)
+        assert reader.message_count == 1
+    assert bag.embedded_distro(path) == (None if storage else 'jazzy')
+    if storage is not None:
+        assert 'ros_distro: jazzy' in (path / 'metadata.yaml').read_text()
+        assert bag.embedded_distro(next(path.glob('*.*3')) if storage == 'sqlite3'
+                                   else next(path.glob('*.mcap'))) == 'jazzy'
+    assert sioc_main(['bag', 'info', str(path)]) == 0
+    assert 'ROS Distro:        jazzy' in capsys.readouterr().out

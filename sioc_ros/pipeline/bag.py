@@ -28,6 +28,7 @@ missing-step decisions (:class:`sioc_core.pairing.StepClock`) and counters.
 
 from __future__ import annotations
 
+import re
 import shutil
 import sqlite3
 import sys
@@ -665,6 +666,28 @@ def qos_text(profile: Qos) -> str:
     return ', '.join(parts)
 
 
+def embedded_distro(path: Path) -> str | None:
+    """The ``ros_distro`` a single storage file holds (rosbags reads it from metadata.yaml only).
+
+    A db3's ``schema`` table; an MCAP's ``rosbag2`` metadata record (the YAML of
+    metadata.yaml, written at close near the file's end: its last 1 MiB is searched).
+    """
+    try:
+        if path.suffix == '.db3':
+            conn = sqlite3.connect(f'{path.resolve().as_uri()}?mode=ro', uri=True)
+            try:
+                row = conn.execute('SELECT ros_distro FROM schema').fetchone()
+            finally:
+                conn.close()
+            return str(row[0]) if row and row[0] else None
+        with path.open('rb') as fh:
+            fh.seek(max(0, path.stat().st_size - (1 << 20)))
+            found = re.findall(rb'ros_distro: ([A-Za-z0-9_]+)', fh.read())
+        return found[-1].decode() if found else None
+    except (OSError, sqlite3.Error):
+        return None
+
+
 def bag_info(path: str | Path, topic_names: bool = False) -> str:
     """What ``ros2 bag info`` prints for a bag, and the offered QoS of each topic.
 
@@ -693,7 +716,7 @@ def bag_info(path: str | Path, topic_names: bool = False) -> str:
         count = reader.message_count
         start = reader.start_time if count else 0
         duration = reader.duration - 1 if count else 0  # rosbags' duration is end - start + 1
-        distro = reader.ros_distro or 'unknown'
+        distro = reader.ros_distro or (None if p.is_dir() else embedded_distro(p)) or 'unknown'
     finally:
         reader.close()
     size = sum(f.stat().st_size for f in files if f.exists())

@@ -99,6 +99,16 @@ class _Pacing:
             self.pending > 0 and time.monotonic() - self.since >= CHUNK_SECONDS)
 
 
+#: The distro a bag says it was recorded on (``ros2 bag info``'s "ROS Distro"), as Jazzy's
+#: rosbag2 writes it; rosbags itself writes ``rosbags``.
+ROS_DISTRO = 'jazzy'
+
+
+def _as_jazzy(metadata: str) -> str:
+    """The metadata YAML of rosbags with :data:`ROS_DISTRO` for its ``ros_distro: rosbags``."""
+    return metadata.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
+
+
 class ChunkedMcapWriter(McapWriter):
     """rosbags' MCAP storage, with small chunks flushed to the file as they close."""
 
@@ -122,6 +132,9 @@ class ChunkedMcapWriter(McapWriter):
             self.close_chunk()
             self.pacing.pending = 0
         self.bio.flush()
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, _as_jazzy(metadata))  # the file's rosbag2 metadata record
 
 
 class WalSqlite3Writer(Sqlite3Writer):
@@ -147,9 +160,11 @@ class WalSqlite3Writer(Sqlite3Writer):
             self.conn.execute('PRAGMA wal_checkpoint(PASSIVE)')
 
     def close(self, version: int, metadata: str) -> None:
-        super().close(version, metadata)  # commits
+        super().close(version, _as_jazzy(metadata))  # commits
         conn = sqlite3.connect(str(self.path))
         try:  # back to a self-contained file: the WAL folded in and removed
+            with conn:
+                conn.execute('UPDATE schema SET ros_distro = ?', (ROS_DISTRO,))
             conn.execute('PRAGMA journal_mode=DELETE')
         finally:
             conn.close()
@@ -219,6 +234,8 @@ class InPlaceWriter(Writer):
         super().close()
         if self.single:
             self.metapath.unlink(missing_ok=True)
+        else:
+            self.metapath.write_text(_as_jazzy(self.metapath.read_text('utf8')), 'utf8')
         self.release_reserve()
 
 
@@ -352,7 +369,7 @@ def _write_metadata(directory: Path, files: list[Path]) -> int:
             'message_count': total,
             'topics_with_message_count': list(topics.values()),
             'compression_format': '', 'compression_mode': '',
-            'files': files_meta, 'custom_data': None, 'ros_distro': 'rosbags'}
+            'files': files_meta, 'custom_data': None, 'ros_distro': ROS_DISTRO}
     text = yaml.safe_dump({'rosbag2_bagfile_information': info}, default_flow_style=False)
     tmp = directory / 'metadata.yaml.tmp'
     tmp.write_text(text, encoding='utf-8')
