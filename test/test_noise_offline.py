@@ -22,7 +22,7 @@ from scipy import stats
 
 from sioc_core import crb
 from sioc_core.errors import ConfigError
-from sioc_core.noisy import NoisyPMP
+from sioc_core.noisy import Tuning
 from sioc_core.paper import config_path
 from sioc_core.simulate import dlqr_gain, simulate_lqr
 from sioc_ros.cli import demo as demo_cli
@@ -172,8 +172,8 @@ def test_constant_weights_raise_no_more_alarms_than_the_stated_rate() -> None:
         alarms += sum(r.change is not None for r in records)
         tested += sum(r.identified for r in records)  # the pairs the change test ran on
     assert tested > 96 * 90
-    # at most ALPHA per tested pair: the count is below Poisson's 1 - 1e-3 quantile
-    bound = stats.poisson.ppf(1.0 - 1e-3, NoisyPMP.ALPHA * tested)
+    # at most Tuning.alpha per tested pair: the count is below Poisson's 1 - 1e-3 quantile
+    bound = stats.poisson.ppf(1.0 - 1e-3, Tuning().alpha * tested)
     assert alarms <= bound, (alarms, tested, bound)
 
 

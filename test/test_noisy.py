@@ -16,7 +16,7 @@ from sioc_core import crb
 from sioc_core.constraints import Box, Normalization
 from sioc_core.errors import ConfigError
 from sioc_core.examples import pendulum
-from sioc_core.noisy import NoisyPMP
+from sioc_core.noisy import NoisyPMP, Tuning
 from sioc_core.simulate import dlqr_gain, optimal_trajectory, random_system, simulate_lqr
 from sioc_core.sioc import SIOC
 
@@ -249,7 +249,7 @@ def test_no_false_alarm_on_constant_weights() -> None:
         _est, recs = run(problem.model, problem.normalization, xn, un, sx, su)
         alarms += sum(r.reason.startswith('change detected') for r in recs)
         tested += sum(r.identified for r in recs)
-    # ALPHA = 1e-4 per pair: at most 0.5 expected here; 0 observed on these seeds
+    # Tuning.alpha = 1e-4 per pair: at most 0.5 expected here; 0 observed on these seeds
     assert tested > 96 * 30
     assert alarms == 0
 
@@ -289,7 +289,7 @@ def test_bounded_memory_and_state_unchanged_by_a_bad_pair() -> None:
     for _ in range(3):
         est.batch(xn, un)
         est.break_sequence()
-    assert est.kept == NoisyPMP.WINDOW
+    assert est.kept == Tuning().window
     k, R = est.k, est.R.copy()
     with pytest.raises(ValueError, match='len'):
         est.update(np.ones(2), np.ones(2))
@@ -369,7 +369,7 @@ def test_twenty_states_from_lqr_episodes(seed: int) -> None:
                         us + rng.normal(size=us.shape) * su, strict=True):
             rec = est.update(x, u)
     assert rec.weights is not None and rel_err(rec.weights, q) < 0.01
-    assert est.kept <= NoisyPMP.WINDOW_MAX
+    assert est.kept <= Tuning().window_max
 
 
 def test_urdf_robot_noise_through_the_dynamics_is_not_a_jump() -> None:

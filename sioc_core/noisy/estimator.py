@@ -1,0 +1,423 @@
+r"""The noisy-data estimator: orchestration of the factor, the window and the policies.
+
+``dim`` is ``1 +`` the number of directions of ``[λ_{k+1}; θ]`` that the data do not
+determine at all: in coordinates scaled by the size of the known element (``θ``) and by
+``|value| · max ‖Fu‖/‖fu‖`` over the segment (``λ``, the size stationarity implies), the
+directions whose standard deviation exceeds ``Tuning.dim_std = 10⁴``. On noise-free data
+the undetermined directions have no information at all, so ``dim`` falls as SIOC's does,
+unless a direction SIOC resolves is itself weaker than that at the declared noise (sim 2
+at σ = 10⁻³: one pair later); with noise, a direction determined only to worse than
+``10⁴`` times its size counts as undetermined. ``dim == 1`` is an identification:
+``weights`` is published with ``std`` and ``covariance`` at every such pair (however large
+the std: ``certified`` says whether it is useful). ``gap`` is ``1/‖M⁻¹‖_F`` of that scaled
+square-root information ``M``, a lower bound on its smallest singular value (the weakest
+direction's size over its std, ``≥ 10⁻⁴`` when identified); ``residual`` is ``RSS / dof``
+(about 1 when the noise model holds); ``error_bound`` is the relative rms standard error
+``sqrt(tr C_q)/‖q̂‖``; ``steps_in_cycle`` the pairs of the segment.
+
+``certified`` (every condition; the first failed one in :attr:`NoisyPMP.certificate`):
+identified; ``4 · sqrt(tr C_q)/‖q̂‖ ≤ 0.1`` (``cert_rms``), so an error above 0.1 would be
+a four-standard-deviation event; the linearisation has converged (a re-filter is predicted
+to move the estimate by at most ``relin`` std); the pairs of the prior were linearised
+within ``cert_lin`` ``‖q̂‖`` of ``q̂`` (farther, the prior's information is not that of the
+pairs at ``q̂``); the residuals are consistent with the noise model: no change is detected
+and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``.
+
+Change detection (:mod:`sioc_core.noisy.change`): at every identified pair; on an alarm
+the estimate restarts from the change point, re-fitting the window's pairs from there (the
+pairs before it are dropped, the published weights withdrawn); the record's ``reason`` is
+``change detected: restarted from step j`` and :attr:`NoisyPMP.change` holds ``j`` on that
+record.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+from sioc_core.base import EstimatorBase
+from sioc_core.certificate import Verdict
+from sioc_core.errors import ConfigError
+from sioc_core.models import LinearModel
+from sioc_core.noisy import srif, summary
+from sioc_core.noisy.change import change_point
+from sioc_core.noisy.factor import PairFactor
+from sioc_core.noisy.general import General
+from sioc_core.noisy.layout import Layout, as_stds
+from sioc_core.noisy.linear_quadratic import LinearQuadratic
+from sioc_core.noisy.linearisation import ClosedForm, Taylor
+from sioc_core.noisy.pair import Pair
+from sioc_core.noisy.relinearise import Relinearisation
+from sioc_core.noisy.tuning import Tuning
+from sioc_core.noisy.window import Window
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from numpy.typing import ArrayLike, NDArray
+
+    from sioc_core.constraints import Box, Normalization
+    from sioc_core.models import Model
+    from sioc_core.noisy.linearisation import Linearisation
+    from sioc_core.records import Action, Estimate
+
+    Array = NDArray[np.float64]
+
+__all__ = ['NoisyPMP', 'interior', 'linearisation', 'noise_arguments']
+
+Scale = Literal['given', 'estimate']
+_TINY = float(np.finfo(float).tiny)
+
+
+def linearisation(model: Model, layout: Layout, tuning: Tuning) -> Linearisation:
+    """The :class:`~sioc_core.noisy.linearisation.Linearisation` of ``model``."""
+    if isinstance(model, LinearModel):
+        if model.kind == 'diagonal':
+            return LinearQuadratic(model, layout, tuning.hard)
+        return General(ClosedForm(model), layout, tuning.hard)
+    return General(Taylor(model), layout, tuning.hard)
+
+
+def noise_arguments(model: Model, params: Mapping[str, Any]) -> dict[str, Any]:
+    """``state_std``, ``control_std``, ``scale`` of :class:`NoisyPMP` from a validated mapping.
+
+    The stds are one value or one per coordinate; ``noise.scale`` is ``given`` (default)
+    or ``estimate``. A missing or bad value raises :class:`ConfigError` naming its key.
+    """
+    values = {}
+    for key, size in (('noise.state_std', model.n), ('noise.control_std', model.m)):
+        value = params.get(key)
+        if value is None:
+            raise ConfigError(key, 'missing (the noisy-data estimator needs the noise stds)')
+        try:
+            values[key] = as_stds(key, value, size)
+        except ValueError as exc:
+            raise ConfigError(key, str(exc).removeprefix(f'{key} ')) from None
+    scale = params.get('noise.scale') or 'given'
+    if scale not in ('given', 'estimate'):
+        raise ConfigError('noise.scale', f"expected 'given' or 'estimate', got {scale!r}")
+    return {'state_std': values['noise.state_std'], 'control_std': values['noise.control_std'],
+            'scale': 'estimate' if scale == 'estimate' else 'given'}
+
+
+def interior(box: Box, u: Array, margin: Array) -> bool:
+    """``u ∈ int(U)`` with ``margin`` (per coordinate) from every bound (eq. 18)."""
+    if box.u_min is not None and np.any(u <= box.u_min + margin):
+        return False
+    return not (box.u_max is not None and np.any(u >= box.u_max - margin))
+
+
+def _weak_prior(lay: Layout, tuning: Tuning) -> tuple[Array, NDArray[np.intp]]:
+    """Rows of the weak prior on ``θ`` and its ridge's places (:meth:`NoisyPMP._solve_lin`).
+
+    ``θ`` near the known element's value, std ``kappa`` times it; a ridge far below the
+    data on ``(ε_ξ, λ)``: every direction is solvable before the data determine it; once
+    they do, its effect is ``O((std / (kappa a))²)``.
+    """
+    n, c, p = lay.n, lay.c, lay.p
+    wq = 1.0 / (tuning.kappa * lay.a_q)
+    L = np.zeros((c, c + 1))
+    L[2 * n + np.arange(p), 2 * n + np.arange(p)] = wq
+    L[2 * n + np.arange(p), c] = wq * lay.q0[lay.free]
+    return L, np.arange(2 * n)
+
+
+class NoisyPMP(EstimatorBase):
+    r"""Online maximum-likelihood IOC from noisy pairs, with calibrated uncertainty.
+
+    See :mod:`sioc_core.noisy` for the model and the algorithm, and
+    :mod:`sioc_core.noisy.estimator` for ``dim``, the certificate and change detection.
+
+    Parameters
+    ----------
+    model : Model
+        Dynamics and features.
+    normalization : Normalization
+        Known element ``q_i = value`` or known norm ``‖q‖`` (eq. 17).
+    box : Box, optional
+        Control constraints (eq. 18).
+    state_std : float or array_like (n,)
+        Absolute standard deviation of the measurement noise on each state coordinate.
+    control_std : float or array_like (m,)
+        Absolute standard deviation of the noise on each control coordinate.
+    scale : {'given', 'estimate'}
+        ``given``: the stds are the noise. ``estimate``: only their ratios are known; a
+        common factor ``ŝ² = RSS / dof`` is estimated (``RSS``: the squared whitened
+        innovations; ``dof``: :class:`~sioc_core.noisy.summary.DofCount`) and scales the
+        covariance.
+    tuning : Tuning, optional
+        The constants (:class:`~sioc_core.noisy.tuning.Tuning`); default the documented.
+
+    Attributes
+    ----------
+    n, m, n_f, N : int
+        Dimensions; ``N = n + n_f``.
+    tuning, layout : Tuning, Layout
+        The constants; the unknowns and the chart of ``q``.
+    sigma_x, sigma_u : ndarray (n,), (m,)
+        ``state_std``, ``control_std``.
+    scale : {'given', 'estimate'}
+    s : float
+        Noise scale factor: 1 (given) or ``ŝ`` (estimated; 1 until ``dof ≥ 1``).
+    q, std, covariance : ndarray or None
+        Latest published weights, their standard errors (0 for the known element) and
+        covariance (with a known norm projected on the sphere's tangent space; read only).
+    R, b : ndarray (r, c), (r,)
+        Triangular square-root information of the separator ``(ε_ξ, λ_{k+1}, θ)``,
+        ``c = 2n + p`` (``p`` free weights), and its right-hand side.
+    rss, dof : float, int
+        Sum of squared whitened innovations and its degrees of freedom (see ``scale``).
+    h : int or None
+        Label of the pair that started the current segment.
+    steps_in_cycle, k : int
+        Pairs the current segment holds; pairs processed.
+    change : int or None
+        On the record of a detected change: the label the estimate restarted from.
+    certificate : Verdict
+        Why the latest identification was or was not certified.
+    """
+
+    method = 'noisy'
+
+    def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
+                 *, state_std: ArrayLike, control_std: ArrayLike,
+                 scale: Scale = 'given', tuning: Tuning | None = None) -> None:
+        self.sigma_x = as_stds('state_std', state_std, model.n)
+        self.sigma_u = as_stds('control_std', control_std, model.m)
+        if scale not in ('given', 'estimate'):
+            msg = f"scale must be 'given' or 'estimate', got {scale!r}"
+            raise ValueError(msg)
+        self.scale: Scale = scale
+        self.tuning = Tuning() if tuning is None else tuning
+        # everything reset() (called by the base) needs, built from the arguments alone
+        self.layout = Layout.build(model, normalization, self.sigma_x, self.sigma_u)
+        self.lin = linearisation(model, self.layout, self.tuning)
+        self.factor = PairFactor(self.layout, self.lin)
+        self._var = (self.sigma_x**2, self.sigma_u**2)
+        self._weak = _weak_prior(self.layout, self.tuning)
+        super().__init__(model, normalization, box)
+
+    @classmethod
+    def from_params(cls, model: Model, normalization: Normalization, box: Box | None,
+                    params: Mapping[str, Any]) -> NoisyPMP:
+        """From a validated mapping: ``noise.state_std``, ``noise.control_std``, ``noise.scale``.
+
+        A missing or bad value raises :class:`ConfigError` naming its key.
+        """
+        return cls(model, normalization, box, **noise_arguments(model, params))
+
+    def reset(self) -> None:
+        """Forget everything: pairs, prior and the latest estimate."""
+        super().reset()
+        self._restart_segment()
+        self.change: int | None = None
+
+    def _restart_segment(self) -> None:
+        lay = self.layout
+        n = lay.n
+        self.window = Window(lay, self.factor)
+        self.policy = Relinearisation(lay, self.tuning)
+        self.dofs = summary.DofCount(n, lay.m, lay.p)
+        self._z_lin = np.zeros(lay.c)  # linearisation solution (shrunk)
+        self._z_lin[2 * n:] = lay.q0[lay.free]
+        self._q_lin = lay.q0.copy()
+        self._start_next, self._jumped = True, False
+        self._f_meas: Array | None = None  # f(y, w) of the last pair
+        self._f_std = self.sigma_x  # std of the next x − f(y, w) under the noise model
+        self._a_lam = 0.0  # scale of λ in dim (max ‖Fu‖/‖fu‖ · a_q)
+        self.rss, self.dof, self.s = 0.0, 0, 1.0
+        self._identified = False
+        # the pairs are linearised at their measurements until the weights are known to
+        # ``settle`` (relative rms std): a state moved by a poor q̂ would cost exactness
+        self._settled = False
+        self.h: int | None = None
+        self.steps_in_cycle = 0
+
+    def break_sequence(self) -> None:
+        """The next pair does not follow the last one: state and costate start afresh.
+
+        What the pairs so far taught about ``q`` is kept.
+        """
+        self._start_next = True
+
+    @property
+    def kept(self) -> int:
+        """Raw pairs held in the window (``tuning.window``; ``window_max`` unsettled)."""
+        return len(self.window)
+
+    @property
+    def R(self) -> Array:
+        """Square-root information of the separator (r, c); read only."""
+        return self.window.Rb[:, :-1]
+
+    @property
+    def b(self) -> Array:
+        """Its right-hand side (r,); read only."""
+        return self.window.Rb[:, -1]
+
+    # ------------------------------------------------------------------ the step
+    def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
+        """Process the pair ``(x_k, u_k)`` (measured) and return what it produced.
+
+        Raises
+        ------
+        ValueError
+            Wrong length or non-finite values; the estimator state is unchanged.
+        """
+        xa, ua = (a.copy() for a in self.check_pair(x, u))  # kept raw in the window
+        prep = self.lin.prepare(xa, ua)
+        self.change = None
+        label = self.label(step)
+        e = self._new_pair(xa, ua, label, prep)
+        self._add(e)
+        z, self._q_lin, moved = self.policy.converge(
+            self.window, self._point_of, self._q_lin, settled=self._settled,
+            identified=self._identified, s=self.s)
+        self._z_lin = z
+        tun = self.tuning
+        self.window.marginalise_oldest(tun.window if self._settled else tun.window_max)
+        return self._output(label, e, moved)
+
+    def _new_pair(self, x: Array, u: Array, label: int, prep: Any) -> Pair:
+        """The window entry of a pair: interior (eq. 18), and whether it starts a sequence.
+
+        A state ``tuning.jump`` stds (of ``x_{k+1} − f(y_k, w_k)``) off ``f`` is a
+        re-excitation or a missing step: state and costate start afresh, ``q`` is kept.
+        """
+        start = self._start_next
+        jump = False
+        if not start and self._f_meas is not None:
+            d = (x - self._f_meas) / (self.s * self._f_std)
+            jump = float(d @ d) > self.tuning.jump * self.tuning.jump * self.n
+        self._jumped = jump
+        margin = np.maximum(self.box.tolerance, self.tuning.active * self.s * self.sigma_u)
+        e = Pair(x, u, interior(self.box, u, margin), start or jump, label, prep)
+        self._start_next = False
+        e.ident = self._settled  # its innovation is tested for a change
+        if self.h is None:
+            self.h = label
+        self.dofs.count(e)
+        return e
+
+    def _add(self, e: Pair) -> None:
+        """Step the new pair at the measurement, then (once settled) at its filtered value."""
+        lay, win = self.layout, self.window
+        n, m = lay.n, lay.m
+        f_prev = win.last_f()
+        Rb0 = win.Rb
+        win.set_point(e, np.zeros(n + m), self._q_lin, self._z_lin[n:2 * n], meas=True)
+        self.factor.step(Rb0, f_prev, e)
+        fu_norm, Fu_norm = self.lin.lam_norms(e)
+        if fu_norm > 0.0:
+            self._a_lam = max(self._a_lam, lay.a_q * Fu_norm / fu_norm)
+        if self._settled:
+            z1 = self._point_of(e.R, e.b)
+            eps = srif.back_substitute(e.elim, n + m, z1)
+            win.set_point(e, lay.sxu * eps, self._q_lin, z1[n:2 * n])
+            self.factor.step(Rb0, f_prev, e)
+        e.a2, e.adof = e.e2, e.dof
+        self._f_meas = self.lin.f_meas(e)
+        f_std = self.lin.f_std(e, *self._var)
+        if f_std is not None:
+            self._f_std = f_std
+        win.append(e, e.q)
+        self.steps_in_cycle += 1
+
+    # ------------------------------------------------------------------ solves
+    def _solve_lin(self, R: Array, b: Array) -> Array:
+        """The estimate under the weak prior on ``θ`` of :func:`_weak_prior`."""
+        return srif.solve_regularised(R, b, *self._weak)
+
+    def _point_of(self, R: Array, b: Array) -> Array:
+        """Where to linearise: the estimate once settled and convex, else :meth:`_solve_lin`."""
+        if self._settled:
+            z = srif.solve(R, b)
+            if z is not None and self._convex(z):
+                return z
+        return self._solve_lin(R, b)
+
+    def _convex(self, z: Array) -> bool:
+        """``∂²H/∂u² ≻ 0`` at the newest pair for ``q(z)``.
+
+        Then the stationarity (eq. 7) determines ``u``; weights where it fails (a control
+        weight 0) explain any control.
+        """
+        win = self.window
+        if not win.pairs:
+            return True
+        return self.lin.convex(win.pairs[-1], self.layout.q_of(z), z[self.n:2 * self.n],
+                               self.tuning.convex)
+
+    # ------------------------------------------------------------------ output
+    def _output(self, label: int, e: Pair, moved: float) -> Estimate:
+        """The record of a pair: dim, and at an identification the estimate (published)."""
+        lay, win, tun = self.layout, self.window, self.tuning
+        self.rss = win.prior.e2 + sum(w.e2 for w in win.pairs)
+        resid = self.R @ self._z_lin - self.b  # energy not yet in the innovations
+        self.rss += float(resid @ resid)
+        self.dof = self.dofs.dof
+        if self.scale == 'estimate' and self.dof >= 1:
+            self.s = math.sqrt(max(self.rss, _TINY) / self.dof)
+        action: Action = 'reinit' if e.start else 'intersect' if e.interior else 'skip'
+        why = ('state off the dynamics: a new sequence' if self._jumped else
+               'first pair of a sequence' if e.start else
+               'u_k on a constraint: no stationarity, costate link dropped'
+               if not e.interior else '')
+        dim, gap = summary.dim(self.R, lay, self._a_lam, self.s, tun.dim_std)
+        self._identified = self._settled = False
+        if dim != 1:
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason=why or f'{dim - 1} direction(s) not yet determined')
+        z = srif.solve(self.R, self.b)
+        C = None if z is None else summary.covariance(self.R, lay, self.s)
+        if z is None or C is None:
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason='dimension 1 but the factor is singular')
+        if not self._convex(z):
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason='degenerate weights: d2H/du2 not positive definite')
+        self._identified = True
+        change = change_point(win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s,
+                              rss=self.rss, dof=self.dof)
+        if change is not None:
+            return self._changed(label, action, change)
+        q_z = lay.q_of(z)
+        q, C = (q_z, C) if lay.norm is None else summary.published(
+            q_z, C, lay, np.asarray(self.model.F(e.y, e.w), dtype=float))
+        std = np.sqrt(np.clip(np.diag(C), 0.0, None))
+        rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
+        self.publish(q, std, C)
+        self._settled = rel <= tun.settle
+        residual = self.rss / self.dof if self.dof > 0 else None
+        self.certificate = summary.certify(tun, rel, moved, win.prior.distance(q_z),
+                                           self.scale, self.rss, self.dof)
+        return self.record(label, action, dim=1, identified=True, gap=gap,
+                           residual=residual, error_bound=rel,
+                           certified=self.certificate.certified, reason=why or 'identified')
+
+    def _changed(self, label: int, action: Action, start: int) -> Estimate:
+        """Restart the estimate from the pair labelled ``start`` (a detected change)."""
+        lay = self.layout
+        kept = [e for e in self.window.pairs if e.label >= start]
+        f_meas, f_std = self._f_meas, self._f_std
+        self._restart_segment()
+        self._start_next, self._f_meas = False, f_meas  # the next pair follows the kept ones
+        self._f_std = f_std
+        self.q = self.std = self.covariance = None
+        for i, e in enumerate(kept):
+            e.start = e.start or i == 0
+            e.ident = False
+            self.dofs.count(e)
+        self.h = kept[0].label
+        self.steps_in_cycle = len(kept)
+        z = self.window.refit(kept, self._solve_lin, passes=3)
+        self._z_lin, self._q_lin = z, lay.q_of(z)
+        self.change = start
+        dim, gap = summary.dim(self.R, lay, self._a_lam, self.s, self.tuning.dim_std)
+        self._identified = False
+        self.certificate = Verdict(False, 'weights changed: restarted')
+        return self.record(label, action, dim=dim, gap=gap,
+                           reason=f'change detected: restarted from step {start}',
+                           )._replace(change=start)

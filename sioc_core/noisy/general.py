@@ -1,0 +1,132 @@
+"""The pair factor's rows for any model, from its :class:`~sioc_core.noisy.linearisation.Point`."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sioc_core.noisy.linearisation import ClosedForm, Point, Taylor, positive_definite
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from sioc_core.noisy.layout import Layout
+    from sioc_core.noisy.linearisation import Prepared
+    from sioc_core.noisy.pair import Pair
+
+    Array = NDArray[np.float64]
+
+__all__ = ['General']
+
+_TINY = float(np.finfo(float).tiny)
+
+
+class General:
+    """:class:`~sioc_core.noisy.linearisation.Linearisation` of any model.
+
+    Parameters
+    ----------
+    points : Taylor or ClosedForm
+        How the model is evaluated at a linearisation point.
+    layout : Layout
+    hard : float
+        Weight of the whitened constraint rows (the weighting method).
+    """
+
+    def __init__(self, points: Taylor | ClosedForm, layout: Layout, hard: float) -> None:
+        self.points = points
+        self.model = points.model
+        self.lay = layout
+        self.hard = hard
+        self.lambda_free = points.exact  # linear dynamics: the rows ignore λ̂
+
+    def prepare(self, y: Array, w: Array) -> Prepared | None:
+        """What the point evaluator keeps of the pair."""
+        return self.points.prepare(y, w)
+
+    def evaluate(self, e: Pair) -> None:
+        """``e.f`` (and ``e.point``) at the pair's linearisation point."""
+        e.point = self.points.at(e.prep, e.y, e.w, e.dz, e.q, e.lam)
+        e.f = e.point.f
+
+    def setup(self, G: Array) -> None:
+        """The entries of ``G`` that never change."""
+        return None  # every λ row of G depends on the point
+
+    @staticmethod
+    def _pt(e: Pair) -> Point:
+        if e.point is None:  # pragma: no cover - evaluate() always runs first
+            msg = 'pair not linearised'
+            raise RuntimeError(msg)
+        return e.point
+
+    def blocks(self, e: Pair, shift: Array, A: Array, G: Array, ms: int) -> None:
+        """Stationarity, dynamics and ``G``'s λ rows (see the protocol)."""
+        lay = self.lay
+        n, m = lay.n, lay.m
+        X, U, XI, LAM, TH = 0, n, n + m, 2 * n + m, 3 * n + m
+        pt = self._pt(e)
+        sx, su = lay.sigma_x, lay.sigma_u
+        free = lay.free
+        ox = -e.dz[:n] / sx  # (y − x̂)/σ_x
+        ou = -e.dz[n:] / su
+        if ms:  # stationarity, eq. (7)
+            S = A[:m]
+            S[:] = 0.0
+            S[:, X:U] = pt.Hux * sx
+            S[:, U:XI] = pt.Huu * su
+            S[:, LAM:TH] = pt.fu.T
+            S[:, TH:-1] = pt.FuT[:, free]
+            rhs = -(S[:, X:U] @ ox + S[:, U:XI] @ ou)
+            rhs -= pt.FuT[:, lay.known] * lay.value
+            S[:, -1] = rhs
+            noise = np.sqrt(np.einsum('ij,ij->i', S[:, :XI], S[:, :XI]))
+            whole = np.sqrt(np.einsum('ij,ij->i', S[:, :-1], S[:, :-1]))
+            S *= (self.hard / np.maximum(noise, 1e-10 * whole + _TINY))[:, None]
+        D = A[ms:ms + n]  # dynamics: x_{k+1} = f(x̂, û) + fx Δx + fu Δu
+        D[:] = 0.0
+        D[:, X:U] = -pt.fx * sx
+        D[:, U:XI] = -pt.fu * su
+        D[np.arange(n), XI + np.arange(n)] = sx
+        D[:, -1] = pt.fx @ (sx * ox) + pt.fu @ (su * ou)
+        D *= (self.hard / np.sqrt(np.einsum('ij,ij->i', D[:, :LAM], D[:, :LAM])))[:, None]
+        lam = slice(n, 2 * n)  # G rows of the prior's λ_k; columns as A's
+        HxxS = pt.Hxx * sx
+        HxuS = pt.Hux.T * su
+        G[lam, X:U] = HxxS
+        G[lam, U:XI] = HxuS
+        G[lam, LAM:TH] = pt.fx.T
+        G[lam, TH:-1] = pt.FxT[:, free]
+        const = -(HxxS @ ox + HxuS @ ou)
+        const -= pt.FxT[:, lay.known] * lay.value
+        G[lam, -1] = const
+        G[:n, -1] = -shift
+
+    def f_meas(self, e: Pair) -> Array:
+        """``f(y, w)``."""
+        return np.asarray(self.model.f(e.y, e.w), dtype=float)
+
+    def f_std(self, e: Pair, var_x: Array, var_u: Array) -> Array | None:
+        """Std of ``x_{k+1} − f(y_k, w_k)`` under the noise."""
+        pt = e.point
+        if pt is None:  # pragma: no cover - evaluated before
+            return None
+        return np.asarray(np.sqrt(var_x + (pt.fx * pt.fx) @ var_x + (pt.fu * pt.fu) @ var_u),
+                          dtype=float)
+
+    def costate(self, e: Pair, q: Array, lam: Array, off: Array) -> Array:
+        """``λ_k`` of eq. (6) at the pair's linearisation."""
+        n = self.lay.n
+        pt = self._pt(e)
+        return np.asarray(pt.FxT @ q + pt.fx.T @ lam + pt.Hxx @ off[:n] + pt.Hux.T @ off[n:],
+                          dtype=float)
+
+    def convex(self, e: Pair, q: Array, lam: Array, tol: float) -> bool:
+        """``∂²H/∂u² ≻ 0`` at the pair."""
+        return positive_definite(self.points.huu(e.prep, q, lam), tol)
+
+    def lam_norms(self, e: Pair) -> tuple[float, float]:
+        """``(‖fu‖, ‖Fu‖)`` at the pair."""
+        pt = self._pt(e)
+        return float(np.linalg.norm(pt.fu)), float(np.linalg.norm(pt.FuT))

@@ -1,0 +1,227 @@
+"""The typed linearisation protocol: what the estimator needs of a model at a pair.
+
+:class:`Linearisation` is the one interface between the estimator and the model; the
+estimator never asks which kind of model it has. Two implementations:
+
+- :class:`~sioc_core.noisy.general.General`: any model. The rows come from a
+  :class:`Point` (Jacobians and the Hessian of the Hamiltonian) evaluated by
+  :class:`Taylor` (central differences once per pair at the measurement, first-order
+  Taylor anywhere near it) or, for a :class:`~sioc_core.models.LinearModel`, by
+  :class:`ClosedForm`;
+- :class:`~sioc_core.noisy.linear_quadratic.LinearQuadratic`: ``x⁺ = Ax + Bu`` with
+  diagonal quadratic features, whose rows are written in closed form from ``A``, ``B``
+  and ``q̂`` (the fast path).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple, Protocol
+
+import numpy as np
+
+from sioc_core.models import quadratic_weights
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from sioc_core.models import LinearModel, Model
+    from sioc_core.noisy.pair import Pair
+
+    Array = NDArray[np.float64]
+
+__all__ = ['ClosedForm', 'Linearisation', 'Point', 'Prepared', 'Taylor']
+
+
+class Point(NamedTuple):
+    """The model at one linearisation point.
+
+    ``fx, fu``: the dynamics' Jacobians; ``FxT, FuT``: the features' (transposed);
+    ``Hxx, Hux, Huu``: the Hessian of ``H = q̂ᵀF + λ̂ᵀf``; ``f``: ``f(x̂, û)``.
+    """
+
+    fx: Array
+    fu: Array
+    FxT: Array
+    FuT: Array
+    Hxx: Array
+    Hux: Array
+    Huu: Array
+    f: Array
+
+
+class Prepared(NamedTuple):
+    """What :class:`Taylor` keeps of one pair, computed once at its measurement.
+
+    ``Jf = [fx fu]``, ``JF = [Fx Fu]`` and their derivatives ``Df[j] = ∂Jf/∂z_j``,
+    ``DF[j] = ∂JF/∂z_j`` (``z = [x; u]``), ``f0 = f(y, w)``; ``Df_t``, ``DF_t``: them with the
+    contracted axis last, for the Hessian's products.
+    """
+
+    Jf: Array
+    JF: Array
+    Df: Array
+    DF: Array
+    f0: Array
+    Df_t: Array
+    DF_t: Array
+
+
+class Linearisation(Protocol):
+    """What :class:`~sioc_core.noisy.NoisyPMP` needs of a model (see the module docstring).
+
+    Rows and ``G`` have the columns ``[ε_x, ε_u | ε_ξ', λ', θ | rhs]``
+    (:mod:`sioc_core.noisy.layout`).
+    """
+
+    #: the rows at the measurement do not depend on ``λ̂`` (linear dynamics)
+    lambda_free: bool
+
+    def prepare(self, y: Array, w: Array) -> Prepared | None:
+        """What :meth:`evaluate` needs of a new pair, computed once at its measurement."""
+        ...
+
+    def evaluate(self, e: Pair) -> None:
+        """Evaluate the model at ``e``'s linearisation point: sets ``e.f`` (and ``e.point``)."""
+        ...
+
+    def setup(self, G: Array) -> None:
+        """Write the entries of the prior's map ``G`` that never change."""
+        ...
+
+    def blocks(self, e: Pair, shift: Array, A: Array, G: Array, ms: int) -> None:
+        """Stationarity (``ms`` rows, eq. 7) and dynamics rows into ``A``; ``G``'s λ rows.
+
+        ``G`` maps the prior's ``[ε_ξ, λ_k, θ | b]`` to the pair's columns, with
+        ``λ_k = Fxᵀq + fxᵀλ' + Hxx Δx + Hxu Δu`` (eq. 6) and ``ε_ξ = ε_x + shift``.
+        """
+        ...
+
+    def f_meas(self, e: Pair) -> Array:
+        """``f(y, w)`` at the measurement."""
+        ...
+
+    def f_std(self, e: Pair, var_x: Array, var_u: Array) -> Array | None:
+        """Std of ``x_{k+1} − f(y_k, w_k)`` under the noise (``None``: keep the last)."""
+        ...
+
+    def costate(self, e: Pair, q: Array, lam: Array, off: Array) -> Array:
+        """``λ_k`` of eq. (6) at ``e``'s linearisation, ``off`` the smoothed − linearised."""
+        ...
+
+    def convex(self, e: Pair, q: Array, lam: Array, tol: float) -> bool:
+        """``∂²H/∂u² ≻ 0`` (smallest eigenvalue above ``tol`` times the largest)."""
+        ...
+
+    def lam_norms(self, e: Pair) -> tuple[float, float]:
+        """``(‖fu‖, ‖Fu‖)`` at the pair: the size stationarity implies for ``λ``."""
+        ...
+
+
+def positive_definite(H: Array, tol: float) -> bool:
+    """Smallest eigenvalue of the symmetric part above ``tol`` times the largest |·|."""
+    eig = np.linalg.eigvalsh(0.5 * (H + H.T))
+    return bool(eig[0] > tol * max(float(np.abs(eig).max()), float(np.finfo(float).tiny)))
+
+
+class Taylor:
+    """Points of a general model near a pair's measurement.
+
+    The Jacobians and their derivatives (central differences) are taken once per pair at
+    the measurement; any nearby point follows by first-order Taylor (``O(σ²)`` errors,
+    exact at the measurement itself).
+    """
+
+    exact = False
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+        self.n, self.m, self.n_f = model.n, model.m, model.n_f
+
+    def prepare(self, y: Array, w: Array) -> Prepared | None:
+        """Jacobians and their derivatives at the measurement."""
+        model, n = self.model, self.n
+        z = np.concatenate((y, w))
+        size = z.shape[0]
+
+        def jac(zz: Array) -> tuple[Array, Array]:
+            fx, fu, Fx, Fu = model.jacobians(zz[:n], zz[n:])
+            return (np.hstack((np.asarray(fx, dtype=float), np.asarray(fu, dtype=float))),
+                    np.hstack((np.asarray(Fx, dtype=float), np.asarray(Fu, dtype=float))))
+
+        Jf, JF = jac(z)
+        dJf = np.empty((size, n, size))
+        dJF = np.empty((size, self.n_f, size))
+        for j in range(size):
+            h = model.fd_step * max(1.0, abs(float(z[j])))
+            zp, zm = z.copy(), z.copy()
+            zp[j] += h
+            zm[j] -= h
+            fp, Fp = jac(zp)
+            fm, Fm = jac(zm)
+            dJf[j] = (fp - fm) / (2.0 * h)
+            dJF[j] = (Fp - Fm) / (2.0 * h)
+        f0 = np.asarray(model.f(y, w), dtype=float)
+        dJf_t = dJf.transpose(0, 2, 1).reshape(size * size, n)
+        dJF_t = dJF.transpose(0, 2, 1).reshape(size * size, self.n_f)
+        return Prepared(Jf, JF, dJf, dJF, f0, dJf_t, dJF_t)
+
+    def at(self, prep: Prepared | None, y: Array, w: Array, dz: Array, q: Array,
+           lam: Array) -> Point:
+        """The linearisation at ``(y, w) + dz`` (``dz = [Δx; Δu]``) for ``q̂``, ``λ̂``."""
+        pr = _prepared(prep)
+        n, size = self.n, dz.shape[0]
+        row = dz.reshape(1, size)  # Σ_j Δz_j ∂J/∂z_j (np.tensordot(dz, dJ, axes=(0, 0)))
+        dJf_dz = np.dot(row, pr.Df.reshape(size, -1)).reshape(n, size)
+        Jf_at = pr.Jf + dJf_dz
+        JF_at = pr.JF + np.dot(row, pr.DF.reshape(size, -1)).reshape(self.n_f, size)
+        H = self._hessian(pr, q, lam)
+        f = pr.f0 + pr.Jf @ dz + 0.5 * dJf_dz @ dz
+        return Point(Jf_at[:, :n], Jf_at[:, n:], JF_at[:, :n].T.copy(),
+                     JF_at[:, n:].T.copy(), H[:n, :n], H[n:, :n], H[n:, n:], f)
+
+    def huu(self, prep: Prepared | None, q: Array, lam: Array) -> Array:
+        """``∂²H/∂u²`` of :meth:`at` (it does not depend on ``Δz``)."""
+        return self._hessian(_prepared(prep), q, lam)[self.n:, self.n:]
+
+    def _hessian(self, pr: Prepared, q: Array, lam: Array) -> Array:
+        """Hessian of ``qᵀF + λᵀf``: ``∂/∂z_j`` of its gradient ``J_Fᵀq + J_fᵀλ``."""
+        size = self.n + self.m
+        Hc = (np.dot(pr.DF_t, q.reshape(-1, 1)).reshape(size, size)
+              + np.dot(pr.Df_t, lam.reshape(-1, 1)).reshape(size, size))
+        return np.asarray(0.5 * (Hc + Hc.T), dtype=float)
+
+
+class ClosedForm:
+    """Points of ``x⁺ = Ax + Bu`` with quadratic features: everything in closed form."""
+
+    exact = True
+
+    def __init__(self, model: LinearModel) -> None:
+        self.model = model
+        self.n, self.m = model.n, model.m
+        self.A, self.B = model.A, model.B
+
+    def prepare(self, y: Array, w: Array) -> Prepared | None:
+        """Jacobians and their derivatives at the measurement."""
+        return None
+
+    def at(self, prep: Prepared | None, y: Array, w: Array, dz: Array, q: Array,
+           lam: Array) -> Point:
+        """The linearisation at ``(y, w) + dz`` for ``q̂``, ``λ̂``."""
+        n = self.n
+        x, u = y + dz[:n], w + dz[n:]
+        fx, fu, Fx, Fu = self.model.jacobians(x, u)
+        Q, R = quadratic_weights(q, n, self.m, self.model.kind)
+        return Point(fx, fu, np.asarray(Fx).T.copy(), np.asarray(Fu).T.copy(), Q,
+                     np.zeros((self.m, n)), R, self.A @ x + self.B @ u)
+
+    def huu(self, prep: Prepared | None, q: Array, lam: Array) -> Array:
+        """``R`` of ``q``: the (constant) control block of the Hessian."""
+        return quadratic_weights(q, self.n, self.m, self.model.kind)[1]
+
+
+def _prepared(prep: Prepared | None) -> Prepared:
+    if prep is None:  # pragma: no cover - Taylor always prepares
+        msg = 'pair not prepared'
+        raise RuntimeError(msg)
+    return prep

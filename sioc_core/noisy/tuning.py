@@ -1,0 +1,93 @@
+"""The tuning of :class:`~sioc_core.noisy.NoisyPMP`: one frozen record, validated once.
+
+Every constant of the noisy-data estimator lives here (GTSAM's ``*Params`` objects): the
+window, the re-linearisation policy, the weighting of the constraints, the rules of
+``dim``, settling and the certificate, and the change test. ``NoisyPMP(...,
+tuning=Tuning(window=50))`` changes one; the defaults are the documented ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+__all__ = ['Tuning']
+
+
+@dataclass(frozen=True, slots=True)
+class Tuning:
+    """Constants of the noisy-data estimator (see :mod:`sioc_core.noisy`).
+
+    Attributes
+    ----------
+    window : int
+        Pairs kept raw (re-linearised); older ones live in the prior.
+    window_max : int
+        ... and up to this many while the estimate is not settled (see ``settle``).
+    relin : float
+        Re-filter the window when that is predicted to move the estimate by this many stds.
+    relin_max : float
+        ... or when the estimate is this many stds from the window's linearisation.
+    rho_min : float
+        Bounds ``[rho_min, 1/rho_min]`` of the observed Gauss–Newton contraction.
+    relin_rel : float
+        Before identification: re-filter when the estimate moved by this fraction.
+    max_relin : int
+        At most this many re-filters per pair.
+    kappa : float
+        Std, in units of the known element, of the prior that only sets the linearisation.
+    hard : float
+        Weight of the whitened constraint rows (the weighting method).
+    jump : float
+        A state this many stds (rms) of ``x − f(y, w)`` off the predicted one starts a new
+        sequence.
+    convex : float
+        ``∂²H/∂u²`` counts as positive definite above this fraction of its largest
+        eigenvalue.
+    active : float
+        A control within this many ``σ_u`` of a bound is active (eq. 18).
+    dim_std : float
+        A direction counts as undetermined when its scaled std exceeds this: the data say
+        nothing about it (on noise-free data such directions have no information at all).
+    settle : float
+        Pairs are linearised at their smoothed values once the relative rms std is below.
+    cert_rms : float
+        Certified needs ``4 · relative rms std ≤ 0.1``.
+    alpha : float
+        False-alarm probability per pair of the change test.
+    cert_chi2 : float
+        χ² level of the overall residual check of the certificate.
+    cert_lin : float
+        Certified needs the prior's pairs linearised within this relative distance of q̂.
+    """
+
+    window: int = 20
+    window_max: int = 100
+    relin: float = 0.1
+    relin_max: float = 3.0
+    rho_min: float = 0.05
+    relin_rel: float = 0.1
+    max_relin: int = 2
+    kappa: float = 10.0
+    hard: float = 1e4
+    jump: float = 100.0
+    convex: float = 1e-3
+    active: float = 5.0
+    dim_std: float = 1e4
+    settle: float = 0.3
+    cert_rms: float = 0.025
+    alpha: float = 1e-4
+    cert_chi2: float = 1e-3
+    cert_lin: float = 0.25
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not value > 0:
+                msg = f'Tuning.{f.name} must be positive, got {value!r}'
+                raise ValueError(msg)
+        if self.window_max < self.window:
+            msg = f'Tuning.window_max ({self.window_max}) must be >= window ({self.window})'
+            raise ValueError(msg)
+        if not 0.0 < self.rho_min < 1.0:
+            msg = f'Tuning.rho_min must be in (0, 1), got {self.rho_min}'
+            raise ValueError(msg)
