@@ -63,6 +63,7 @@ from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
+import family_bench  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
@@ -517,6 +518,9 @@ def print_saved(path: Path) -> int:
     print(f"{meta['command']}: {meta['date']}, commit {meta['commit']}, python "
           f"{meta['python']}, numpy {meta['numpy']}, scipy {meta['scipy']}; "
           f"{meta['seconds']:.0f} s")
+    if 'family' in results:
+        family_bench.print_family(results['family'])
+        return 0
     print_tables(results, tuple(meta['methods']))
     if results.get('targets'):
         print_targets(results['targets'])
@@ -535,6 +539,33 @@ def git_commit() -> str:
     return out.stdout.strip() + (' (plus uncommitted changes)' if dirty else '')
 
 
+def family_main(args: argparse.Namespace, seeds: int, argv: list[str] | None) -> int:
+    """``--family``: the issue-18 family's cases (:mod:`family_bench`), one table."""
+    t_start = time.perf_counter()
+    cases = tuple(args.family.split(','))
+    meta = {'command': ' '.join(['benchmarks/noise.py', *(argv if argv is not None
+                                                        else sys.argv[1:])]),
+            'date': time.strftime('%Y-%m-%d'), 'commit': git_commit(), 'seeds': seeds,
+            'long_seeds': args.long_seeds, 'python': platform.python_version(),
+            'numpy': np.__version__, 'scipy': scipy.__version__,
+            'loadavg_start': list(os.getloadavg())}
+    print(f'noise benchmark, issue-18 family: {seeds} seeds ({args.long_seeds} for the long '
+          f"streams), cases {', '.join(cases)}")
+    results = family_bench.run_family(cases, seeds, args.long_seeds)
+    meta['seconds'] = time.perf_counter() - t_start
+    meta['loadavg_end'] = list(os.getloadavg())
+    print(f"\n{meta['date']}, commit {meta['commit']}, python {meta['python']}, numpy "
+          f"{meta['numpy']}, scipy {meta['scipy']}; {meta['seconds']:.0f} s; load average "
+          f"{meta['loadavg_start'][0]:.1f} at the start, {meta['loadavg_end'][0]:.1f} at the "
+          f"end (2 cores)")
+    family_bench.print_family(results)
+    if args.json:
+        Path(args.json).write_text(json.dumps({'meta': meta, 'family': results}, indent=1)
+                                   + '\n', encoding='utf-8')
+        print(f'\nwrote {args.json}')
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=24,
@@ -545,6 +576,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--systems', help=f'comma-separated subset of {",".join(SYSTEMS)}')
     parser.add_argument('--json', metavar='OUT', help='write every number (and per-run errors, '
                                                       'estimates and stds)')
+    parser.add_argument('--family', nargs='?', const=','.join(family_bench.DEFAULT_CASES),
+                        metavar='CASES',
+                        help='run the issue-18 family instead (benchmarks/families.py): '
+                             'comma-separated cases of ' + ','.join(family_bench.CASES)
+                             + ' (default all but long10k)')
+    parser.add_argument('--long-seeds', type=int, default=8,
+                        help='seeds of the family\'s long streams (default 8)')
     parser.add_argument('--print', metavar='JSON', dest='saved',
                         help='print the tables of a run saved with --json (no new run)')
     args = parser.parse_args(argv)
@@ -553,6 +591,8 @@ def main(argv: list[str] | None = None) -> int:
     seeds = 6 if args.quick else args.seeds
     if seeds < 1:
         parser.error('--seeds must be 1 or more')
+    if args.family:
+        return family_main(args, seeds, argv)
     names = all_methods()
     if args.methods:
         wanted = tuple(args.methods.split(','))
