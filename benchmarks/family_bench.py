@@ -78,6 +78,7 @@ class FamilyRun:
     delay: int | None = None
     reasons: dict[str, int] = field(default_factory=dict)
     ms_per_pair: float = 0.0
+    current: bool = False  # the last pair identified (not a stale estimate)
 
 
 # ----------------------------------------------------------------------------- bounds
@@ -179,12 +180,14 @@ def run_stream(data: dict[str, Any], estimator: Any = None) -> tuple[FamilyRun, 
     known = system.normalization.index
     if rec is None or rec.weights is None:
         return FamilyRun(system.seed, None, [], [], alarms, wrong, delay, reasons, ms), est
+    current = bool(rec.identified)
     w = np.asarray(rec.weights, dtype=float)
     std = np.asarray(rec.std, dtype=float) if rec.std is not None else None
     z = [] if std is None else [float((w[i] - q[i]) / std[i]) for i in range(q.shape[0])
                                 if i != known and std[i] > 0]
     return FamilyRun(system.seed, float(np.linalg.norm(w - q) / np.linalg.norm(q)),
-                     [abs(v) <= 1.96 for v in z], z, alarms, wrong, delay, reasons, ms), est
+                     [abs(v) <= 1.96 for v in z], z, alarms, wrong, delay, reasons, ms,
+                     current), est
 
 
 def run_case(name: str, seeds: int) -> dict[str, Any]:
@@ -209,6 +212,7 @@ def summarise(name: str, runs: list[FamilyRun], covs: list[np.ndarray],
     delays = [r.delay for r in runs if r.delay is not None]
     return {
         'case': name, 'seeds': len(runs), 'published': len(errs) / len(runs),
+        'current': sum(r.current for r in runs) / len(runs),
         'median': med, 'p90': p90, 'efficient': eff,
         'ratio_median': None if eff is None or med is None else med / eff[0],
         'ratio_p90': None if eff is None or p90 is None else p90 / eff[1],
@@ -233,7 +237,7 @@ def _g(v: float | None, digits: int = 2) -> str:
 
 def print_family(results: list[dict[str, Any]]) -> None:
     print('\n### The issue-18 family (`benchmarks/families.py`): `noisy`\n')
-    print('| case | seeds | published | median (×eff) | p90 (×eff) | coverage 95 % | '
+    print('| case | seeds | published (last pair identified) | median (×eff) | p90 (×eff) | coverage 95 % | '
           'alarms / 24 streams | certified & wrong (seeds) | switch found (median delay) '
           '| ms/pair |')
     print('|---|---|---|---|---|---|---|---|---|---|')
@@ -241,7 +245,8 @@ def print_family(results: list[dict[str, Any]]) -> None:
         approx = '≈' if CASES[r['case']].get('long') else ''
         sw = (f"{r['detected']}/{r['seeds']} ({_g(r['delay_median'])})"
               if CASES[r['case']].get('switch') else '')
-        print(f"| {r['case']} | {r['seeds']} | {_g(r['published'], 3)} | "
+        print(f"| {r['case']} | {r['seeds']} | {_g(r['published'], 3)} "
+              f"({_g(r.get('current'), 3)}) | "
               f"{_g(r['median'])} ({approx}{_g(r['ratio_median'], 3)}) | "
               f"{_g(r['p90'])} ({approx}{_g(r['ratio_p90'], 3)}) | {_g(r['coverage'], 3)} | "
               f"{_g(r['alarms_per_24'], 3)} | {r['cert_wrong']} ({r['cert_wrong_seeds']}) | "
