@@ -582,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
                              'comma-separated cases of ' + ','.join(family_bench.CASES)
                              + ' (default all but long10k)')
     parser.add_argument('--long-seeds', type=int, default=8,
-                        help='seeds of the family\'s long streams (default 8)')
+                        help="seeds of the family's long streams (default 8)")
     parser.add_argument('--print', metavar='JSON', dest='saved',
                         help='print the tables of a run saved with --json (no new run)')
     args = parser.parse_args(argv)
