@@ -238,8 +238,8 @@ def _g(v: float | None, digits: int = 2) -> str:
 def print_family(results: list[dict[str, Any]]) -> None:
     print('\n### The issue-18 family (`benchmarks/families.py`): `noisy`\n')
     print('| case | seeds | published (last pair identified) | median (×eff) | p90 (×eff) | '
-          'coverage 95 % | alarms / 24 streams | certified & wrong (seeds) | switch found (median delay) '
-          '| ms/pair |')
+          'coverage 95 % | alarms / 24 streams | certified & wrong (seeds) | '
+          'switch found (median delay) | ms/pair |')
     print('|---|---|---|---|---|---|---|---|---|---|')
     for r in results:
         approx = '≈' if CASES[r['case']].get('long') else ''
