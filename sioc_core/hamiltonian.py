@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['Slopes', 'control_hessian', 'hessian', 'linear_control_hessian',
+__all__ = ['Slopes', 'control_hessian', 'differenced_slopes', 'hessian', 'linear_control_hessian',
            'linear_hessian', 'pair_control_hessian', 'slopes', 'stacked_jacobians']
 
 
@@ -63,14 +63,10 @@ def stacked_jacobians(model: Model, z: Array) -> tuple[Array, Array]:
             np.hstack((np.asarray(Fx, dtype=float), np.asarray(Fu, dtype=float))))
 
 
-def slopes(model: Model, x: Array, u: Array) -> Slopes:
-    """:class:`Slopes` at ``(x, u)``: ``2(n + m)`` Jacobian evaluations besides the centre.
-
-    Steps ``model.fd_step · max(1, |z_j|)`` (:func:`~sioc_core.differences.relative_steps`).
-    """
-    n, n_f = model.n, model.n_f
+def differenced_slopes(model: Model, x: Array, u: Array) -> tuple[Array, Array, Array, Array]:
+    """``(Jf, JF, DJf, DJF)`` of :class:`Slopes` by central differences of the Jacobians."""
+    n = model.n
     z = np.concatenate((x, u))
-    size = z.shape[0]
     Jf, JF = stacked_jacobians(model, z)
 
     def both(zz: Array) -> Array:
@@ -78,7 +74,20 @@ def slopes(model: Model, x: Array, u: Array) -> Slopes:
         return np.vstack((a, b))
 
     d = partials(both, z, relative_steps(z, model.fd_step))
-    DJf, DJF = d[:, :n, :], d[:, n:, :]
+    return Jf, JF, d[:, :n, :], d[:, n:, :]
+
+
+def slopes(model: Model, x: Array, u: Array) -> Slopes:
+    """:class:`Slopes` at ``(x, u)``: ``2(n + m)`` Jacobian evaluations besides the centre.
+
+    Steps ``model.fd_step · max(1, |z_j|)`` (:func:`~sioc_core.differences.relative_steps`).
+    A model with a ``jacobian_slopes(x, u) -> (Jf, JF, DJf, DJF)`` method gives them from
+    its structure instead (:meth:`~sioc_core.robots.URDFModel.jacobian_slopes`).
+    """
+    n, n_f = model.n, model.n_f
+    size = n + model.m
+    own = getattr(model, 'jacobian_slopes', None)
+    Jf, JF, DJf, DJF = own(x, u) if own is not None else differenced_slopes(model, x, u)
     DJf_t = DJf.transpose(0, 2, 1).reshape(size * size, n)
     DJF_t = DJF.transpose(0, 2, 1).reshape(size * size, n_f)
     return Slopes(Jf, JF, np.ascontiguousarray(DJf), np.ascontiguousarray(DJF), DJf_t, DJF_t)

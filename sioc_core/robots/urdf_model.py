@@ -19,6 +19,7 @@ from sioc_core.robots.optional import (
     pinocchio,
     resolve_urdf,
 )
+from sioc_core.robots.slopes import urdf_slopes
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike, NDArray
@@ -108,6 +109,7 @@ class URDFModel(Model):
         self._data: Any = model.createData()  # dynamics
         self._kin: Any = model.createData()  # kinematics of the end-effector term
         self._mass: Any = model.createData()  # CRBA of condition_bounds
+        self._hess: Any = model.createData()  # jacobian_slopes
         self._eye: Array = np.eye(int(model.nv))
         self._pin = pin
         self._lwa: Any = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -260,6 +262,13 @@ class URDFModel(Model):
         """``(fx, fu, Fx, Fu)`` from one ABA-derivatives call."""
         fx, fu = self._dynamics_jacobians(x, u)
         return fx, fu, self.Fx(x, u), self.Fu(x, u)
+
+    def jacobian_slopes(self, x: Array, u: Array) -> tuple[Array, Array, Array, Array]:
+        """``(Jf, JF, DJf, DJF)`` of :func:`sioc_core.hamiltonian.slopes`, from the structure.
+
+        See :func:`sioc_core.robots.slopes.urdf_slopes`.
+        """
+        return urdf_slopes(self, x, u)
 
     def _build_templates(self) -> None:
         nv, n, size = self.nv, self.n, self.n + self.n_f
