@@ -104,6 +104,7 @@ class EstimatorNode(Node):
                          **kwargs)
         problem = node_problem(self)
         self.live = LiveEstimator(problem)
+        self.live.now_ns = lambda: self.get_clock().now().nanoseconds  # lag in diagnostics
         s = self.live.settings
         # the events executor cannot deliver message info (array mode needs its stamps)
         self.executor_kind = ('events' if problem.params['node.executor'] == 'events'

@@ -36,7 +36,7 @@ from sioc_ros.pipeline.convert import REASONS, JointStateReader
 from sioc_ros.pipeline.params import NODE_KEYS
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Callable, Mapping
 
     from numpy.typing import NDArray
 
@@ -67,6 +67,9 @@ DROP_REASONS = ('unpaired_state', 'unpaired_control', 'duplicate_stamp', 'stamp_
 
 #: Diagnostic levels (the byte values of ``diagnostic_msgs/DiagnosticStatus``).
 OK, WARN, ERROR = 0, 1, 2
+#: The input status WARNs when the newest pair processed was this many periods late or more
+#: (its lag above the smallest lag of the stream: the clocks' offset and transport).
+BEHIND_PERIODS = 3.0
 
 
 @dataclass(frozen=True)
@@ -248,6 +251,14 @@ class LiveEstimator:
         as the ``changes`` counter).
     last_stamp_gap : float or None
         Stamp difference (s) between the last two pairs.
+    now_ns : callable or None
+        The clock of the stamps (ns; the node's ROS clock). Given, each processed pair's
+        lag ``now − stamp`` is kept (:attr:`lag`) and reported; ``None`` (bags): no lag.
+    lag : float or None
+        Lag (s) of the newest pair processed, taken when its estimate was made.
+    lag_min : float or None
+        The smallest lag since the start or the last reset: the stamps' offset from
+        :attr:`now_ns` plus the transport; ``lag − lag_min`` is the delay the estimator adds.
     pairer : StampPairer or ArrivalPairer
     clock : StepClock
     """
@@ -290,6 +301,10 @@ class LiveEstimator:
         self.last_identified: Estimate | None = None  # its certificate is in diagnostics
         self.last_change: Estimate | None = None
         self.last_stamp_gap: float | None = None
+        self.now_ns: Callable[[], int] | None = None
+        self.lag: float | None = None
+        self._lag_max: float | None = None  # since the last status report
+        self.lag_min: float | None = None
         self._rejected: Counter[str] = Counter()
         self._prev_stamp: int | None = None
         self._window = _Window()
@@ -370,8 +385,30 @@ class LiveEstimator:
                 self.counts['certified'] += int(bool(est.certified))
                 self.last_identified = est
             self.last = est
+            self._note_lag(pair.stamp)
             out.append(Processed(pair, est, follows))
         return out
+
+    def _note_lag(self, stamp: int) -> None:
+        """Lag of a processed pair: ``now − stamp`` on :attr:`now_ns`, and its maximum."""
+        if self.now_ns is None:
+            return
+        lag = self.lag = (self.now_ns() - stamp) * 1e-9
+        self._lag_max = lag if self._lag_max is None else max(self._lag_max, lag)
+        self.lag_min = lag if self.lag_min is None else min(self.lag_min, lag)
+
+    def behind(self) -> tuple[float | None, float | None, float | None]:
+        """``(lag, lag_max, backlog)`` for the report; ``lag_max`` restarts after it.
+
+        ``backlog = (lag − lag_min) / period``: the pairs stamped after the newest
+        processed one that existed by the time it was estimated, queued or dropped
+        (``None`` without a lag or a period).
+        """
+        lag_max, self._lag_max = self._lag_max, None
+        period = self.clock.period
+        backlog = (None if self.lag is None or self.lag_min is None or not period
+                   else (self.lag - self.lag_min) / period)
+        return self.lag, lag_max, backlog
 
     def reset(self, now: float | None = None) -> None:
         """Clear the estimator, the waiting samples and the step clock (counters stay)."""
@@ -381,6 +418,7 @@ class LiveEstimator:
         self._prev_stamp = None
         self.last = None
         self.last_identified = None
+        self.lag = self.lag_min = None
         self.counts['resets'] += 1
         self.counts['pairs_at_reset'] = self.counts['pairs']
         if now is not None:
@@ -436,6 +474,10 @@ class LiveEstimator:
             level, summary = WARN, 'no input since last report'
         else:
             level, summary = OK, f'{d_pairs} pairs since last report'
+        lag, lag_max, backlog = self.behind()
+        if level == OK and d_pairs and backlog is not None and backlog >= BEHIND_PERIODS:
+            level, summary = WARN, (f'falling behind the input: the newest pair was '
+                                    f'{lag:.3f} s old when estimated, ~{backlog:.0f} pairs')
         inputs = [('mode', s.mode), ('state_messages', str(c['state_messages'])),
                   ('control_messages', str(c['control_messages'])),
                   ('joint_states_messages', str(c['joint_states_messages'])),
@@ -449,6 +491,8 @@ class LiveEstimator:
                    ('last_stamp_gap', _fmt(self.last_stamp_gap))]
         inputs += [(f'incompatible_qos.{topic}', policy)
                    for topic, policy in sorted(self.qos_incompatible.items())]
+        inputs += [('lag', _fmt(lag)), ('lag_max', _fmt(lag_max)),
+                   ('backlog_pairs', '' if backlog is None else f'{backlog:.1f}')]
         identified = self._last_identified_at
         since = now - (self._since if identified is None else identified)
         dyn = getattr(self.estimator, 'dynamics', None)
