@@ -400,9 +400,9 @@ class LiveEstimator:
     def behind(self) -> tuple[float | None, float | None, float | None]:
         """``(lag, lag_max, backlog)`` for the report; ``lag_max`` restarts after it.
 
-        ``backlog = (lag − lag_min) / period``: the pairs stamped after the newest
-        processed one that existed by the time it was estimated, queued or dropped
-        (``None`` without a lag or a period).
+        ``backlog = (lag − lag_min) / period``: the pairs an input at its period had
+        stamped after the newest processed one by the time that was estimated, queued or
+        dropped (``None`` without a lag or a period).
         """
         lag_max, self._lag_max = self._lag_max, None
         period = self.clock.period
