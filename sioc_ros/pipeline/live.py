@@ -389,27 +389,6 @@ class LiveEstimator:
             out.append(Processed(pair, est, follows))
         return out
 
-    def _note_lag(self, stamp: int) -> None:
-        """Lag of a processed pair: ``now − stamp`` on :attr:`now_ns`, and its maximum."""
-        if self.now_ns is None:
-            return
-        lag = self.lag = (self.now_ns() - stamp) * 1e-9
-        self._lag_max = lag if self._lag_max is None else max(self._lag_max, lag)
-        self.lag_min = lag if self.lag_min is None else min(self.lag_min, lag)
-
-    def behind(self) -> tuple[float | None, float | None, float | None]:
-        """``(lag, lag_max, backlog)`` for the report; ``lag_max`` restarts after it.
-
-        ``backlog = (lag − lag_min) / period``: the pairs an input at its period had
-        stamped after the newest processed one by the time that was estimated, queued or
-        dropped (``None`` without a lag or a period).
-        """
-        lag_max, self._lag_max = self._lag_max, None
-        period = self.clock.period
-        backlog = (None if self.lag is None or self.lag_min is None or not period
-                   else (self.lag - self.lag_min) / period)
-        return self.lag, lag_max, backlog
-
     def reset(self, now: float | None = None) -> None:
         """Clear the estimator, the waiting samples and the step clock (counters stay)."""
         self.estimator.reset()
@@ -433,6 +412,27 @@ class LiveEstimator:
     def mark_identified(self, now: float) -> None:
         """Note the time (steady seconds) of an identification, for the WARN rule."""
         self._last_identified_at = now
+
+    def _note_lag(self, stamp: int) -> None:
+        """Lag of a processed pair: ``now − stamp`` on :attr:`now_ns`, and its maximum."""
+        if self.now_ns is None:
+            return
+        lag = self.lag = (self.now_ns() - stamp) * 1e-9
+        self._lag_max = lag if self._lag_max is None else max(self._lag_max, lag)
+        self.lag_min = lag if self.lag_min is None else min(self.lag_min, lag)
+
+    def behind(self) -> tuple[float | None, float | None, float | None]:
+        """``(lag, lag_max, backlog)`` for the report; ``lag_max`` restarts after it.
+
+        ``backlog = (lag − lag_min) / period``: the pairs an input at its period had
+        stamped after the newest processed one by the time that was estimated, queued or
+        dropped (``None`` without a lag or a period).
+        """
+        lag_max, self._lag_max = self._lag_max, None
+        period = self.clock.period
+        backlog = (None if self.lag is None or self.lag_min is None or not period
+                   else (self.lag - self.lag_min) / period)
+        return self.lag, lag_max, backlog
 
     def statuses(self, now: float, prefix: str = '/sioc_estimator') -> list[Status]:
         """The ``input`` and ``estimate`` statuses at ``now`` (steady seconds).
