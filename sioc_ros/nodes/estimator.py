@@ -148,6 +148,7 @@ class EstimatorNode(Node):
         problem = node_problem(self, keys=ESTIMATOR_KEYS, runtime=RUNTIME_KEYS,
                                urdf=self._urdf_from_topic)
         self.live = LiveEstimator(problem)
+        self.live.now_ns = lambda: self.get_clock().now().nanoseconds  # lag in diagnostics
         s = self.live.settings
         # the events executor cannot deliver message info (array mode needs its stamps)
         kind = str(problem.params['node.executor'])
