@@ -3,7 +3,7 @@
 # which launch/launch_ros are not on the package registry as Jazzy wheels:
 #   bash scripts/launch_env.sh LAUNCH_SRC LAUNCH_ROS_SRC
 # LAUNCH_SRC and LAUNCH_ROS_SRC are checkouts of the jazzy branches of ros2/launch and
-# ros2/launch_ros. Installs launch, launch_xml, launch_yaml, launch_ros (and
+# ros2/launch_ros; scripts/setup.sh runs it with the vendored ones (third_party/). Installs launch, launch_xml, launch_yaml, launch_ros (and
 # osrf_pycommon from the registry) into build/launch with their entry points and ament
 # index entries, plus a stub of composition_interfaces (only named by launch_ros; the
 # tests start no composable node). The tests find build/launch (or SIOC_LAUNCH_PATH).
@@ -16,7 +16,7 @@ rm -rf "$out"
 mkdir -p "$out"
 PYTHONWARNINGS=ignore "${SIOC_VENV:-.venv}/bin/python" -m pip install -q --no-deps \
     --no-build-isolation --target "$out" "$src/launch" "$src/launch_xml" "$src/launch_yaml" \
-    "$ros_src/launch_ros" osrf-pycommon 2>&1 | grep -v '^WARNING: Location' || true
+    "$ros_src/launch_ros" osrf-pycommon==2.0.2 2>&1 | grep -v '^WARNING: Location' || true
 mkdir -p "$out/composition_interfaces/srv"
 : >"$out/composition_interfaces/__init__.py"
 cat >"$out/composition_interfaces/srv/__init__.py" <<'PY'

@@ -87,3 +87,10 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ] || [ scripts/setup.sh -nt "$st
   esac
   echo "$extras" >"$stamp"
 fi
+# ros2 launch's Python packages (launch, launch_xml, launch_yaml, launch_ros) for the tests
+# that run the launch files (test/test_launch.py): not on the registry as Jazzy wheels, so
+# their Jazzy sources are vendored (third_party/README.md) and installed here into
+# build/launch, never into the venv.
+if [ ! -d build/launch/launch_ros ] || [ scripts/launch_env.sh -nt build/launch/launch_ros ]; then
+  bash scripts/launch_env.sh third_party/ros2_launch third_party/ros2_launch_ros
+fi

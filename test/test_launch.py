@@ -191,10 +191,18 @@ def test_every_arg_is_used_and_every_var_declared(launch):
 
 # ------------------------------------------------------------------ under launch
 LAUNCH_PATH = Path(os.environ.get('SIOC_LAUNCH_PATH', ROOT / 'build' / 'launch'))
-needs_launch = pytest.mark.skipif(
-    not (LAUNCH_PATH / 'launch_ros').is_dir(),
-    reason='launch/launch_ros not installed: bash scripts/launch_env.sh LAUNCH_SRC '
-           'LAUNCH_ROS_SRC (their Jazzy sources), or SIOC_LAUNCH_PATH')
+#: where scripts/setup.sh installs launch (third_party/README.md): the tests below need
+#: it and fail, never skip, without it
+needs_launch = pytest.mark.usefixtures('launch_installed')
+
+
+@pytest.fixture
+def launch_installed():
+    assert (LAUNCH_PATH / 'launch_ros').is_dir(), (
+        f'launch/launch_ros not installed in {LAUNCH_PATH}: bash scripts/setup.sh installs '
+        'the vendored Jazzy sources (third_party/), or set SIOC_LAUNCH_PATH')
+
+
 DOMAIN = 232
 
 
