@@ -4,6 +4,13 @@ Usage::
 
     .venv/bin/python benchmarks/noise.py [--seeds 96] [--quick] [--json OUT]
                                          [--methods noisy,rows,...] [--systems sim1,...]
+    .venv/bin/python benchmarks/noise.py --family [b1_gap,b3_cont,...] [--seeds 96]
+                                         [--long-seeds 24] [--json OUT]
+
+``--family``: instead of the table below, ``noisy`` on the issue-18 family
+(``benchmarks/families.py``: n 5-8, m 2-3, lightly damped modes, inputs of unequal scale,
+a state or a control weight known, LQR episodes of 40 pairs, the noise set per seed by the
+Cramér–Rao bound); its cases and columns are ``benchmarks/family_bench.py``'s.
 
 Systems (clean data, then noise):
 
@@ -17,7 +24,7 @@ Systems (clean data, then noise):
 - ``pendulum``: ``sioc_core.examples.pendulum`` (dt = 0.05), q = [2, 0.5, 1],
   x0 = [1.5, 0], 50 pairs of the finite-horizon optimum (``optimal_trajectory``).
 
-Noise (as ``/work/shared/notes/noise.md``): Gaussian, std σ × the per-coordinate std of the
+Noise (the project's convention): Gaussian, std σ × the per-coordinate std of the
 clean trajectory over its ``K + 1`` states (``x.std(axis=0)``) and ``K`` controls; per seed
 ``rng = numpy.random.default_rng(seed)`` draws the state noise ``(K + 1, n)`` first, then
 the control noise ``(K, m)``; the estimators see the first ``K`` noisy states and the

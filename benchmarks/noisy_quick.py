@@ -11,9 +11,9 @@ Sections:
   [-2, 0.5, 1.5]), ``random`` (a new random stable n = 4, m = 2 system per seed, as
   ``sioc_core.simulate.random_system(seed)``, 60 pairs), and for information
   ``sim2`` (the shipped x0: u_min active on steps 16-34) and ``pendulum`` (finite-horizon
-  optimum from x0 = [1.5, 0], 50 pairs); σ ∈ {1e-4, 1e-3}. Noise as
-  /work/shared/notes/noise.md: std σ × the per-coordinate std of the clean trajectory
-  (K + 1 states, K controls), ``default_rng(seed)`` draws the states' noise first. Columns:
+  optimum from x0 = [1.5, 0], 50 pairs); σ ∈ {1e-4, 1e-3}. Noise as ``noise.py``: std
+  σ × the per-coordinate std of the clean trajectory (K + 1 states, K controls),
+  ``default_rng(seed)`` draws the states' noise first. Columns:
   median and p90 of the final ``‖q̂ − q‖/‖q‖`` and their ratios to an efficient
   estimator's (``e ~ N(0, C_q)``, ``C_q`` the PMP-model Cramér–Rao bound of each run's
   clean data, :func:`sioc_core.crb.crb_pmp`; 4000 draws per run, pooled over the runs),

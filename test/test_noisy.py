@@ -1,6 +1,6 @@
 """The noisy-data estimator (sioc_core.noisy.NoisyPMP): real numbers on real data.
 
-Noise convention of /work/shared/notes/noise.md: std σ × the per-coordinate std of the
+Noise convention of benchmarks/noise.py: std σ × the per-coordinate std of the
 clean trajectory (K + 1 states, K controls), the states' noise drawn first.
 """
 
