@@ -110,7 +110,7 @@ def test_file_size_and_too_many_aliases(tmp_path: Path) -> None:
 
 # ------------------------------------------------------------------ array sizes
 def test_huge_step_counts_are_refused_naming_the_key(tmp_path: Path) -> None:
-    path = sim1_with(tmp_path / 'steps.yaml', demo='{steps: 1.0e+12}')
+    path = sim1_with(tmp_path / 'steps.yaml', demo='{steps: 1000000000000}')
     rc, err, seconds = limited_cli('simulate', str(path), '--out', str(tmp_path / 'o.csv'))
     assert_refused(rc, err, seconds, 'demo.steps', f'{MAX_STEPS:g}')
     rc, err, seconds = limited_cli('simulate', str(SIM1), '--out', str(tmp_path / 'o.csv'),

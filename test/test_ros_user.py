@@ -270,7 +270,10 @@ def test_stamped_estimate_carries_everything(tmp_path):
     assert len(got) >= 3 and len(got) == len(weights), (len(got), len(weights), err)
     first = read_estimate(got[0])
     assert first['labels'] == list(model.labels)
-    assert first['certified'] and first['dim'] == 1
+    assert first['dim'] == 1
+    # the first identification has no earlier one to agree with (docs/numerics.md, the
+    # agreement check): certified from the second on
+    assert [read_estimate(m)['certified'] for m in got][1:] == [True] * (len(got) - 1)
     steps = [read_estimate(m)['step'] for m in got]
     assert steps == sorted(steps) and len(set(steps)) == len(steps)
     for msg, w in zip(got, weights, strict=False):
