@@ -147,6 +147,9 @@ KEYS: dict[str, Key] = {k.name: k for k in [
     Key('noise.scale', 'choice', 'given',
         'given: the stds are the noise; estimate: only their ratios are known, a common '
         'scale factor is estimated from the residuals', choices=('given', 'estimate')),
+    Key('noise.loss', 'choice', 'l2',
+        'l2: Gaussian noise; huber: residuals beyond 1.345 stds weigh in linearly (outliers, '
+        'heavy tails)', choices=('l2', 'huber')),
     Key('demo.q_true', 'floats', None, 'true weights used by simulate and the demo publisher'),
     Key('demo.x0', 'floats', None, 'initial state, length n'),
     Key('demo.steps', 'int', 50, 'number of time steps to simulate', low=1),

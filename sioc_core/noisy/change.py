@@ -23,13 +23,13 @@ if TYPE_CHECKING:
 
     from sioc_core.noisy.pair import Pair
 
-__all__ = ['change_point']
+__all__ = ['change_point', 'misdeclared']
 
 _TINY = float(np.finfo(float).tiny)
 
 
 def change_point(window: Sequence[Pair], *, alpha: float, scale: str, s: float, rss: float,
-                 dof: int) -> int | None:
+                 dof: int, arrival: bool = True) -> int | None:
     """Label of the most significant start of an inconsistent run, or ``None``.
 
     Parameters
@@ -43,12 +43,17 @@ def change_point(window: Sequence[Pair], *, alpha: float, scale: str, s: float, 
         of the whole segment).
     s : float
         The noise scale (``given``).
+    arrival : bool
+        Test the innovations as the pairs arrived (default), or as they are now, in the
+        window's current linearisation (the confirmation after a refit).
     """
-    entries = [e for e in window if e.ident and e.adof > 0]
+    stats = [(e.a2, e.adof) if arrival else (e.e2, e.dof) for e in window if e.ident]
+    entries = [e for e, (_, d) in zip([e for e in window if e.ident], stats, strict=True) if d > 0]
+    stats = [st for st in stats if st[1] > 0]
     if not entries:
         return None
-    e2 = np.array([e.a2 for e in entries])[::-1].cumsum()[::-1]
-    dofs = np.array([e.adof for e in entries], dtype=float)[::-1].cumsum()[::-1]
+    e2 = np.array([st[0] for st in stats])[::-1].cumsum()[::-1]
+    dofs = np.array([st[1] for st in stats], dtype=float)[::-1].cumsum()[::-1]
     if scale == 'given':
         scaled = e2 / (s * s)
         pvals = special.chdtrc(dofs, scaled)
@@ -74,3 +79,23 @@ def change_point(window: Sequence[Pair], *, alpha: float, scale: str, s: float, 
     while i > 0 and not pairs[i].start and not (pairs[i - 1].ident and pairs[i - 1].adof):
         i -= 1  # back over the untested pairs that begin its sequence
     return pairs[i].label
+
+
+def misdeclared(window: Sequence[Pair], start: int, *, a2: float, adof: int, s: float,
+                level: float, factor: float) -> float | None:
+    """The noise factor ``sqrt(RSS/dof)`` if the pairs before ``start`` disagree already.
+
+    ``None`` unless the residuals before ``start`` (``a2``, ``adof``: every innovation of
+    the segment as it arrived, and their dof) have a ``χ²`` p-value below
+    ``level`` and a noise factor of at least ``factor``.
+
+    A change of the weights leaves the pairs before it consistent; a misdeclared noise
+    makes every pair inconsistent, so the alarm is the wrong diagnosis.
+    """
+    after = [e for e in window if e.label >= start]
+    rest = a2 - sum(e.a2 for e in after)  # the innovations as they arrived
+    rest_dof = adof - sum(e.adof for e in after)
+    if rest_dof < 1 or special.chdtrc(rest_dof, rest / (s * s)) >= level:
+        return None
+    found = float(np.sqrt(rest / rest_dof)) / s
+    return found if found >= factor else None

@@ -33,21 +33,24 @@ record.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+from scipy import linalg, special
 
 from sioc_core.base import EstimatorBase
 from sioc_core.certificate import Verdict
 from sioc_core.errors import ConfigError
 from sioc_core.models import LinearModel
 from sioc_core.noisy import srif, summary
-from sioc_core.noisy.change import change_point
+from sioc_core.noisy.change import change_point, misdeclared
 from sioc_core.noisy.factor import PairFactor
 from sioc_core.noisy.general import General
 from sioc_core.noisy.layout import Layout, as_stds
 from sioc_core.noisy.linear_quadratic import LinearQuadratic
 from sioc_core.noisy.linearisation import ClosedForm, Taylor
+from sioc_core.noisy.modes import best_mode, ray_check
 from sioc_core.noisy.pair import Pair
 from sioc_core.noisy.relinearise import Relinearisation
 from sioc_core.noisy.tuning import Tuning
@@ -68,6 +71,7 @@ if TYPE_CHECKING:
 __all__ = ['NoisyPMP', 'interior', 'linearisation', 'noise_arguments']
 
 Scale = Literal['given', 'estimate']
+Loss = Literal['l2', 'huber']
 _TINY = float(np.finfo(float).tiny)
 
 
@@ -98,8 +102,11 @@ def noise_arguments(model: Model, params: Mapping[str, Any]) -> dict[str, Any]:
     scale = params.get('noise.scale') or 'given'
     if scale not in ('given', 'estimate'):
         raise ConfigError('noise.scale', f"expected 'given' or 'estimate', got {scale!r}")
+    loss = params.get('noise.loss') or 'l2'
+    if loss not in ('l2', 'huber'):
+        raise ConfigError('noise.loss', f"expected 'l2' or 'huber', got {loss!r}")
     return {'state_std': values['noise.state_std'], 'control_std': values['noise.control_std'],
-            'scale': 'estimate' if scale == 'estimate' else 'given'}
+            'scale': 'estimate' if scale == 'estimate' else 'given', 'loss': loss}
 
 
 def interior(box: Box, u: Array, margin: Array) -> bool:
@@ -107,6 +114,15 @@ def interior(box: Box, u: Array, margin: Array) -> bool:
     if box.u_min is not None and np.any(u <= box.u_min + margin):
         return False
     return not (box.u_max is not None and np.any(u >= box.u_max - margin))
+
+
+def _cholesky(S: Array) -> Array:
+    """Lower Cholesky factor of a covariance (a tiny ridge if it is only semidefinite)."""
+    try:
+        return np.asarray(np.linalg.cholesky(S), dtype=float)
+    except np.linalg.LinAlgError:
+        ridge = 1e-12 * max(float(np.trace(S)), _TINY) * np.eye(S.shape[0])
+        return np.asarray(np.linalg.cholesky(S + ridge), dtype=float)
 
 
 def _weak_prior(lay: Layout, tuning: Tuning) -> tuple[Array, NDArray[np.intp]]:
@@ -147,55 +163,52 @@ class NoisyPMP(EstimatorBase):
         common factor ``ŝ² = RSS / dof`` is estimated (``RSS``: the squared whitened
         innovations; ``dof``: :class:`~sioc_core.noisy.summary.DofCount`) and scales the
         covariance.
+    loss : {'l2', 'huber'}
+        ``huber``: the measurements' residuals beyond ``tuning.huber`` stds weigh in
+        linearly (iteratively reweighted, at the settled linearisation): outliers and
+        heavy tails.
     tuning : Tuning, optional
         The constants (:class:`~sioc_core.noisy.tuning.Tuning`); default the documented.
 
     Attributes
     ----------
-    n, m, n_f, N : int
-        Dimensions; ``N = n + n_f``.
     tuning, layout : Tuning, Layout
         The constants; the unknowns and the chart of ``q``.
-    sigma_x, sigma_u : ndarray (n,), (m,)
-        ``state_std``, ``control_std``.
-    scale : {'given', 'estimate'}
-    s : float
-        Noise scale factor: 1 (given) or ``ŝ`` (estimated; 1 until ``dof ≥ 1``).
+    sigma_x, sigma_u, scale : as given
+    s, rss, dof : float, float, int
+        Noise scale (1, or ``ŝ``), the squared whitened innovations and their dof.
     q, std, covariance : ndarray or None
-        Latest published weights, their standard errors (0 for the known element) and
-        covariance (with a known norm projected on the sphere's tangent space; read only).
-    R, b : ndarray (r, c), (r,)
-        Triangular square-root information of the separator ``(ε_ξ, λ_{k+1}, θ)``,
-        ``c = 2n + p`` (``p`` free weights), and its right-hand side.
-    rss, dof : float, int
-        Sum of squared whitened innovations and its degrees of freedom (see ``scale``).
-    h : int or None
-        Label of the pair that started the current segment.
-    steps_in_cycle, k : int
-        Pairs the current segment holds; pairs processed.
-    change : int or None
-        On the record of a detected change: the label the estimate restarted from.
-    certificate : Verdict
-        Why the latest identification was or was not certified.
+        Latest published weights, standard errors and covariance (read only).
+    R, b : ndarray
+        Square-root information ``[R | b]`` of the separator ``(ε_ξ, λ_{k+1}, θ)``.
+    h, steps_in_cycle, k, change, certificate
+        Segment start, its pairs, pairs processed, the label restarted from on a change
+        record, the latest certificate verdict.
     """
 
     method = 'noisy'
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  *, state_std: ArrayLike, control_std: ArrayLike,
-                 scale: Scale = 'given', tuning: Tuning | None = None) -> None:
+                 scale: Scale = 'given', loss: Loss = 'l2', tuning: Tuning | None = None
+                 ) -> None:
         self.sigma_x = as_stds('state_std', state_std, model.n)
         self.sigma_u = as_stds('control_std', control_std, model.m)
         if scale not in ('given', 'estimate'):
             msg = f"scale must be 'given' or 'estimate', got {scale!r}"
             raise ValueError(msg)
         self.scale: Scale = scale
+        if loss not in ('l2', 'huber'):
+            msg = f"loss must be 'l2' or 'huber', got {loss!r}"
+            raise ValueError(msg)
+        self.loss: Loss = loss
         self.tuning = Tuning() if tuning is None else tuning
         # everything reset() (called by the base) needs, built from the arguments alone
         self.layout = Layout.build(model, normalization, self.sigma_x, self.sigma_u)
         self.lin = linearisation(model, self.layout, self.tuning)
         self.factor = PairFactor(self.layout, self.lin)
-        self._var = (self.sigma_x**2, self.sigma_u**2)
+        self._jump_limit = float(special.chdtri(model.n, self.tuning.jump))
+        self._chi2_median = float(special.chdtri(model.n, 0.5))
         self._weak = _weak_prior(self.layout, self.tuning)
         super().__init__(model, normalization, box)
 
@@ -217,7 +230,7 @@ class NoisyPMP(EstimatorBase):
     def _restart_segment(self) -> None:
         lay = self.layout
         n = lay.n
-        self.window = Window(lay, self.factor)
+        self.window = Window(lay, self.factor, self.tuning.history)
         self.policy = Relinearisation(lay, self.tuning)
         self.dofs = summary.DofCount(n, lay.m, lay.p)
         self._z_lin = np.zeros(lay.c)  # linearisation solution (shrunk)
@@ -225,13 +238,22 @@ class NoisyPMP(EstimatorBase):
         self._q_lin = lay.q0.copy()
         self._start_next, self._jumped = True, False
         self._f_meas: Array | None = None  # f(y, w) of the last pair
-        self._f_std = self.sigma_x  # std of the next x − f(y, w) under the noise model
+        self._f_chol = np.diag(self.sigma_x)  # of the covariance of the next x − f(y, w)
+        self._f_cov: Array | None = None
+        self._recent: deque[float] = deque(maxlen=self.tuning.window)  # jump statistics
         self._a_lam = 0.0  # scale of λ in dim (max ‖Fu‖/‖fu‖ · a_q)
         self.rss, self.dof, self.s = 0.0, 0, 1.0
         self._identified = False
         # the pairs are linearised at their measurements until the weights are known to
         # ``settle`` (relative rms std): a state moved by a poor q̂ would cost exactness
         self._settled = False
+        self._next_check = 0  # the pair from which a degenerate estimate gets a mode check
+        self._ray_ok_until = 0  # the certificate's ray check holds until this pair
+        self._misdeclared: float | None = None  # noise factor once found misdeclared
+        self._a2 = (0.0, 0)  # the segment's innovations as they arrived, and their dof
+        self._started = 0  # the pair that started the newest sequence
+        self._settled_at: int | None = None  # first settled (global mode): the change test
+        # waits a window from there (a minimum segment)
         self.h: int | None = None
         self.steps_in_cycle = 0
 
@@ -267,6 +289,7 @@ class NoisyPMP(EstimatorBase):
             Wrong length or non-finite values; the estimator state is unchanged.
         """
         xa, ua = (a.copy() for a in self.check_pair(x, u))  # kept raw in the window
+        self.window.huber = self.tuning.huber * self.s if self.loss == 'huber' else None
         prep = self.lin.prepare(xa, ua)
         self.change = None
         label = self.label(step)
@@ -277,20 +300,37 @@ class NoisyPMP(EstimatorBase):
             identified=self._identified, s=self.s)
         self._z_lin = z
         tun = self.tuning
-        self.window.marginalise_oldest(tun.window if self._settled else tun.window_max)
+        keep = tun.window if self._settled else tun.window_max
+        self.window.marginalise_oldest(keep)
+        if (self._settled and self._identified and self.k - self._started > tun.window
+                and self.window.drift_of(z[2 * self.n:], self.s) > tun.relin_prior):
+            self.window.rebuild(z, keep)  # the prior re-linearised at the estimate
+            z, self._q_lin, moved = self.policy.converge(
+                self.window, self._point_of, self._q_lin, settled=True, identified=True,
+                s=self.s)
+            self._z_lin = z
         return self._output(label, e, moved)
 
     def _new_pair(self, x: Array, u: Array, label: int, prep: Any) -> Pair:
         """The window entry of a pair: interior (eq. 18), and whether it starts a sequence.
 
-        A state ``tuning.jump`` stds (of ``x_{k+1} − f(y_k, w_k)``) off ``f`` is a
-        re-excitation or a missing step: state and costate start afresh, ``q`` is kept.
+        A state off ``f(y_k, w_k)`` at the χ² level ``tuning.jump`` (whitened by the
+        covariance of ``x_{k+1} − f(y_k, w_k)``) is a re-excitation or a missing step:
+        state and costate start afresh, ``q`` is kept.
         """
         start = self._start_next
         jump = False
         if not start and self._f_meas is not None:
-            d = (x - self._f_meas) / (self.s * self._f_std)
-            jump = float(d @ d) > self.tuning.jump * self.tuning.jump * self.n
+            d = linalg.solve_triangular(self._f_chol, x - self._f_meas, lower=True) / self.s
+            # an estimated scale without the dof to estimate it: only gross jumps (100 stds);
+            # and relative to the recent level (a misdeclared noise is not a jump)
+            early = self.scale == 'estimate' and self.dof < 4 * (self.n + self.m)
+            d2, recent = float(d @ d), self._recent
+            level = (max(1.0, float(np.median(recent)) / self._chi2_median)
+                     if len(recent) >= 5 else 1.0)
+            jump = d2 > (1e4 * self.n if early else self._jump_limit * level)
+            if not jump:
+                recent.append(d2)
         self._jumped = jump
         margin = np.maximum(self.box.tolerance, self.tuning.active * self.s * self.sigma_u)
         e = Pair(x, u, interior(self.box, u, margin), start or jump, label, prep)
@@ -318,10 +358,13 @@ class NoisyPMP(EstimatorBase):
             win.set_point(e, lay.sxu * eps, self._q_lin, z1[n:2 * n])
             self.factor.step(Rb0, f_prev, e)
         e.a2, e.adof = e.e2, e.dof
+        self._a2 = (self._a2[0] + e.a2, self._a2[1] + e.adof)
+        if e.start:
+            self._started = self.k
         self._f_meas = self.lin.f_meas(e)
-        f_std = self.lin.f_std(e, *self._var)
-        if f_std is not None:
-            self._f_std = f_std
+        cov = self.lin.f_cov(e)
+        if cov is not self._f_cov:  # (constant for linear models: factored once)
+            self._f_cov, self._f_chol = cov, _cholesky(cov)
         win.append(e, e.q)
         self.steps_in_cycle += 1
 
@@ -371,40 +414,110 @@ class NoisyPMP(EstimatorBase):
             return self.record(label, action, dim=dim, gap=gap,
                                reason=why or f'{dim - 1} direction(s) not yet determined')
         z = srif.solve(self.R, self.b)
-        C = None if z is None else summary.covariance(self.R, lay, self.s)
-        if z is None or C is None:
+        if z is not None and not self._convex(z) and self.k >= self._next_check:
+            z = self._global_mode(z)[0]  # never stuck: a start of its own (modes.py)
+        fit = None if z is None else summary.estimate(z, self.R, lay, self.s, self.model, e)
+        if fit is None:
             return self.record(label, action, dim=dim, gap=gap,
                                reason='dimension 1 but the factor is singular')
-        if not self._convex(z):
+        if not self._convex(fit.z):
             return self.record(label, action, dim=dim, gap=gap,
                                reason='degenerate weights: d2H/du2 not positive definite')
         self._identified = True
-        change = change_point(win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s,
-                              rss=self.rss, dof=self.dof)
+        tested = self._settled_at is not None and self.k - self._settled_at >= tun.window
+        change = None if not tested else change_point(
+            win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s, rss=self.rss, dof=self.dof)
+        fit, consistent, change = self._check_mode(fit, change, e)
+        if fit is None:
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason='degenerate weights: d2H/du2 not positive definite')
         if change is not None:
             return self._changed(label, action, change)
-        q_z = lay.q_of(z)
-        q, C = (q_z, C) if lay.norm is None else summary.published(
-            q_z, C, lay, np.asarray(self.model.F(e.y, e.w), dtype=float))
-        std = np.sqrt(np.clip(np.diag(C), 0.0, None))
-        rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
+        q_z, q, C, std, rel = fit.q_z, fit.q, fit.C, fit.std, fit.rel
         self.publish(q, std, C)
-        self._settled = rel <= tun.settle
+        self._settled = rel <= tun.settle and consistent
+        if self._settled and self._settled_at is None:
+            self._settled_at = self.k  # first settled on the global mode
         residual = self.rss / self.dof if self.dof > 0 else None
         self.certificate = summary.certify(tun, rel, moved, win.prior.distance(q_z),
                                            self.scale, self.rss, self.dof)
+        young = self._settled_at is None or self.k - self._settled_at < tun.window
+        if self.certificate.certified and young:
+            self.certificate = Verdict(False, 'not settled for a window yet (a new segment)')
+        if self._misdeclared is not None and not self.certificate.certified:
+            why = (f'noise misdeclared: residuals {self._misdeclared:.3g} times the declared '
+                   'noise; set noise.scale: estimate')
+            self.certificate = Verdict(False, why)
+        if self.certificate.certified and self.k >= self._ray_ok_until and not self._ray(fit):
+            self.certificate = Verdict(False, 'profile likelihood flatter than the std says '
+                                              'along the scale of q (a wrong mode?)')
         return self.record(label, action, dim=1, identified=True, gap=gap,
                            residual=residual, error_bound=rel,
                            certified=self.certificate.certified, reason=why or 'identified')
+
+    def _check_mode(self, fit: summary.Fit, change: int | None, e: Pair
+                    ) -> tuple[summary.Fit | None, bool, int | None]:
+        """Settle, or raise an alarm, only on the global mode (:mod:`~sioc_core.noisy.modes`).
+
+        Before the first settling and at an alarm, at most once a window: the window is
+        refitted from the estimate and the flat start and the lower cost kept; it settles
+        there if its cost is consistent with the noise and the scale ray is as curved as
+        its std says; an alarm stands only if that single ``q`` is inconsistent too, and
+        not if the pairs before the change point are (the noise is misdeclared). Returns
+        ``(fit, consistent, change)``; ``fit`` ``None``: degenerate.
+        """
+        tun = self.tuning
+        if change is None and not (self._settled_at is None and fit.rel <= tun.settle):
+            return fit, True, None
+        if change is not None and self._misdeclared is not None:
+            return fit, False, None  # the residuals are the noise's, not a change
+        if change is None and self.k < self._next_check:
+            return fit, False, None  # checked a moment ago: wait before settling
+        z, consistent = self._global_mode(fit.z)
+        new = None if z is None else summary.estimate(z, self.R, self.layout, self.s,
+                                                      self.model, e)
+        if new is None or not self._convex(new.z):
+            return None, False, None
+        if change is not None and not consistent:
+            factor = None if self.scale != 'given' else misdeclared(
+                self.window.pairs, change, a2=self._a2[0], adof=self._a2[1], s=self.s,
+                level=tun.cert_chi2, factor=tun.misdeclared)
+            if factor is None:
+                return new, False, change
+            self._misdeclared = factor
+        if consistent and new.rel <= tun.settle:
+            consistent = self._ray(new)
+        return new, consistent, None
+
+    def _global_mode(self, z: Array) -> tuple[Array | None, bool]:
+        """The window refitted from ``z`` and from the flat start, the lower cost kept.
+
+        Returns its ``z`` (``None``: singular) and whether its cost is consistent with the
+        noise (``χ²`` of the window's dof at level ``tuning.mode_p``).
+        """
+        self._next_check = self.k + self.tuning.window
+        mode = best_mode(self.window, (self.layout.q_of(z), self.layout.q0.copy()),
+                         self._solve_lin, self.tuning.mode_passes)
+        self._z_lin, self._q_lin = mode.z, self.layout.q_of(mode.z)
+        dof, s = self.window.dof(), self.s * (self._misdeclared or 1.0)
+        ok = bool(special.chdtrc(dof, mode.cost / (s * s)) >= self.tuning.mode_p)
+        return srif.solve(self.R, self.b), ok
+
+    def _ray(self, fit: summary.Fit) -> bool:
+        """:func:`~sioc_core.noisy.modes.ray_check` at ``fit``; a pass holds for a window."""
+        C = summary.covariance(self.R, self.layout, self.s)  # (the internal chart)
+        ok = C is not None and ray_check(self.window, fit.q_z, C[self.layout.free_ix], self.s)
+        self._ray_ok_until = self.k + self.tuning.window if ok else self.k
+        return ok
 
     def _changed(self, label: int, action: Action, start: int) -> Estimate:
         """Restart the estimate from the pair labelled ``start`` (a detected change)."""
         lay = self.layout
         kept = [e for e in self.window.pairs if e.label >= start]
-        f_meas, f_std = self._f_meas, self._f_std
+        f_meas, f_chol, f_cov, recent = self._f_meas, self._f_chol, self._f_cov, self._recent
         self._restart_segment()
         self._start_next, self._f_meas = False, f_meas  # the next pair follows the kept ones
-        self._f_std = f_std
+        self._f_chol, self._f_cov, self._recent = f_chol, f_cov, recent
         self.q = self.std = self.covariance = None
         for i, e in enumerate(kept):
             e.start = e.start or i == 0

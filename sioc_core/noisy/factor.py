@@ -72,5 +72,5 @@ class PairFactor:
         self.lin.blocks(e, shift, A, G, ms)
         if r:
             np.matmul(Rb, G, out=A[ms + n:ms + n + r])
-        A[ms + n + r:] = self.meas
+        A[ms + n + r:] = self.meas if e.wt is None else self.meas * e.wt[:, None]
         e.elim, e.Rb, e.e2, e.dof = srif.absorb(A, n + m, self.mask)

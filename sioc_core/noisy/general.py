@@ -6,7 +6,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sioc_core.noisy.linearisation import ClosedForm, Point, Taylor, positive_definite
+from sioc_core.noisy.linearisation import (
+    ClosedForm,
+    Point,
+    Taylor,
+    positive_definite,
+    transition_covariance,
+)
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -107,13 +113,10 @@ class General:
         """``f(y, w)``."""
         return np.asarray(self.model.f(e.y, e.w), dtype=float)
 
-    def f_std(self, e: Pair, var_x: Array, var_u: Array) -> Array | None:
-        """Std of ``x_{k+1} − f(y_k, w_k)`` under the noise."""
-        pt = e.point
-        if pt is None:  # pragma: no cover - evaluated before
-            return None
-        return np.asarray(np.sqrt(var_x + (pt.fx * pt.fx) @ var_x + (pt.fu * pt.fu) @ var_u),
-                          dtype=float)
+    def f_cov(self, e: Pair) -> Array:
+        """Covariance of ``x_{k+1} − f(y_k, w_k)`` at the pair's point."""
+        pt = self._pt(e)
+        return transition_covariance(pt.fx, pt.fu, self.lay.sigma_x**2, self.lay.sigma_u**2)
 
     def costate(self, e: Pair, q: Array, lam: Array, off: Array) -> Array:
         """``λ_k`` of eq. (6) at the pair's linearisation."""

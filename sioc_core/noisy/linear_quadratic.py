@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sioc_core.noisy.linearisation import transition_covariance
+
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
@@ -41,6 +43,8 @@ class LinearQuadratic:
         self.A, self.B = model.A, model.B
         self.AT = model.A.T.copy()
         self.fu_norm = float(np.linalg.norm(model.B))
+        self._f_cov = transition_covariance(model.A, model.B, layout.sigma_x**2,
+                                            layout.sigma_u**2)
         self._index_maps()
 
     def _index_maps(self) -> None:
@@ -137,9 +141,9 @@ class LinearQuadratic:
         """``f(y, w)``."""
         return np.asarray(self.A @ e.y + self.B @ e.w, dtype=float)
 
-    def f_std(self, e: Pair, var_x: Array, var_u: Array) -> Array | None:
-        """Not tracked on this path: the last value (σ_x) is kept."""
-        return None  # (the fast path has never updated it: σ_x alone)
+    def f_cov(self, e: Pair) -> Array:
+        """Covariance of ``x_{k+1} − f(y_k, w_k)``: constant."""
+        return self._f_cov
 
     def costate(self, e: Pair, q: Array, lam: Array, off: Array) -> Array:
         """``λ_k`` of eq. (6) at the pair's linearisation."""

@@ -29,7 +29,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['ClosedForm', 'Linearisation', 'Point', 'Prepared', 'Taylor']
+__all__ = ['ClosedForm', 'Linearisation', 'Point', 'Prepared', 'Taylor', 'positive_definite',
+           'transition_covariance']
 
 
 class Point(NamedTuple):
@@ -100,8 +101,12 @@ class Linearisation(Protocol):
         """``f(y, w)`` at the measurement."""
         ...
 
-    def f_std(self, e: Pair, var_x: Array, var_u: Array) -> Array | None:
-        """Std of ``x_{k+1} − f(y_k, w_k)`` under the noise (``None``: keep the last)."""
+    def f_cov(self, e: Pair) -> Array:
+        """Covariance of ``x_{k+1} − f(y_k, w_k)`` under the noise model.
+
+        ``diag(σ_x²) + fx diag(σ_x²) fxᵀ + fu diag(σ_u²) fuᵀ``: the next state's own noise
+        and the noise of ``(y_k, w_k)`` carried through ``f`` (the jump test's).
+        """
         ...
 
     def costate(self, e: Pair, q: Array, lam: Array, off: Array) -> Array:
@@ -121,6 +126,11 @@ def positive_definite(H: Array, tol: float) -> bool:
     """Smallest eigenvalue of the symmetric part above ``tol`` times the largest |·|."""
     eig = np.linalg.eigvalsh(0.5 * (H + H.T))
     return bool(eig[0] > tol * max(float(np.abs(eig).max()), float(np.finfo(float).tiny)))
+
+
+def transition_covariance(fx: Array, fu: Array, var_x: Array, var_u: Array) -> Array:
+    """``diag(var_x) + fx diag(var_x) fxᵀ + fu diag(var_u) fuᵀ``."""
+    return np.asarray(np.diag(var_x) + (fx * var_x) @ fx.T + (fu * var_u) @ fu.T, dtype=float)
 
 
 class Taylor:

@@ -40,11 +40,13 @@ class Pair:
         The innovation as the pair arrived (the change test's).
     ident : bool
         It arrived with the estimate settled: its innovation is tested for a change.
+    wt : ndarray (n + m,) or None
+        Square roots of the robust loss's weights of its measurement rows (``None``: 1).
     """
 
     __slots__ = ('Rb', 'a2', 'adof', 'dof', 'dz', 'e2', 'elim', 'f', 'f0', 'ident',
-                 'interior', 'label', 'lam', 'meas', 'point', 'prep', 'q', 'start', 'w', 'y',
-                 'yw')
+                 'interior', 'label', 'lam', 'meas', 'point', 'prep', 'q', 'start', 'w', 'wt',
+                 'y', 'yw')
 
     def __init__(self, y: Array, w: Array, interior: bool, start: bool, label: int,
                  prep: Prepared | None) -> None:
@@ -65,6 +67,7 @@ class Pair:
         self.a2 = 0.0
         self.adof = 0
         self.ident = False
+        self.wt: Array | None = None  # robust loss: square-root weights of the measurements
 
     @property
     def R(self) -> Array:

@@ -7,7 +7,7 @@ estimator only calls them.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from scipy import special
@@ -19,13 +19,14 @@ from sioc_core.noisy import srif
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
+    from sioc_core.models import Model
     from sioc_core.noisy.layout import Layout
     from sioc_core.noisy.pair import Pair
     from sioc_core.noisy.tuning import Tuning
 
     Array = NDArray[np.float64]
 
-__all__ = ['DofCount', 'certify', 'covariance', 'dim', 'published']
+__all__ = ['DofCount', 'Fit', 'certify', 'covariance', 'dim', 'estimate', 'published']
 
 
 def dim(R: Array, lay: Layout, a_lam: float, s: float, dim_std: float) -> tuple[int, float]:
@@ -90,6 +91,30 @@ def published(q: Array, C: Array, lay: Layout, F: Array) -> tuple[Array, Array]:
     if cost < 0.0 or (cost == 0.0 and out[np.argmax(np.abs(out))] < 0.0):
         out = -out
     return out, J @ C @ J.T
+
+
+class Fit(NamedTuple):
+    """An estimate from the separator ``z``: ``q`` internal and published, ``C``, std, rel."""
+
+    z: Array
+    q_z: Array
+    q: Array
+    C: Array
+    std: Array
+    rel: float
+
+
+def estimate(z: Array, R: Array, lay: Layout, s: float, model: Model, e: Pair) -> Fit | None:
+    """:class:`Fit` at ``z`` (``None``: singular factor); ``e`` the newest pair (eq. 17)."""
+    C = covariance(R, lay, s)
+    if C is None:
+        return None
+    q_z = lay.q_of(z)
+    q, C = (q_z, C) if lay.norm is None else published(
+        q_z, C, lay, np.asarray(model.F(e.y, e.w), dtype=float))
+    std = np.sqrt(np.clip(np.diag(C), 0.0, None))
+    rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
+    return Fit(z, q_z, q, C, std, rel)
 
 
 def certify(tun: Tuning, rel: float, moved: float, far: float, scale: str, rss: float,

@@ -33,13 +33,30 @@ class Tuning:
         Before identification: re-filter when the estimate moved by this fraction.
     max_relin : int
         At most this many re-filters per pair.
+    history : int
+        Marginalised pairs kept (with their factors) so the prior can be re-linearised;
+        0: none (the prior's linearisation is final).
+    relin_prior : float
+        Re-linearise the prior (the history with the window) when the estimate is this
+        many of its stds from the history's linearisation points.
+    mode_passes : int
+        Gauss–Newton passes per start of the global-mode check (:mod:`~sioc_core.noisy.modes`).
+    mode_p : float
+        The mode's window cost must have a ``χ²`` p-value above this to settle on it; an
+        alarm is only raised when no single ``q`` reaches it.
+    misdeclared : float
+        An alarm whose earlier pairs show a noise this many times the declared one (and
+        inconsistent at ``cert_chi2``) is reported as misdeclared noise, not a change.
+    huber : float
+        Threshold of the Huber loss, in stds (``loss='huber'``).
     kappa : float
         Std, in units of the known element, of the prior that only sets the linearisation.
     hard : float
         Weight of the whitened constraint rows (the weighting method).
     jump : float
-        A state this many stds (rms) of ``x − f(y, w)`` off the predicted one starts a new
-        sequence.
+        A state whose whitened offset from ``f(y, w)`` of the previous pair (``χ²_n`` under
+        the noise model, by the full covariance of ``x − f(y, w)``) has a p-value below
+        this starts a new sequence.
     convex : float
         ``∂²H/∂u²`` counts as positive definite above this fraction of its largest
         eigenvalue.
@@ -67,9 +84,15 @@ class Tuning:
     rho_min: float = 0.05
     relin_rel: float = 0.1
     max_relin: int = 2
+    history: int = 1000
+    relin_prior: float = 1.0
+    mode_passes: int = 6
+    mode_p: float = 1e-4
+    misdeclared: float = 1.5
+    huber: float = 1.345
     kappa: float = 10.0
     hard: float = 1e4
-    jump: float = 100.0
+    jump: float = 1e-6
     convex: float = 1e-3
     active: float = 5.0
     dim_std: float = 1e4
@@ -82,7 +105,7 @@ class Tuning:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not value > 0:
+            if not (value > 0 or (f.name == 'history' and value == 0)):
                 msg = f'Tuning.{f.name} must be positive, got {value!r}'
                 raise ValueError(msg)
         if self.window_max < self.window:

@@ -35,6 +35,14 @@ class Prior:
 
     __slots__ = ('Rb', 'e2', 'f', 'hi', 'lo')
 
+    def copy(self) -> Prior:
+        """An independent copy (the arrays of the box copied)."""
+        out = Prior(0)
+        out.Rb, out.f, out.e2 = self.Rb, self.f, self.e2
+        out.lo = None if self.lo is None else self.lo.copy()
+        out.hi = None if self.hi is None else self.hi.copy()
+        return out
+
     def __init__(self, c: int) -> None:
         self.Rb = np.zeros((0, c + 1))
         self.f: Array | None = None  # f at the last marginalised pair: x of the first
@@ -65,7 +73,8 @@ class Run:
         self.q, self.count = q, count
 
 
-_SAVED = ('dz', 'meas', 'q', 'lam', 'point', 'f', 'elim', 'Rb', 'e2', 'dof')
+_SAVED = ('dz', 'meas', 'q', 'lam', 'point', 'f', 'elim', 'Rb', 'e2', 'dof', 'wt')
+_TINY_W = 1e-300
 _saved = operator.attrgetter(*_SAVED)
 
 
@@ -79,12 +88,22 @@ class Snapshot:
 
 
 class Window:
-    """The window's pairs, its prior, the current factor ``Rb`` and the runs."""
+    """The window's pairs, its prior, the current factor ``Rb`` and the runs.
 
-    def __init__(self, layout: Layout, factor: PairFactor) -> None:
+    The marginalised pairs stay in ``history`` (at most ``history`` of them, with their
+    factors) so the prior can be re-linearised (:meth:`rebuild`); older ones are in
+    ``base`` for good. ``prior`` is ``base`` and ``history`` marginalised.
+    """
+
+    def __init__(self, layout: Layout, factor: PairFactor, history: int = 0) -> None:
         self.lay, self.factor, self.lin = layout, factor, factor.lin
         self.prior = Prior(layout.c)
+        self.base = Prior(layout.c)
+        self.cap = history
+        self.history: deque[Pair] = deque()
+        self.drift = Prior(0)  # the box of the history's linearisation points (lo, hi)
         self.pairs: deque[Pair] = deque()
+        self.huber: float | None = None  # the Huber loss's threshold (whitened), or None
         self.runs: deque[Run] = deque()
         self.Rb = np.zeros((0, layout.c + 1))
 
@@ -94,6 +113,10 @@ class Window:
     def set_point(self, e: Pair, dz: Array, q: Array, lam: Array, meas: bool = False) -> None:
         """Linearise ``e`` at ``(y, w) + dz``, ``q̂``, ``λ̂`` (``meas``: ``dz`` is 0)."""
         e.dz, e.q, e.lam, e.meas = dz, q, lam, meas
+        if self.huber is not None:  # IRLS weights of the Huber loss at this point
+            eps = np.abs(dz / self.lay.sxu)
+            e.wt = None if meas else np.sqrt(np.minimum(1.0, self.huber
+                                                        / np.maximum(eps, _TINY_W)))
         self.lin.evaluate(e)
 
     def last_f(self) -> Array | None:
@@ -121,6 +144,43 @@ class Window:
                 runs.popleft()
             prior.Rb, prior.f = old.Rb, old.f
             prior.e2 += old.e2
+            if self.cap:
+                self.drift.add(old.q)
+                self.history.append(old)
+                if len(self.history) > self.cap:
+                    gone = self.history.popleft()
+                    base = self.base
+                    base.add(gone.q)
+                    base.Rb, base.f = gone.Rb, gone.f
+                    base.e2 += gone.e2
+
+    def drift_of(self, theta: Array, s: float) -> float:
+        """Largest distance in stds of ``θ̂`` from the history's linearisation points.
+
+        The box of those points, measured by the current information of ``θ``: an upper
+        bound on the Mahalanobis distance of any of them.
+        """
+        lo, hi = self.drift.lo, self.drift.hi
+        n, R = self.lay.n, self.Rb[:, :-1]
+        if lo is None or hi is None or R.shape[0] < R.shape[1]:
+            return 0.0
+        free = self.lay.free
+        far = np.maximum(np.abs(theta - lo[free]), np.abs(hi[free] - theta))
+        return float(np.linalg.norm(R[2 * n:, 2 * n:] @ far)) / s
+
+    def rebuild(self, z: Array, keep: int) -> None:
+        """Re-linearise the history with the window at the separator ``z`` (settled).
+
+        One Gauss–Newton pass over every kept pair (back substitution through all their
+        factors, then one forward pass from ``base``); the window is then cut back to
+        ``keep`` pairs.
+        """
+        self.pairs.extendleft(reversed(self.history))
+        self.history.clear()
+        self.drift = Prior(0)
+        self.prior = self.base.copy()
+        self.relinearise(z, settled=True)
+        self.marginalise_oldest(keep)
 
     def chain(self) -> None:
         """Re-run every window pair from the prior at its linearisation point."""
