@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 ROS_MODULES = ('rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
                'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces', 'ament_index_python')
@@ -50,18 +52,18 @@ def test_mypy_strict_on_sioc_core_is_clean() -> None:
 def test_sioc_core_has_no_import_cycle() -> None:
     graph: dict[str, set[str]] = {}
     for path in _sources('sioc_core'):
-        name = f'sioc_core.{path.stem}'
+        parts = path.relative_to(ROOT).with_suffix('').parts
+        name = '.'.join(parts[:-1] if parts[-1] == '__init__' else parts)  # a package: its name
         deps = graph.setdefault(name, set())
         for module, names in _imports(path):
-            if module == 'sioc_core':  # from sioc_core import problem / SIOC
-                deps.update(f'sioc_core.{n}' for n in names
-                            if (ROOT / 'sioc_core' / f'{n}.py').exists())
-                deps.add('sioc_core.__init__')
-            elif module.startswith('sioc_core.'):
+            if module.startswith('sioc_core'):  # from sioc_core[.pkg] import module / name
+                deps.update(f'{module}.{n}' for n in names
+                            if (ROOT / module.replace('.', '/') / f'{n}.py').exists()
+                            or (ROOT / module.replace('.', '/') / n / '__init__.py').exists())
                 deps.add(module)
-    graph.pop('sioc_core.__init__', None)
+    graph.pop('sioc_core', None)  # the top-level re-exports
     for deps in graph.values():
-        deps.discard('sioc_core.__init__')
+        deps.discard('sioc_core')
     state: dict[str, int] = {}
     stack: list[str] = []
 
@@ -106,3 +108,93 @@ def test_the_paper_module_is_short() -> None:
     for first, last in re.findall(r'eqs?\. \(?(\d+)\)?(?:\s*-\s*\(?(\d+)\)?)?', '\n'.join(lines)):
         tagged.update(range(int(first), int(last or first) + 1))
     assert set(range(7, 19)) <= tagged, sorted(set(range(7, 19)) - tagged)
+
+
+# ------------------------------------------------------------------ sizes (issue 20)
+#: Modules held to the size limits below; extend the list as modules are split.
+SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltonian.py',
+         'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py',
+         'sioc_core/baselines/*.py', 'sioc_core/robots/*.py']
+MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
+#: Units still over their limit (``path:name``), each to be shortened: sioc_core/robots was
+#: split by a pure move while another branch edits these two. An entry that is no longer
+#: over fails the test, so the list only shrinks.
+OVER_LIMIT = {'sioc_core/robots/urdf_model.py:URDFModel',
+              'sioc_core/robots/episodes.py:plan_episode'}
+
+
+def _oversized(path: Path) -> list[str]:
+    text = path.read_text(encoding='utf-8')
+    where = path.relative_to(ROOT)
+    out = [] if len(text.splitlines()) <= MODULE_LINES else [
+        f'{where}: {len(text.splitlines())} lines > {MODULE_LINES}']
+    for node in ast.walk(ast.parse(text)):
+        limit = (CLASS_LINES if isinstance(node, ast.ClassDef) else FUNCTION_LINES
+                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) else None)
+        if limit is not None and node.end_lineno is not None:
+            size = node.end_lineno - node.lineno + 1
+            if size > limit:
+                out.append(f'{where}:{node.name}: {size} lines > {limit}')
+    return out
+
+
+def test_split_modules_keep_to_the_size_limits() -> None:
+    paths = sorted({p for pattern in SIZED for p in ROOT.glob(pattern)})
+    assert len(paths) >= len(SIZED), 'a SIZED entry matches no file'
+    over = [line for path in paths for line in _oversized(path)]
+    bad = [line for line in over if line.split(': ')[0] not in OVER_LIMIT]
+    assert not bad, bad
+    fixed = OVER_LIMIT - {line.split(': ')[0] for line in over}
+    assert not fixed, f'no longer over the limit, remove from OVER_LIMIT: {sorted(fixed)}'
+
+
+# ------------------------------------------------------------------ one of each (issue 20)
+#: Not switched to the shared definitions yet: helper ``noisy``'s branch splits it into
+#: the package sioc_core/noisy/ and switches it (the package is checked like the rest).
+NOT_YET_SHARED = {'sioc_core/noisy.py'}
+#: ``(what, the one module allowed, pattern)``: the pattern marks a definition of it.
+ONE_OF_EACH = [
+    ('a central difference', 'sioc_core/differences.py',
+     r'/\s*\(\s*2(?:\.0)?\s*\*\s*\w+\s*\)'),
+    ('the LQR gain (a Riccati solve)', 'sioc_core/lqr.py',
+     r'solve_discrete_are\s*\(|\bdlqr\s*\(|import control\b'),
+    ('a test of u against the bounds', 'sioc_core/constraints.py',
+     r'u_min\s*\+|u_max\s*-'),
+    ('the active-control margin (from the box tolerance)', 'sioc_core/active.py',
+     r'box\.tolerance'),
+    ('a check of the normalisation index', 'sioc_core/constraints.py',
+     r'index\s*(?:<|>=)\s*(?:model\.)?n_f\b'),
+    ('a check of the noise stds', 'sioc_core/noise_model.py',
+     r'positive finite number or|positive finite stds|sigma_x and sigma_u must'),
+]
+
+
+def _code(path: Path) -> str:
+    """The source without docstrings and comments (definitions, not their descriptions)."""
+    tree = ast.parse(path.read_text(encoding='utf-8'))
+    for node in ast.walk(tree):
+        body = getattr(node, 'body', None)
+        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            body[0] = ast.Pass()
+    return ast.unparse(tree)
+
+
+@pytest.mark.parametrize(('what', 'home', 'pattern'), ONE_OF_EACH,
+                         ids=[w for w, _h, _p in ONE_OF_EACH])
+def test_each_shared_definition_exists_once(what: str, home: str, pattern: str) -> None:
+    found = sorted(str(p.relative_to(ROOT)) for p in _sources('sioc_core', 'sioc_ros')
+                   if str(p.relative_to(ROOT)) not in NOT_YET_SHARED
+                   and re.search(pattern, _code(p)))
+    assert found == [home], f'{what}: defined in {found}, expected only in {home}'
+
+
+def test_one_hamiltonian_hessian() -> None:
+    found = sorted(f'{p.relative_to(ROOT)}:{node.name}'
+                   for p in _sources('sioc_core', 'sioc_ros')
+                   if str(p.relative_to(ROOT)) not in NOT_YET_SHARED
+                   for node in ast.walk(ast.parse(p.read_text(encoding='utf-8')))
+                   if isinstance(node, ast.FunctionDef) and 'hessian' in node.name.lower()
+                   and not p.match('sioc_core/hamiltonian.py'))
+    assert not found, found
