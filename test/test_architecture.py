@@ -114,7 +114,7 @@ def test_the_paper_module_is_short() -> None:
 #: Modules held to the size limits below; extend the list as modules are split.
 SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltonian.py',
          'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py',
-         'sioc_core/baselines/*.py', 'sioc_core/robots/*.py']
+         'sioc_core/baselines/*.py', 'sioc_core/robots/*.py', 'sioc_core/noisy/*.py']
 MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
 #: Units still over their limit (``path:name``), each to be shortened: sioc_core/robots was
 #: split by a pure move while another branch edits these two. An entry that is no longer
@@ -151,7 +151,7 @@ def test_split_modules_keep_to_the_size_limits() -> None:
 # ------------------------------------------------------------------ one of each (issue 20)
 #: Not switched to the shared definitions yet: helper ``noisy``'s branch splits it into
 #: the package sioc_core/noisy/ and switches it (the package is checked like the rest).
-NOT_YET_SHARED = {'sioc_core/noisy.py'}
+NOT_YET_SHARED: set[str] = set()
 #: ``(what, the one module allowed, pattern)``: the pattern marks a definition of it.
 ONE_OF_EACH = [
     ('a central difference', 'sioc_core/differences.py',

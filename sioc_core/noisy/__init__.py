@@ -53,7 +53,7 @@ std ``Tuning.kappa`` times it), used for nothing else. Weights with ``∂²H/∂
 definite (a control weight 0: the stationarity then no longer determines ``u`` and such a
 model explains any control) are never linearised at nor published.
 
-Control box (eq. 18): a pair whose control is within ``max(tolerance,`` ``Tuning.active``
+Control box (eq. 18): a pair whose control is within ``max(tolerance,`` ``active.WIDTH``
 ``σ_u)`` of a bound gives no stationarity rows, and its costate equation is not used
 either (on data of a clipped controller it does not hold across clipped steps): its
 ``λ_k`` is marginalised, as SIOC restarts there. The dynamics and everything learnt about

@@ -37,17 +37,20 @@ from collections import deque
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from scipy import linalg, special
+from scipy import special
+from scipy.linalg import lapack
 
+from sioc_core import active
 from sioc_core.base import EstimatorBase
 from sioc_core.certificate import Verdict
 from sioc_core.errors import ConfigError
 from sioc_core.models import LinearModel
+from sioc_core.noise_model import noise_from_params, stds
 from sioc_core.noisy import srif, summary
 from sioc_core.noisy.change import change_point, misdeclared
 from sioc_core.noisy.factor import PairFactor
 from sioc_core.noisy.general import General
-from sioc_core.noisy.layout import Layout, as_stds
+from sioc_core.noisy.layout import Layout
 from sioc_core.noisy.linear_quadratic import LinearQuadratic
 from sioc_core.noisy.linearisation import ClosedForm, Taylor
 from sioc_core.noisy.modes import best_mode, ray_check
@@ -68,7 +71,7 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['NoisyPMP', 'interior', 'linearisation', 'noise_arguments']
+__all__ = ['NoisyPMP', 'linearisation', 'noise_arguments']
 
 Scale = Literal['given', 'estimate']
 Loss = Literal['l2', 'huber']
@@ -85,35 +88,21 @@ def linearisation(model: Model, layout: Layout, tuning: Tuning) -> Linearisation
 
 
 def noise_arguments(model: Model, params: Mapping[str, Any]) -> dict[str, Any]:
-    """``state_std``, ``control_std``, ``scale`` of :class:`NoisyPMP` from a validated mapping.
+    """``state_std``, ``control_std``, ``scale``, ``loss`` of :class:`NoisyPMP`.
 
-    The stds are one value or one per coordinate; ``noise.scale`` is ``given`` (default)
-    or ``estimate``. A missing or bad value raises :class:`ConfigError` naming its key.
+    The noise is the schema's one :class:`~sioc_core.noise_model.Noise`
+    (:func:`~sioc_core.noise_model.noise_from_params`); ``noise.loss`` is ``l2`` (default)
+    or ``huber``. A missing or bad value raises :class:`ConfigError` naming its key.
     """
-    values = {}
-    for key, size in (('noise.state_std', model.n), ('noise.control_std', model.m)):
-        value = params.get(key)
-        if value is None:
-            raise ConfigError(key, 'missing (the noisy-data estimator needs the noise stds)')
-        try:
-            values[key] = as_stds(key, value, size)
-        except ValueError as exc:
-            raise ConfigError(key, str(exc).removeprefix(f'{key} ')) from None
-    scale = params.get('noise.scale') or 'given'
-    if scale not in ('given', 'estimate'):
-        raise ConfigError('noise.scale', f"expected 'given' or 'estimate', got {scale!r}")
+    noise = noise_from_params(params, model.n, model.m)
+    if noise is None:
+        raise ConfigError('noise.state_std',
+                          'missing (the noisy-data estimator needs the noise stds)')
     loss = params.get('noise.loss') or 'l2'
     if loss not in ('l2', 'huber'):
         raise ConfigError('noise.loss', f"expected 'l2' or 'huber', got {loss!r}")
-    return {'state_std': values['noise.state_std'], 'control_std': values['noise.control_std'],
-            'scale': 'estimate' if scale == 'estimate' else 'given', 'loss': loss}
-
-
-def interior(box: Box, u: Array, margin: Array) -> bool:
-    """``u ∈ int(U)`` with ``margin`` (per coordinate) from every bound (eq. 18)."""
-    if box.u_min is not None and np.any(u <= box.u_min + margin):
-        return False
-    return not (box.u_max is not None and np.any(u >= box.u_max - margin))
+    return {'state_std': noise.state_std, 'control_std': noise.control_std,
+            'scale': noise.scale, 'loss': loss}
 
 
 def _cholesky(S: Array) -> Array:
@@ -192,8 +181,8 @@ class NoisyPMP(EstimatorBase):
                  *, state_std: ArrayLike, control_std: ArrayLike,
                  scale: Scale = 'given', loss: Loss = 'l2', tuning: Tuning | None = None
                  ) -> None:
-        self.sigma_x = as_stds('state_std', state_std, model.n)
-        self.sigma_u = as_stds('control_std', control_std, model.m)
+        self.sigma_x = stds('state_std', state_std, model.n)
+        self.sigma_u = stds('control_std', control_std, model.m)
         if scale not in ('given', 'estimate'):
             msg = f"scale must be 'given' or 'estimate', got {scale!r}"
             raise ValueError(msg)
@@ -252,6 +241,7 @@ class NoisyPMP(EstimatorBase):
         self._misdeclared: float | None = None  # noise factor once found misdeclared
         self._a2 = (0.0, 0)  # the segment's innovations as they arrived, and their dof
         self._started = 0  # the pair that started the newest sequence
+        self._rebuilt = 0  # the pair of the last re-linearisation of the prior
         self._settled_at: int | None = None  # first settled (global mode): the change test
         # waits a window from there (a minimum segment)
         self.h: int | None = None
@@ -302,8 +292,11 @@ class NoisyPMP(EstimatorBase):
         tun = self.tuning
         keep = tun.window if self._settled else tun.window_max
         self.window.marginalise_oldest(keep)
+        spacing = max(tun.window, len(self.window.history) // 2)  # amortised: ≤ 2 steps/pair
         if (self._settled and self._identified and self.k - self._started > tun.window
+                and self.k - self._rebuilt >= spacing
                 and self.window.drift_of(z[2 * self.n:], self.s) > tun.relin_prior):
+            self._rebuilt = self.k
             self.window.rebuild(z, keep)  # the prior re-linearised at the estimate
             z, self._q_lin, moved = self.policy.converge(
                 self.window, self._point_of, self._q_lin, settled=True, identified=True,
@@ -321,19 +314,20 @@ class NoisyPMP(EstimatorBase):
         start = self._start_next
         jump = False
         if not start and self._f_meas is not None:
-            d = linalg.solve_triangular(self._f_chol, x - self._f_meas, lower=True) / self.s
+            d = lapack.dtrtrs(self._f_chol, x - self._f_meas, lower=1)[0] / self.s
             # an estimated scale without the dof to estimate it: only gross jumps (100 stds);
             # and relative to the recent level (a misdeclared noise is not a jump)
             early = self.scale == 'estimate' and self.dof < 4 * (self.n + self.m)
             d2, recent = float(d @ d), self._recent
-            level = (max(1.0, float(np.median(recent)) / self._chi2_median)
-                     if len(recent) >= 5 else 1.0)
-            jump = d2 > (1e4 * self.n if early else self._jump_limit * level)
+            jump = d2 > (1e4 * self.n if early else self._jump_limit)
+            if jump and not early and len(recent) >= 5:  # relative to the recent level
+                jump = d2 > self._jump_limit * max(1.0, float(np.median(recent))
+                                                   / self._chi2_median)
             if not jump:
                 recent.append(d2)
         self._jumped = jump
-        margin = np.maximum(self.box.tolerance, self.tuning.active * self.s * self.sigma_u)
-        e = Pair(x, u, interior(self.box, u, margin), start or jump, label, prep)
+        e = Pair(x, u, self.box.interior(u, active.margin(self.box, self.sigma_u, self.s)),
+                 start or jump, label, prep)
         self._start_next = False
         e.ident = self._settled  # its innovation is tested for a change
         if self.h is None:
@@ -424,7 +418,7 @@ class NoisyPMP(EstimatorBase):
             return self.record(label, action, dim=dim, gap=gap,
                                reason='degenerate weights: d2H/du2 not positive definite')
         self._identified = True
-        tested = self._settled_at is not None and self.k - self._settled_at >= tun.window
+        tested = self._settled_at is not None and self.k - self._settled_at >= tun.min_segment
         change = None if not tested else change_point(
             win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s, rss=self.rss, dof=self.dof)
         fit, consistent, change = self._check_mode(fit, change, e)

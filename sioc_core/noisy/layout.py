@@ -13,8 +13,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sioc_core.differences import partials
+
 if TYPE_CHECKING:
-    from numpy.typing import ArrayLike, NDArray
+    from numpy.typing import NDArray
 
     from sioc_core.constraints import Normalization
     from sioc_core.models import Model
@@ -22,7 +24,7 @@ if TYPE_CHECKING:
     Array = NDArray[np.float64]
     Index = NDArray[np.intp]
 
-__all__ = ['Layout', 'as_stds', 'control_pivot']
+__all__ = ['Layout', 'control_pivot']
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,10 +76,8 @@ class Layout:
               sigma_u: Array) -> Layout:
         """The layout of ``model`` under ``normalization`` (checked) and the noise."""
         n_f = model.n_f
+        normalization.check(n_f)
         index = normalization.index
-        if index is not None and not 0 <= index < n_f:
-            msg = f'normalization index {index} out of range 0..{n_f - 1}'
-            raise ValueError(msg)
         norm = None if normalization.norm is None else float(normalization.norm)
         known = index if index is not None else control_pivot(model)
         value = float(normalization.value) if index is not None else 1.0
@@ -102,29 +102,9 @@ def control_pivot(model: Model) -> int:
     differences of ``Fu`` at the origin): its weight cannot be 0 in a non-degenerate
     problem (the stationarity would not determine ``u``).
     """
-    n, m = model.n, model.m
-    x, u = np.zeros(n), np.zeros(m)
-    h = model.fd_step
+    x, u = np.zeros(model.n), np.zeros(model.m)
+    d = partials(lambda uu: model.Fu(x, uu), u, np.full(model.m, model.fd_step))
     curv = np.zeros(model.n_f)
-    for j in range(m):
-        up, um = u.copy(), u.copy()
-        up[j] += h
-        um[j] -= h
-        d = (np.asarray(model.Fu(x, up), dtype=float) - np.asarray(model.Fu(x, um), dtype=float))
-        curv += np.abs(d[:, j]) / (2.0 * h)
+    for j in range(model.m):
+        curv += np.abs(d[j][:, j])
     return int(np.argmax(curv))
-
-
-def as_stds(name: str, value: ArrayLike, size: int) -> Array:
-    """``value`` as ``size`` positive finite stds (one value is broadcast)."""
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        msg = f'{name} must be a positive number or {size} of them, got {value!r}'
-        raise ValueError(msg) from None
-    if arr.shape[0] == 1:
-        arr = np.full(size, float(arr[0]))
-    if arr.shape[0] != size or not np.all(np.isfinite(arr)) or not np.all(arr > 0.0):
-        msg = f'{name} must be a positive finite number or {size} of them, got {arr.tolist()}'
-        raise ValueError(msg)
-    return arr

@@ -19,11 +19,13 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
+from sioc_core import hamiltonian
 from sioc_core.models import quadratic_weights
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
+    from sioc_core.hamiltonian import Slopes
     from sioc_core.models import LinearModel, Model
     from sioc_core.noisy.pair import Pair
 
@@ -53,18 +55,12 @@ class Point(NamedTuple):
 class Prepared(NamedTuple):
     """What :class:`Taylor` keeps of one pair, computed once at its measurement.
 
-    ``Jf = [fx fu]``, ``JF = [Fx Fu]`` and their derivatives ``Df[j] = ∂Jf/∂z_j``,
-    ``DF[j] = ∂JF/∂z_j`` (``z = [x; u]``), ``f0 = f(y, w)``; ``Df_t``, ``DF_t``: them with the
-    contracted axis last, for the Hessian's products.
+    ``slopes``: the Jacobians and their central differences
+    (:class:`~sioc_core.hamiltonian.Slopes`); ``f0 = f(y, w)``.
     """
 
-    Jf: Array
-    JF: Array
-    Df: Array
-    DF: Array
+    slopes: Slopes
     f0: Array
-    Df_t: Array
-    DF_t: Array
 
 
 class Linearisation(Protocol):
@@ -149,56 +145,27 @@ class Taylor:
 
     def prepare(self, y: Array, w: Array) -> Prepared | None:
         """Jacobians and their derivatives at the measurement."""
-        model, n = self.model, self.n
-        z = np.concatenate((y, w))
-        size = z.shape[0]
-
-        def jac(zz: Array) -> tuple[Array, Array]:
-            fx, fu, Fx, Fu = model.jacobians(zz[:n], zz[n:])
-            return (np.hstack((np.asarray(fx, dtype=float), np.asarray(fu, dtype=float))),
-                    np.hstack((np.asarray(Fx, dtype=float), np.asarray(Fu, dtype=float))))
-
-        Jf, JF = jac(z)
-        dJf = np.empty((size, n, size))
-        dJF = np.empty((size, self.n_f, size))
-        for j in range(size):
-            h = model.fd_step * max(1.0, abs(float(z[j])))
-            zp, zm = z.copy(), z.copy()
-            zp[j] += h
-            zm[j] -= h
-            fp, Fp = jac(zp)
-            fm, Fm = jac(zm)
-            dJf[j] = (fp - fm) / (2.0 * h)
-            dJF[j] = (Fp - Fm) / (2.0 * h)
-        f0 = np.asarray(model.f(y, w), dtype=float)
-        dJf_t = dJf.transpose(0, 2, 1).reshape(size * size, n)
-        dJF_t = dJF.transpose(0, 2, 1).reshape(size * size, self.n_f)
-        return Prepared(Jf, JF, dJf, dJF, f0, dJf_t, dJF_t)
+        return Prepared(hamiltonian.slopes(self.model, y, w),
+                        np.asarray(self.model.f(y, w), dtype=float))
 
     def at(self, prep: Prepared | None, y: Array, w: Array, dz: Array, q: Array,
            lam: Array) -> Point:
         """The linearisation at ``(y, w) + dz`` (``dz = [Δx; Δu]``) for ``q̂``, ``λ̂``."""
         pr = _prepared(prep)
+        sl = pr.slopes
         n, size = self.n, dz.shape[0]
         row = dz.reshape(1, size)  # Σ_j Δz_j ∂J/∂z_j (np.tensordot(dz, dJ, axes=(0, 0)))
-        dJf_dz = np.dot(row, pr.Df.reshape(size, -1)).reshape(n, size)
-        Jf_at = pr.Jf + dJf_dz
-        JF_at = pr.JF + np.dot(row, pr.DF.reshape(size, -1)).reshape(self.n_f, size)
-        H = self._hessian(pr, q, lam)
-        f = pr.f0 + pr.Jf @ dz + 0.5 * dJf_dz @ dz
+        dJf_dz = np.dot(row, sl.DJf.reshape(size, -1)).reshape(n, size)
+        Jf_at = sl.Jf + dJf_dz
+        JF_at = sl.JF + np.dot(row, sl.DJF.reshape(size, -1)).reshape(self.n_f, size)
+        H = hamiltonian.hessian(sl, q, lam)
+        f = pr.f0 + sl.Jf @ dz + 0.5 * dJf_dz @ dz
         return Point(Jf_at[:, :n], Jf_at[:, n:], JF_at[:, :n].T.copy(),
                      JF_at[:, n:].T.copy(), H[:n, :n], H[n:, :n], H[n:, n:], f)
 
     def huu(self, prep: Prepared | None, q: Array, lam: Array) -> Array:
         """``∂²H/∂u²`` of :meth:`at` (it does not depend on ``Δz``)."""
-        return self._hessian(_prepared(prep), q, lam)[self.n:, self.n:]
-
-    def _hessian(self, pr: Prepared, q: Array, lam: Array) -> Array:
-        """Hessian of ``qᵀF + λᵀf``: ``∂/∂z_j`` of its gradient ``J_Fᵀq + J_fᵀλ``."""
-        size = self.n + self.m
-        Hc = (np.dot(pr.DF_t, q.reshape(-1, 1)).reshape(size, size)
-              + np.dot(pr.Df_t, lam.reshape(-1, 1)).reshape(size, size))
-        return np.asarray(0.5 * (Hc + Hc.T), dtype=float)
+        return hamiltonian.control_hessian(_prepared(prep).slopes, q, lam, self.n)
 
 
 class ClosedForm:
@@ -227,7 +194,7 @@ class ClosedForm:
 
     def huu(self, prep: Prepared | None, q: Array, lam: Array) -> Array:
         """``R`` of ``q``: the (constant) control block of the Hessian."""
-        return quadratic_weights(q, self.n, self.m, self.model.kind)[1]
+        return hamiltonian.linear_control_hessian(self.model, q)
 
 
 def _prepared(prep: Prepared | None) -> Prepared:

@@ -49,6 +49,9 @@ class Tuning:
         inconsistent at ``cert_chi2``) is reported as misdeclared noise, not a change.
     huber : float
         Threshold of the Huber loss, in stds (``loss='huber'``).
+    min_segment : int
+        The change test starts this many pairs after the estimate first settled (on the
+        global mode) in a segment.
     kappa : float
         Std, in units of the known element, of the prior that only sets the linearisation.
     hard : float
@@ -60,8 +63,6 @@ class Tuning:
     convex : float
         ``∂²H/∂u²`` counts as positive definite above this fraction of its largest
         eigenvalue.
-    active : float
-        A control within this many ``σ_u`` of a bound is active (eq. 18).
     dim_std : float
         A direction counts as undetermined when its scaled std exceeds this: the data say
         nothing about it (on noise-free data such directions have no information at all).
@@ -90,11 +91,11 @@ class Tuning:
     mode_p: float = 1e-4
     misdeclared: float = 1.5
     huber: float = 1.345
+    min_segment: int = 5
     kappa: float = 10.0
     hard: float = 1e4
     jump: float = 1e-6
     convex: float = 1e-3
-    active: float = 5.0
     dim_std: float = 1e4
     settle: float = 0.3
     cert_rms: float = 0.025
