@@ -21,7 +21,10 @@ a four-standard-deviation event; the linearisation has converged (a re-filter is
 to move the estimate by at most ``relin`` std); the pairs of the prior were linearised
 within ``cert_lin`` ``‖q̂‖`` of ``q̂`` (farther, the prior's information is not that of the
 pairs at ``q̂``); the residuals are consistent with the noise model: no change is detected
-and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``.
+and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``;
+the estimate settled on the global mode (:mod:`sioc_core.noisy.modes`) at least
+``tuning.window`` pairs ago; the profile likelihood along the scale of ``q`` is as curved
+as the std says (checked once a window). A misdeclared noise is named in the reason.
 
 Change detection (:mod:`sioc_core.noisy.change`): at every identified pair; on an alarm
 the estimate restarts from the change point, re-fitting the window's pairs from there (the
@@ -46,16 +49,20 @@ from sioc_core.certificate import Verdict
 from sioc_core.errors import ConfigError
 from sioc_core.models import LinearModel
 from sioc_core.noise_model import noise_from_params, stds
-from sioc_core.noisy import srif, summary
-from sioc_core.noisy.change import change_point, misdeclared
+from sioc_core.noisy.change import change_point
 from sioc_core.noisy.factor import PairFactor
 from sioc_core.noisy.general import General
 from sioc_core.noisy.layout import Layout
 from sioc_core.noisy.linear_quadratic import LinearQuadratic
 from sioc_core.noisy.linearisation import ClosedForm, Taylor
-from sioc_core.noisy.modes import best_mode, ray_check
 from sioc_core.noisy.pair import Pair
 from sioc_core.noisy.relinearise import Relinearisation
+from sioc_core.noisy.settling import Settling
+from sioc_core.noisy.srif import back_substitute
+from sioc_core.noisy.srif import solve as srif_solve
+from sioc_core.noisy.summary import DofCount, certify
+from sioc_core.noisy.summary import dim as dimension
+from sioc_core.noisy.summary import estimate as fit_at
 from sioc_core.noisy.tuning import Tuning
 from sioc_core.noisy.window import Window
 
@@ -129,7 +136,7 @@ def _weak_prior(lay: Layout, tuning: Tuning) -> tuple[Array, NDArray[np.intp]]:
     return L, np.arange(2 * n)
 
 
-class NoisyPMP(EstimatorBase):
+class NoisyPMP(Settling, EstimatorBase):
     r"""Online maximum-likelihood IOC from noisy pairs, with calibrated uncertainty.
 
     See :mod:`sioc_core.noisy` for the model and the algorithm, and
@@ -150,12 +157,10 @@ class NoisyPMP(EstimatorBase):
     scale : {'given', 'estimate'}
         ``given``: the stds are the noise. ``estimate``: only their ratios are known; a
         common factor ``ŝ² = RSS / dof`` is estimated (``RSS``: the squared whitened
-        innovations; ``dof``: :class:`~sioc_core.noisy.summary.DofCount`) and scales the
+        innovations; ``dof``: :class:`~sioc_core.noisy.DofCount`) and scales the
         covariance.
     loss : {'l2', 'huber'}
-        ``huber``: the measurements' residuals beyond ``tuning.huber`` stds weigh in
-        linearly (iteratively reweighted, at the settled linearisation): outliers and
-        heavy tails.
+        ``huber``: residuals beyond ``tuning.huber`` stds weigh in linearly (heavy tails).
     tuning : Tuning, optional
         The constants (:class:`~sioc_core.noisy.tuning.Tuning`); default the documented.
 
@@ -171,8 +176,7 @@ class NoisyPMP(EstimatorBase):
     R, b : ndarray
         Square-root information ``[R | b]`` of the separator ``(ε_ξ, λ_{k+1}, θ)``.
     h, steps_in_cycle, k, change, certificate
-        Segment start, its pairs, pairs processed, the label restarted from on a change
-        record, the latest certificate verdict.
+        Segment start and pairs, pairs processed, restart label, latest verdict.
     """
 
     method = 'noisy'
@@ -221,7 +225,7 @@ class NoisyPMP(EstimatorBase):
         n = lay.n
         self.window = Window(lay, self.factor, self.tuning.history)
         self.policy = Relinearisation(lay, self.tuning)
-        self.dofs = summary.DofCount(n, lay.m, lay.p)
+        self.dofs = DofCount(n, lay.m, lay.p)
         self._z_lin = np.zeros(lay.c)  # linearisation solution (shrunk)
         self._z_lin[2 * n:] = lay.q0[lay.free]
         self._q_lin = lay.q0.copy()
@@ -248,26 +252,8 @@ class NoisyPMP(EstimatorBase):
         self.steps_in_cycle = 0
 
     def break_sequence(self) -> None:
-        """The next pair does not follow the last one: state and costate start afresh.
-
-        What the pairs so far taught about ``q`` is kept.
-        """
+        """The next pair does not follow the last one: state and costate start afresh."""
         self._start_next = True
-
-    @property
-    def kept(self) -> int:
-        """Raw pairs held in the window (``tuning.window``; ``window_max`` unsettled)."""
-        return len(self.window)
-
-    @property
-    def R(self) -> Array:
-        """Square-root information of the separator (r, c); read only."""
-        return self.window.Rb[:, :-1]
-
-    @property
-    def b(self) -> Array:
-        """Its right-hand side (r,); read only."""
-        return self.window.Rb[:, -1]
 
     # ------------------------------------------------------------------ the step
     def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
@@ -348,7 +334,7 @@ class NoisyPMP(EstimatorBase):
             self._a_lam = max(self._a_lam, lay.a_q * Fu_norm / fu_norm)
         if self._settled:
             z1 = self._point_of(e.R, e.b)
-            eps = srif.back_substitute(e.elim, n + m, z1)
+            eps = back_substitute(e.elim, n + m, z1)
             win.set_point(e, lay.sxu * eps, self._q_lin, z1[n:2 * n])
             self.factor.step(Rb0, f_prev, e)
         e.a2, e.adof = e.e2, e.dof
@@ -363,30 +349,6 @@ class NoisyPMP(EstimatorBase):
         self.steps_in_cycle += 1
 
     # ------------------------------------------------------------------ solves
-    def _solve_lin(self, R: Array, b: Array) -> Array:
-        """The estimate under the weak prior on ``θ`` of :func:`_weak_prior`."""
-        return srif.solve_regularised(R, b, *self._weak)
-
-    def _point_of(self, R: Array, b: Array) -> Array:
-        """Where to linearise: the estimate once settled and convex, else :meth:`_solve_lin`."""
-        if self._settled:
-            z = srif.solve(R, b)
-            if z is not None and self._convex(z):
-                return z
-        return self._solve_lin(R, b)
-
-    def _convex(self, z: Array) -> bool:
-        """``∂²H/∂u² ≻ 0`` at the newest pair for ``q(z)``.
-
-        Then the stationarity (eq. 7) determines ``u``; weights where it fails (a control
-        weight 0) explain any control.
-        """
-        win = self.window
-        if not win.pairs:
-            return True
-        return self.lin.convex(win.pairs[-1], self.layout.q_of(z), z[self.n:2 * self.n],
-                               self.tuning.convex)
-
     # ------------------------------------------------------------------ output
     def _output(self, label: int, e: Pair, moved: float) -> Estimate:
         """The record of a pair: dim, and at an identification the estimate (published)."""
@@ -402,15 +364,15 @@ class NoisyPMP(EstimatorBase):
                'first pair of a sequence' if e.start else
                'u_k on a constraint: no stationarity, costate link dropped'
                if not e.interior else '')
-        dim, gap = summary.dim(self.R, lay, self._a_lam, self.s, tun.dim_std)
+        dim, gap = dimension(self.R, lay, self._a_lam, self.s, tun.dim_std)
         self._identified = self._settled = False
         if dim != 1:
             return self.record(label, action, dim=dim, gap=gap,
                                reason=why or f'{dim - 1} direction(s) not yet determined')
-        z = srif.solve(self.R, self.b)
+        z = srif_solve(self.R, self.b)
         if z is not None and not self._convex(z) and self.k >= self._next_check:
             z = self._global_mode(z)[0]  # never stuck: a start of its own (modes.py)
-        fit = None if z is None else summary.estimate(z, self.R, lay, self.s, self.model, e)
+        fit = None if z is None else fit_at(z, self.R, lay, self.s, self.model, e)
         if fit is None:
             return self.record(label, action, dim=dim, gap=gap,
                                reason='dimension 1 but the factor is singular')
@@ -433,7 +395,7 @@ class NoisyPMP(EstimatorBase):
         if self._settled and self._settled_at is None:
             self._settled_at = self.k  # first settled on the global mode
         residual = self.rss / self.dof if self.dof > 0 else None
-        self.certificate = summary.certify(tun, rel, moved, win.prior.distance(q_z),
+        self.certificate = certify(tun, rel, moved, win.prior.distance(q_z),
                                            self.scale, self.rss, self.dof)
         young = self._settled_at is None or self.k - self._settled_at < tun.window
         if self.certificate.certified and young:
@@ -448,61 +410,6 @@ class NoisyPMP(EstimatorBase):
         return self.record(label, action, dim=1, identified=True, gap=gap,
                            residual=residual, error_bound=rel,
                            certified=self.certificate.certified, reason=why or 'identified')
-
-    def _check_mode(self, fit: summary.Fit, change: int | None, e: Pair
-                    ) -> tuple[summary.Fit | None, bool, int | None]:
-        """Settle, or raise an alarm, only on the global mode (:mod:`~sioc_core.noisy.modes`).
-
-        Before the first settling and at an alarm, at most once a window: the window is
-        refitted from the estimate and the flat start and the lower cost kept; it settles
-        there if its cost is consistent with the noise and the scale ray is as curved as
-        its std says; an alarm stands only if that single ``q`` is inconsistent too, and
-        not if the pairs before the change point are (the noise is misdeclared). Returns
-        ``(fit, consistent, change)``; ``fit`` ``None``: degenerate.
-        """
-        tun = self.tuning
-        if change is None and not (self._settled_at is None and fit.rel <= tun.settle):
-            return fit, True, None
-        if change is not None and self._misdeclared is not None:
-            return fit, False, None  # the residuals are the noise's, not a change
-        if change is None and self.k < self._next_check:
-            return fit, False, None  # checked a moment ago: wait before settling
-        z, consistent = self._global_mode(fit.z)
-        new = None if z is None else summary.estimate(z, self.R, self.layout, self.s,
-                                                      self.model, e)
-        if new is None or not self._convex(new.z):
-            return None, False, None
-        if change is not None and not consistent:
-            factor = None if self.scale != 'given' else misdeclared(
-                self.window.pairs, change, a2=self._a2[0], adof=self._a2[1], s=self.s,
-                level=tun.cert_chi2, factor=tun.misdeclared)
-            if factor is None:
-                return new, False, change
-            self._misdeclared = factor
-        if consistent and new.rel <= tun.settle:
-            consistent = self._ray(new)
-        return new, consistent, None
-
-    def _global_mode(self, z: Array) -> tuple[Array | None, bool]:
-        """The window refitted from ``z`` and from the flat start, the lower cost kept.
-
-        Returns its ``z`` (``None``: singular) and whether its cost is consistent with the
-        noise (``χ²`` of the window's dof at level ``tuning.mode_p``).
-        """
-        self._next_check = self.k + self.tuning.window
-        mode = best_mode(self.window, (self.layout.q_of(z), self.layout.q0.copy()),
-                         self._solve_lin, self.tuning.mode_passes)
-        self._z_lin, self._q_lin = mode.z, self.layout.q_of(mode.z)
-        dof, s = self.window.dof(), self.s * (self._misdeclared or 1.0)
-        ok = bool(special.chdtrc(dof, mode.cost / (s * s)) >= self.tuning.mode_p)
-        return srif.solve(self.R, self.b), ok
-
-    def _ray(self, fit: summary.Fit) -> bool:
-        """:func:`~sioc_core.noisy.modes.ray_check` at ``fit``; a pass holds for a window."""
-        C = summary.covariance(self.R, self.layout, self.s)  # (the internal chart)
-        ok = C is not None and ray_check(self.window, fit.q_z, C[self.layout.free_ix], self.s)
-        self._ray_ok_until = self.k + self.tuning.window if ok else self.k
-        return ok
 
     def _changed(self, label: int, action: Action, start: int) -> Estimate:
         """Restart the estimate from the pair labelled ``start`` (a detected change)."""
@@ -522,7 +429,7 @@ class NoisyPMP(EstimatorBase):
         z = self.window.refit(kept, self._solve_lin, passes=3)
         self._z_lin, self._q_lin = z, lay.q_of(z)
         self.change = start
-        dim, gap = summary.dim(self.R, lay, self._a_lam, self.s, self.tuning.dim_std)
+        dim, gap = dimension(self.R, lay, self._a_lam, self.s, self.tuning.dim_std)
         self._identified = False
         self.certificate = Verdict(False, 'weights changed: restarted')
         return self.record(label, action, dim=dim, gap=gap,

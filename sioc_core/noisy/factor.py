@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sioc_core.noisy import srif
+from sioc_core.noisy.srif import absorb, marginalise, marginalise_leading
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -59,9 +59,9 @@ class PairFactor:
         n, m = lay.n, lay.m
         cols = n + m + lay.c + 1
         if e.start:
-            Rb = srif.marginalise_leading(Rb, 2 * n)
+            Rb = marginalise_leading(Rb, 2 * n)
         elif not e.interior and Rb.shape[0]:
-            Rb = srif.marginalise(Rb, n, 2 * n)
+            Rb = marginalise(Rb, n, 2 * n)
         r = Rb.shape[0]
         ms = m if e.interior else 0
         rows = ms + n + r + n + m
@@ -73,4 +73,4 @@ class PairFactor:
         if r:
             np.matmul(Rb, G, out=A[ms + n:ms + n + r])
         A[ms + n + r:] = self.meas if e.wt is None else self.meas * e.wt[:, None]
-        e.elim, e.Rb, e.e2, e.dof = srif.absorb(A, n + m, self.mask)
+        e.elim, e.Rb, e.e2, e.dof = absorb(A, n + m, self.mask)

@@ -15,17 +15,17 @@ estimator never asks which kind of model it has. Two implementations:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from sioc_core import hamiltonian
 from sioc_core.models import quadratic_weights
+from sioc_core.noisy.point import Point, Prepared
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from sioc_core.hamiltonian import Slopes
     from sioc_core.models import LinearModel, Model
     from sioc_core.noisy.pair import Pair
 
@@ -33,34 +33,6 @@ if TYPE_CHECKING:
 
 __all__ = ['ClosedForm', 'Linearisation', 'Point', 'Prepared', 'Taylor', 'positive_definite',
            'transition_covariance']
-
-
-class Point(NamedTuple):
-    """The model at one linearisation point.
-
-    ``fx, fu``: the dynamics' Jacobians; ``FxT, FuT``: the features' (transposed);
-    ``Hxx, Hux, Huu``: the Hessian of ``H = q̂ᵀF + λ̂ᵀf``; ``f``: ``f(x̂, û)``.
-    """
-
-    fx: Array
-    fu: Array
-    FxT: Array
-    FuT: Array
-    Hxx: Array
-    Hux: Array
-    Huu: Array
-    f: Array
-
-
-class Prepared(NamedTuple):
-    """What :class:`Taylor` keeps of one pair, computed once at its measurement.
-
-    ``slopes``: the Jacobians and their central differences
-    (:class:`~sioc_core.hamiltonian.Slopes`); ``f0 = f(y, w)``.
-    """
-
-    slopes: Slopes
-    f0: Array
 
 
 class Linearisation(Protocol):

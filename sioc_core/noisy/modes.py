@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from sioc_core.noisy import srif
+from sioc_core.noisy.srif import conditional
 from sioc_core.noisy.window import Run
 
 if TYPE_CHECKING:
@@ -56,7 +56,7 @@ def fit_from(window: Window, q: Array, solve: Callable[[Array, Array], Array],
     # the pairs and costates optimal for q (θ fixed), then Gauss–Newton from there
     z = np.zeros(lay.c)
     z[2 * lay.n:] = q[lay.free]
-    z[:2 * lay.n] = srif.conditional(window.Rb[:, :-1], window.Rb[:, -1], z, 0, 2 * lay.n)
+    z[:2 * lay.n] = conditional(window.Rb[:, :-1], window.Rb[:, -1], z, 0, 2 * lay.n)
     window.relinearise(z, settled=True)
     z = solve(window.Rb[:, :-1], window.Rb[:, -1])
     best = Mode(_cost(window, z), z)

@@ -9,7 +9,7 @@ import numpy as np
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from sioc_core.noisy.linearisation import Point, Prepared
+    from sioc_core.noisy.point import Point, Prepared
 
     Array = NDArray[np.float64]
 

@@ -14,7 +14,7 @@ from scipy import special
 from scipy.linalg import lapack
 
 from sioc_core.certificate import Verdict
-from sioc_core.noisy import srif
+from sioc_core.noisy.srif import covariance as marginal_covariance
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -65,7 +65,7 @@ def dim(R: Array, lay: Layout, a_lam: float, s: float, dim_std: float) -> tuple[
 
 def covariance(R: Array, lay: Layout, s: float) -> Array | None:
     """Covariance of ``q̂`` (n_f, n_f) in the internal chart, scaled by ``ŝ²``."""
-    Cth = srif.covariance(R, 2 * lay.n)
+    Cth = marginal_covariance(R, 2 * lay.n)
     if Cth is None:
         return None
     C = np.zeros((lay.n_f, lay.n_f))

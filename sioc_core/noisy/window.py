@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sioc_core.noisy import srif
+from sioc_core.noisy.srif import back_substitute, conditional
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -203,7 +203,7 @@ class Window:
         sep = z
         for j in range(len(entries) - 1, -1, -1):
             e = entries[j]
-            eps = srif.back_substitute(e.elim, n + m, sep)
+            eps = back_substitute(e.elim, n + m, sep)
             dz = lay.sxu * eps
             out.append((dz, sep[n:2 * n].copy()))
             if j == 0:
@@ -211,13 +211,13 @@ class Window:
             before = entries[j - 1]
             prev = sep.copy()
             if e.start:  # not linked: the earlier pairs' own estimate given θ
-                prev[:2 * n] = srif.conditional(before.R, before.b, prev, 0, 2 * n)
+                prev[:2 * n] = conditional(before.R, before.b, prev, 0, 2 * n)
             else:
                 prev[:n] = eps[:n] + (e.y - before.f) / lay.sigma_x
                 if e.interior:  # eq. (6) at the pair's linearisation
                     prev[n:2 * n] = self.lin.costate(e, lay.q_of(sep), sep[n:2 * n], dz - e.dz)
                 else:  # active pair: λ_k given (ξ_k, θ) from the earlier pairs
-                    prev[n:2 * n] = srif.conditional(before.R, before.b, prev, n, 2 * n)
+                    prev[n:2 * n] = conditional(before.R, before.b, prev, n, 2 * n)
             sep = prev
         out.reverse()
         return out

@@ -1,0 +1,154 @@
+"""The estimator's settling rules: where to linearise and when the mode is global.
+
+A mixin of :class:`~sioc_core.noisy.NoisyPMP` (its state is the estimator's): the
+linearisation point, the convexity of ``∂²H/∂u²``, the global-mode check before settling
+and at an alarm (:mod:`~sioc_core.noisy.modes`) and the certificate's ray check.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+from scipy import special
+
+from sioc_core.noisy.change import misdeclared
+from sioc_core.noisy.modes import best_mode, ray_check
+from sioc_core.noisy.srif import solve as srif_solve
+from sioc_core.noisy.srif import solve_regularised
+from sioc_core.noisy.summary import Fit
+from sioc_core.noisy.summary import covariance as q_covariance
+from sioc_core.noisy.summary import estimate as fit_at
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from sioc_core.models import Model
+    from sioc_core.noisy.layout import Layout
+    from sioc_core.noisy.linearisation import Linearisation
+    from sioc_core.noisy.pair import Pair
+    from sioc_core.noisy.tuning import Tuning
+    from sioc_core.noisy.window import Window
+
+    Array = NDArray[np.float64]
+
+__all__ = ['Settling']
+
+
+class Settling:
+    """Where to linearise, and settling (or an alarm) only on the global mode."""
+
+    window: Window
+    layout: Layout
+    tuning: Tuning
+    lin: Linearisation
+    model: Model
+    scale: Literal['given', 'estimate']
+    s: float
+    k: int
+    n: int
+    rss: float
+    dof: int
+    _weak: tuple[Array, NDArray[np.intp]]
+    _settled: bool
+    _settled_at: int | None
+    _misdeclared: float | None
+    _next_check: int
+    _ray_ok_until: int
+    _a2: tuple[float, int]
+    _z_lin: Array
+    _q_lin: Array
+
+    @property
+    def kept(self) -> int:
+        """Raw pairs held in the window (``tuning.window``; ``window_max`` unsettled)."""
+        return len(self.window)
+
+    @property
+    def R(self) -> Array:
+        """Square-root information of the separator (r, c); read only."""
+        return self.window.Rb[:, :-1]
+
+    @property
+    def b(self) -> Array:
+        """Its right-hand side (r,); read only."""
+        return self.window.Rb[:, -1]
+
+    def _solve_lin(self, R: Array, b: Array) -> Array:
+        """The estimate under the weak prior on ``θ`` of :func:`_weak_prior`."""
+        return solve_regularised(R, b, *self._weak)
+
+    def _point_of(self, R: Array, b: Array) -> Array:
+        """Where to linearise: the estimate once settled and convex, else :meth:`_solve_lin`."""
+        if self._settled:
+            z = srif_solve(R, b)
+            if z is not None and self._convex(z):
+                return z
+        return self._solve_lin(R, b)
+
+    def _convex(self, z: Array) -> bool:
+        """``∂²H/∂u² ≻ 0`` at the newest pair for ``q(z)``.
+
+        Then the stationarity (eq. 7) determines ``u``; weights where it fails (a control
+        weight 0) explain any control.
+        """
+        win = self.window
+        if not win.pairs:
+            return True
+        return self.lin.convex(win.pairs[-1], self.layout.q_of(z), z[self.n:2 * self.n],
+                               self.tuning.convex)
+
+    def _check_mode(self, fit: Fit, change: int | None, e: Pair
+                    ) -> tuple[Fit | None, bool, int | None]:
+        """Settle, or raise an alarm, only on the global mode (:mod:`~sioc_core.noisy.modes`).
+
+        Before the first settling and at an alarm, at most once a window: the window is
+        refitted from the estimate and the flat start and the lower cost kept; it settles
+        there if its cost is consistent with the noise and the scale ray is as curved as
+        its std says; an alarm stands only if that single ``q`` is inconsistent too, and
+        not if the pairs before the change point are (the noise is misdeclared). Returns
+        ``(fit, consistent, change)``; ``fit`` ``None``: degenerate.
+        """
+        tun = self.tuning
+        if change is None and not (self._settled_at is None and fit.rel <= tun.settle):
+            return fit, True, None
+        if change is not None and self._misdeclared is not None:
+            return fit, False, None  # the residuals are the noise's, not a change
+        if change is None and self.k < self._next_check:
+            return fit, False, None  # checked a moment ago: wait before settling
+        z, consistent = self._global_mode(fit.z)
+        new = None if z is None else fit_at(z, self.R, self.layout, self.s,
+                                                      self.model, e)
+        if new is None or not self._convex(new.z):
+            return None, False, None
+        if change is not None and not consistent:
+            factor = None if self.scale != 'given' else misdeclared(
+                self.window.pairs, change, a2=self._a2[0], adof=self._a2[1], s=self.s,
+                level=tun.cert_chi2, factor=tun.misdeclared)
+            if factor is None:
+                return new, False, change
+            self._misdeclared = factor
+        if consistent and new.rel <= tun.settle:
+            consistent = self._ray(new)
+        return new, consistent, None
+
+    def _global_mode(self, z: Array) -> tuple[Array | None, bool]:
+        """The window refitted from ``z`` and from the flat start, the lower cost kept.
+
+        Returns its ``z`` (``None``: singular) and whether its cost is consistent with the
+        noise (``χ²`` of the window's dof at level ``tuning.mode_p``).
+        """
+        self._next_check = self.k + self.tuning.window
+        mode = best_mode(self.window, (self.layout.q_of(z), self.layout.q0.copy()),
+                         self._solve_lin, self.tuning.mode_passes)
+        self._z_lin, self._q_lin = mode.z, self.layout.q_of(mode.z)
+        dof, s = self.window.dof(), self.s * (self._misdeclared or 1.0)
+        ok = bool(special.chdtrc(dof, mode.cost / (s * s)) >= self.tuning.mode_p)
+        return srif_solve(self.R, self.b), ok
+
+    def _ray(self, fit: Fit) -> bool:
+        """:func:`~sioc_core.noisy.modes.ray_check` at ``fit``; a pass holds for a window."""
+        C = q_covariance(self.R, self.layout, self.s)  # (the internal chart)
+        ok = C is not None and ray_check(self.window, fit.q_z, C[self.layout.free_ix], self.s)
+        self._ray_ok_until = self.k + self.tuning.window if ok else self.k
+        return ok
