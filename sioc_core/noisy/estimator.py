@@ -223,7 +223,8 @@ class NoisyPMP(Settling, EstimatorBase):
     def _restart_segment(self) -> None:
         lay = self.layout
         n = lay.n
-        self.window = Window(lay, self.factor, self.tuning.history)
+        hist = self.tuning.history if self.lin.lambda_free else 0  # (general: too slow)
+        self.window = Window(lay, self.factor, hist)
         self.policy = Relinearisation(lay, self.tuning)
         self.dofs = DofCount(n, lay.m, lay.p)
         self._z_lin = np.zeros(lay.c)  # linearisation solution (shrunk)
@@ -243,11 +244,9 @@ class NoisyPMP(Settling, EstimatorBase):
         self._next_check = 0  # the pair from which a degenerate estimate gets a mode check
         self._ray_ok_until = 0  # the certificate's ray check holds until this pair
         self._misdeclared: float | None = None  # noise factor once found misdeclared
-        self._a2 = (0.0, 0)  # the segment's innovations as they arrived, and their dof
-        self._started = 0  # the pair that started the newest sequence
-        self._rebuilt = 0  # the pair of the last re-linearisation of the prior
-        self._settled_at: int | None = None  # first settled (global mode): the change test
-        # waits a window from there (a minimum segment)
+        self._a2 = (0.0, 0)  # the segment's innovations as they arrived, their dof
+        self._started = self._rebuilt = 0  # the newest sequence's start; the last rebuild
+        self._settled_at: int | None = None  # first settled: the change test waits from it
         self.h: int | None = None
         self.steps_in_cycle = 0
 
@@ -309,8 +308,7 @@ class NoisyPMP(Settling, EstimatorBase):
             if jump and not early and len(recent) >= 5:  # relative to the recent level
                 jump = d2 > self._jump_limit * max(1.0, float(np.median(recent))
                                                    / self._chi2_median)
-            if not jump:
-                recent.append(d2)
+            recent.append(d2)  # (the median: a re-excitation does not move the level)
         self._jumped = jump
         e = Pair(x, u, self.box.interior(u, active.margin(self.box, self.sigma_u, self.s)),
                  start or jump, label, prep)
@@ -370,7 +368,8 @@ class NoisyPMP(Settling, EstimatorBase):
             return self.record(label, action, dim=dim, gap=gap,
                                reason=why or f'{dim - 1} direction(s) not yet determined')
         z = srif_solve(self.R, self.b)
-        if z is not None and not self._convex(z) and self.k >= self._next_check:
+        due = self.lin.lambda_free and self.k >= self._next_check
+        if z is not None and due and not self._convex(z):
             z = self._global_mode(z)[0]  # never stuck: a start of its own (modes.py)
         fit = None if z is None else fit_at(z, self.R, lay, self.s, self.model, e)
         if fit is None:
@@ -404,7 +403,9 @@ class NoisyPMP(Settling, EstimatorBase):
             why = (f'noise misdeclared: residuals {self._misdeclared:.3g} times the declared '
                    'noise; set noise.scale: estimate')
             self.certificate = Verdict(False, why)
-        if self.certificate.certified and self.k >= self._ray_ok_until and not self._ray(fit):
+        ray_due = self.lin.lambda_free and self.k >= self._ray_ok_until
+        if (self.certificate.certified and ray_due
+                and not self._ray(fit)):
             self.certificate = Verdict(False, 'profile likelihood flatter than the std says '
                                               'along the scale of q (a wrong mode?)')
         return self.record(label, action, dim=1, identified=True, gap=gap,

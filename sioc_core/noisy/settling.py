@@ -110,6 +110,10 @@ class Settling:
         ``(fit, consistent, change)``; ``fit`` ``None``: degenerate.
         """
         tun = self.tuning
+        if not self.lin.lambda_free:  # general models: settle on the std, alarms stand
+            if fit.rel <= tun.settle and self._settled_at is None:
+                self._settled_at = self.k
+            return fit, True, change
         if change is None and not (self._settled_at is None and fit.rel <= tun.settle):
             return fit, True, None
         if change is not None and self._misdeclared is not None:
