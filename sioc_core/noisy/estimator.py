@@ -21,7 +21,10 @@ a four-standard-deviation event; the linearisation has converged (a re-filter is
 to move the estimate by at most ``relin`` std); the pairs of the prior were linearised
 within ``cert_lin`` ``‖q̂‖`` of ``q̂`` (farther, the prior's information is not that of the
 pairs at ``q̂``); the residuals are consistent with the noise model: no change is detected
-and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``.
+and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``;
+the estimate settled on the global mode (:mod:`sioc_core.noisy.modes`) at least
+``tuning.window`` pairs ago; the profile likelihood along the scale of ``q`` is as curved
+as the std says (checked once a window). A misdeclared noise is named in the reason.
 
 Change detection (:mod:`sioc_core.noisy.change`): at every identified pair; on an alarm
 the estimate restarts from the change point, re-fitting the window's pairs from there (the
@@ -33,23 +36,33 @@ record.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+from scipy import special
+from scipy.linalg import lapack
 
+from sioc_core import active
 from sioc_core.base import EstimatorBase
 from sioc_core.certificate import Verdict
 from sioc_core.errors import ConfigError
 from sioc_core.models import LinearModel
-from sioc_core.noisy import srif, summary
+from sioc_core.noise_model import noise_from_params, stds
 from sioc_core.noisy.change import change_point
 from sioc_core.noisy.factor import PairFactor
 from sioc_core.noisy.general import General
-from sioc_core.noisy.layout import Layout, as_stds
+from sioc_core.noisy.layout import Layout
 from sioc_core.noisy.linear_quadratic import LinearQuadratic
 from sioc_core.noisy.linearisation import ClosedForm, Taylor
 from sioc_core.noisy.pair import Pair
 from sioc_core.noisy.relinearise import Relinearisation
+from sioc_core.noisy.settling import Settling
+from sioc_core.noisy.srif import back_substitute
+from sioc_core.noisy.srif import solve as srif_solve
+from sioc_core.noisy.summary import DofCount, certify
+from sioc_core.noisy.summary import dim as dimension
+from sioc_core.noisy.summary import estimate as fit_at
 from sioc_core.noisy.tuning import Tuning
 from sioc_core.noisy.window import Window
 
@@ -65,9 +78,10 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['NoisyPMP', 'interior', 'linearisation', 'noise_arguments']
+__all__ = ['NoisyPMP', 'linearisation', 'noise_arguments']
 
 Scale = Literal['given', 'estimate']
+Loss = Literal['l2', 'huber']
 _TINY = float(np.finfo(float).tiny)
 
 
@@ -81,32 +95,30 @@ def linearisation(model: Model, layout: Layout, tuning: Tuning) -> Linearisation
 
 
 def noise_arguments(model: Model, params: Mapping[str, Any]) -> dict[str, Any]:
-    """``state_std``, ``control_std``, ``scale`` of :class:`NoisyPMP` from a validated mapping.
+    """``state_std``, ``control_std``, ``scale``, ``loss`` of :class:`NoisyPMP`.
 
-    The stds are one value or one per coordinate; ``noise.scale`` is ``given`` (default)
-    or ``estimate``. A missing or bad value raises :class:`ConfigError` naming its key.
+    The noise is the schema's one :class:`~sioc_core.noise_model.Noise`
+    (:func:`~sioc_core.noise_model.noise_from_params`); ``noise.loss`` is ``l2`` (default)
+    or ``huber``. A missing or bad value raises :class:`ConfigError` naming its key.
     """
-    values = {}
-    for key, size in (('noise.state_std', model.n), ('noise.control_std', model.m)):
-        value = params.get(key)
-        if value is None:
-            raise ConfigError(key, 'missing (the noisy-data estimator needs the noise stds)')
-        try:
-            values[key] = as_stds(key, value, size)
-        except ValueError as exc:
-            raise ConfigError(key, str(exc).removeprefix(f'{key} ')) from None
-    scale = params.get('noise.scale') or 'given'
-    if scale not in ('given', 'estimate'):
-        raise ConfigError('noise.scale', f"expected 'given' or 'estimate', got {scale!r}")
-    return {'state_std': values['noise.state_std'], 'control_std': values['noise.control_std'],
-            'scale': 'estimate' if scale == 'estimate' else 'given'}
+    noise = noise_from_params(params, model.n, model.m)
+    if noise is None:
+        raise ConfigError('noise.state_std',
+                          'missing (the noisy-data estimator needs the noise stds)')
+    loss = params.get('noise.loss') or 'l2'
+    if loss not in ('l2', 'huber'):
+        raise ConfigError('noise.loss', f"expected 'l2' or 'huber', got {loss!r}")
+    return {'state_std': noise.state_std, 'control_std': noise.control_std,
+            'scale': noise.scale, 'loss': loss}
 
 
-def interior(box: Box, u: Array, margin: Array) -> bool:
-    """``u ∈ int(U)`` with ``margin`` (per coordinate) from every bound (eq. 18)."""
-    if box.u_min is not None and np.any(u <= box.u_min + margin):
-        return False
-    return not (box.u_max is not None and np.any(u >= box.u_max - margin))
+def _cholesky(S: Array) -> Array:
+    """Lower Cholesky factor of a covariance (a tiny ridge if it is only semidefinite)."""
+    try:
+        return np.asarray(np.linalg.cholesky(S), dtype=float)
+    except np.linalg.LinAlgError:
+        ridge = 1e-12 * max(float(np.trace(S)), _TINY) * np.eye(S.shape[0])
+        return np.asarray(np.linalg.cholesky(S + ridge), dtype=float)
 
 
 def _weak_prior(lay: Layout, tuning: Tuning) -> tuple[Array, NDArray[np.intp]]:
@@ -124,7 +136,7 @@ def _weak_prior(lay: Layout, tuning: Tuning) -> tuple[Array, NDArray[np.intp]]:
     return L, np.arange(2 * n)
 
 
-class NoisyPMP(EstimatorBase):
+class NoisyPMP(Settling, EstimatorBase):
     r"""Online maximum-likelihood IOC from noisy pairs, with calibrated uncertainty.
 
     See :mod:`sioc_core.noisy` for the model and the algorithm, and
@@ -145,57 +157,51 @@ class NoisyPMP(EstimatorBase):
     scale : {'given', 'estimate'}
         ``given``: the stds are the noise. ``estimate``: only their ratios are known; a
         common factor ``ŝ² = RSS / dof`` is estimated (``RSS``: the squared whitened
-        innovations; ``dof``: :class:`~sioc_core.noisy.summary.DofCount`) and scales the
+        innovations; ``dof``: :class:`~sioc_core.noisy.DofCount`) and scales the
         covariance.
+    loss : {'l2', 'huber'}
+        ``huber``: residuals beyond ``tuning.huber`` stds weigh in linearly (heavy tails).
     tuning : Tuning, optional
         The constants (:class:`~sioc_core.noisy.tuning.Tuning`); default the documented.
 
     Attributes
     ----------
-    n, m, n_f, N : int
-        Dimensions; ``N = n + n_f``.
     tuning, layout : Tuning, Layout
         The constants; the unknowns and the chart of ``q``.
-    sigma_x, sigma_u : ndarray (n,), (m,)
-        ``state_std``, ``control_std``.
-    scale : {'given', 'estimate'}
-    s : float
-        Noise scale factor: 1 (given) or ``ŝ`` (estimated; 1 until ``dof ≥ 1``).
+    sigma_x, sigma_u, scale : as given
+    s, rss, dof : float, float, int
+        Noise scale (1, or ``ŝ``), the squared whitened innovations and their dof.
     q, std, covariance : ndarray or None
-        Latest published weights, their standard errors (0 for the known element) and
-        covariance (with a known norm projected on the sphere's tangent space; read only).
-    R, b : ndarray (r, c), (r,)
-        Triangular square-root information of the separator ``(ε_ξ, λ_{k+1}, θ)``,
-        ``c = 2n + p`` (``p`` free weights), and its right-hand side.
-    rss, dof : float, int
-        Sum of squared whitened innovations and its degrees of freedom (see ``scale``).
-    h : int or None
-        Label of the pair that started the current segment.
-    steps_in_cycle, k : int
-        Pairs the current segment holds; pairs processed.
-    change : int or None
-        On the record of a detected change: the label the estimate restarted from.
-    certificate : Verdict
-        Why the latest identification was or was not certified.
+        Latest published weights, standard errors and covariance (read only).
+    R, b : ndarray
+        Square-root information ``[R | b]`` of the separator ``(ε_ξ, λ_{k+1}, θ)``.
+    h, steps_in_cycle, k, change, certificate
+        Segment start and pairs, pairs processed, restart label, latest verdict.
     """
 
     method = 'noisy'
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  *, state_std: ArrayLike, control_std: ArrayLike,
-                 scale: Scale = 'given', tuning: Tuning | None = None) -> None:
-        self.sigma_x = as_stds('state_std', state_std, model.n)
-        self.sigma_u = as_stds('control_std', control_std, model.m)
+                 scale: Scale = 'given', loss: Loss = 'l2', tuning: Tuning | None = None
+                 ) -> None:
+        self.sigma_x = stds('state_std', state_std, model.n)
+        self.sigma_u = stds('control_std', control_std, model.m)
         if scale not in ('given', 'estimate'):
             msg = f"scale must be 'given' or 'estimate', got {scale!r}"
             raise ValueError(msg)
         self.scale: Scale = scale
+        if loss not in ('l2', 'huber'):
+            msg = f"loss must be 'l2' or 'huber', got {loss!r}"
+            raise ValueError(msg)
+        self.loss: Loss = loss
         self.tuning = Tuning() if tuning is None else tuning
         # everything reset() (called by the base) needs, built from the arguments alone
         self.layout = Layout.build(model, normalization, self.sigma_x, self.sigma_u)
         self.lin = linearisation(model, self.layout, self.tuning)
         self.factor = PairFactor(self.layout, self.lin)
-        self._var = (self.sigma_x**2, self.sigma_u**2)
+        self._jump_limit = float(special.chdtri(model.n, self.tuning.jump))
+        self._chi2_median = float(special.chdtri(model.n, 0.5))
         self._weak = _weak_prior(self.layout, self.tuning)
         super().__init__(model, normalization, box)
 
@@ -217,45 +223,36 @@ class NoisyPMP(EstimatorBase):
     def _restart_segment(self) -> None:
         lay = self.layout
         n = lay.n
-        self.window = Window(lay, self.factor)
+        hist = self.tuning.history if self.lin.lambda_free else 0  # (general: too slow)
+        self.window = Window(lay, self.factor, hist)
         self.policy = Relinearisation(lay, self.tuning)
-        self.dofs = summary.DofCount(n, lay.m, lay.p)
+        self.dofs = DofCount(n, lay.m, lay.p)
         self._z_lin = np.zeros(lay.c)  # linearisation solution (shrunk)
         self._z_lin[2 * n:] = lay.q0[lay.free]
         self._q_lin = lay.q0.copy()
         self._start_next, self._jumped = True, False
         self._f_meas: Array | None = None  # f(y, w) of the last pair
-        self._f_std = self.sigma_x  # std of the next x − f(y, w) under the noise model
+        self._f_chol = np.diag(self.sigma_x)  # of the covariance of the next x − f(y, w)
+        self._f_cov: Array | None = None
+        self._recent: deque[float] = deque(maxlen=self.tuning.window)  # jump statistics
         self._a_lam = 0.0  # scale of λ in dim (max ‖Fu‖/‖fu‖ · a_q)
         self.rss, self.dof, self.s = 0.0, 0, 1.0
         self._identified = False
         # the pairs are linearised at their measurements until the weights are known to
         # ``settle`` (relative rms std): a state moved by a poor q̂ would cost exactness
         self._settled = False
+        self._next_check = 0  # the pair from which a degenerate estimate gets a mode check
+        self._ray_ok_until = 0  # the certificate's ray check holds until this pair
+        self._misdeclared: float | None = None  # noise factor once found misdeclared
+        self._a2 = (0.0, 0)  # the segment's innovations as they arrived, their dof
+        self._started = self._rebuilt = 0  # the newest sequence's start; the last rebuild
+        self._settled_at: int | None = None  # first settled: the change test waits from it
         self.h: int | None = None
         self.steps_in_cycle = 0
 
     def break_sequence(self) -> None:
-        """The next pair does not follow the last one: state and costate start afresh.
-
-        What the pairs so far taught about ``q`` is kept.
-        """
+        """The next pair does not follow the last one: state and costate start afresh."""
         self._start_next = True
-
-    @property
-    def kept(self) -> int:
-        """Raw pairs held in the window (``tuning.window``; ``window_max`` unsettled)."""
-        return len(self.window)
-
-    @property
-    def R(self) -> Array:
-        """Square-root information of the separator (r, c); read only."""
-        return self.window.Rb[:, :-1]
-
-    @property
-    def b(self) -> Array:
-        """Its right-hand side (r,); read only."""
-        return self.window.Rb[:, -1]
 
     # ------------------------------------------------------------------ the step
     def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
@@ -267,6 +264,7 @@ class NoisyPMP(EstimatorBase):
             Wrong length or non-finite values; the estimator state is unchanged.
         """
         xa, ua = (a.copy() for a in self.check_pair(x, u))  # kept raw in the window
+        self.window.huber = self.tuning.huber * self.s if self.loss == 'huber' else None
         prep = self.lin.prepare(xa, ua)
         self.change = None
         label = self.label(step)
@@ -277,23 +275,43 @@ class NoisyPMP(EstimatorBase):
             identified=self._identified, s=self.s)
         self._z_lin = z
         tun = self.tuning
-        self.window.marginalise_oldest(tun.window if self._settled else tun.window_max)
+        keep = tun.window if self._settled else tun.window_max
+        self.window.marginalise_oldest(keep)
+        spacing = max(tun.window, len(self.window.history) // 2)  # amortised: ≤ 2 steps/pair
+        if (self._settled and self._identified and self.k - self._started > tun.window
+                and self.k - self._rebuilt >= spacing
+                and self.window.drift_of(z[2 * self.n:], self.s) > tun.relin_prior):
+            self._rebuilt = self.k
+            self.window.rebuild(z, keep)  # the prior re-linearised at the estimate
+            z, self._q_lin, moved = self.policy.converge(
+                self.window, self._point_of, self._q_lin, settled=True, identified=True,
+                s=self.s)
+            self._z_lin = z
         return self._output(label, e, moved)
 
     def _new_pair(self, x: Array, u: Array, label: int, prep: Any) -> Pair:
         """The window entry of a pair: interior (eq. 18), and whether it starts a sequence.
 
-        A state ``tuning.jump`` stds (of ``x_{k+1} − f(y_k, w_k)``) off ``f`` is a
-        re-excitation or a missing step: state and costate start afresh, ``q`` is kept.
+        A state off ``f(y_k, w_k)`` at the χ² level ``tuning.jump`` (whitened by the
+        covariance of ``x_{k+1} − f(y_k, w_k)``) is a re-excitation or a missing step:
+        state and costate start afresh, ``q`` is kept.
         """
         start = self._start_next
         jump = False
         if not start and self._f_meas is not None:
-            d = (x - self._f_meas) / (self.s * self._f_std)
-            jump = float(d @ d) > self.tuning.jump * self.tuning.jump * self.n
+            d = lapack.dtrtrs(self._f_chol, x - self._f_meas, lower=1)[0] / self.s
+            # an estimated scale without the dof to estimate it: only gross jumps (100 stds);
+            # and relative to the recent level (a misdeclared noise is not a jump)
+            early = self.scale == 'estimate' and self.dof < 4 * (self.n + self.m)
+            d2, recent = float(d @ d), self._recent
+            jump = d2 > (1e4 * self.n if early else self._jump_limit)
+            if jump and not early and len(recent) >= 5:  # relative to the recent level
+                jump = d2 > self._jump_limit * max(1.0, float(np.median(recent))
+                                                   / self._chi2_median)
+            recent.append(d2)  # (the median: a re-excitation does not move the level)
         self._jumped = jump
-        margin = np.maximum(self.box.tolerance, self.tuning.active * self.s * self.sigma_u)
-        e = Pair(x, u, interior(self.box, u, margin), start or jump, label, prep)
+        e = Pair(x, u, self.box.interior(u, active.margin(self.box, self.sigma_u, self.s)),
+                 start or jump, label, prep)
         self._start_next = False
         e.ident = self._settled  # its innovation is tested for a change
         if self.h is None:
@@ -314,42 +332,21 @@ class NoisyPMP(EstimatorBase):
             self._a_lam = max(self._a_lam, lay.a_q * Fu_norm / fu_norm)
         if self._settled:
             z1 = self._point_of(e.R, e.b)
-            eps = srif.back_substitute(e.elim, n + m, z1)
+            eps = back_substitute(e.elim, n + m, z1)
             win.set_point(e, lay.sxu * eps, self._q_lin, z1[n:2 * n])
             self.factor.step(Rb0, f_prev, e)
         e.a2, e.adof = e.e2, e.dof
+        self._a2 = (self._a2[0] + e.a2, self._a2[1] + e.adof)
+        if e.start:
+            self._started = self.k
         self._f_meas = self.lin.f_meas(e)
-        f_std = self.lin.f_std(e, *self._var)
-        if f_std is not None:
-            self._f_std = f_std
+        cov = self.lin.f_cov(e)
+        if cov is not self._f_cov:  # (constant for linear models: factored once)
+            self._f_cov, self._f_chol = cov, _cholesky(cov)
         win.append(e, e.q)
         self.steps_in_cycle += 1
 
     # ------------------------------------------------------------------ solves
-    def _solve_lin(self, R: Array, b: Array) -> Array:
-        """The estimate under the weak prior on ``θ`` of :func:`_weak_prior`."""
-        return srif.solve_regularised(R, b, *self._weak)
-
-    def _point_of(self, R: Array, b: Array) -> Array:
-        """Where to linearise: the estimate once settled and convex, else :meth:`_solve_lin`."""
-        if self._settled:
-            z = srif.solve(R, b)
-            if z is not None and self._convex(z):
-                return z
-        return self._solve_lin(R, b)
-
-    def _convex(self, z: Array) -> bool:
-        """``∂²H/∂u² ≻ 0`` at the newest pair for ``q(z)``.
-
-        Then the stationarity (eq. 7) determines ``u``; weights where it fails (a control
-        weight 0) explain any control.
-        """
-        win = self.window
-        if not win.pairs:
-            return True
-        return self.lin.convex(win.pairs[-1], self.layout.q_of(z), z[self.n:2 * self.n],
-                               self.tuning.convex)
-
     # ------------------------------------------------------------------ output
     def _output(self, label: int, e: Pair, moved: float) -> Estimate:
         """The record of a pair: dim, and at an identification the estimate (published)."""
@@ -365,34 +362,52 @@ class NoisyPMP(EstimatorBase):
                'first pair of a sequence' if e.start else
                'u_k on a constraint: no stationarity, costate link dropped'
                if not e.interior else '')
-        dim, gap = summary.dim(self.R, lay, self._a_lam, self.s, tun.dim_std)
+        dim, gap = dimension(self.R, lay, self._a_lam, self.s, tun.dim_std)
         self._identified = self._settled = False
         if dim != 1:
             return self.record(label, action, dim=dim, gap=gap,
                                reason=why or f'{dim - 1} direction(s) not yet determined')
-        z = srif.solve(self.R, self.b)
-        C = None if z is None else summary.covariance(self.R, lay, self.s)
-        if z is None or C is None:
+        z = srif_solve(self.R, self.b)
+        due = self.lin.lambda_free and self.k >= self._next_check
+        if z is not None and due and not self._convex(z):
+            z = self._global_mode(z)[0]  # never stuck: a start of its own (modes.py)
+        fit = None if z is None else fit_at(z, self.R, lay, self.s, self.model, e)
+        if fit is None:
             return self.record(label, action, dim=dim, gap=gap,
                                reason='dimension 1 but the factor is singular')
-        if not self._convex(z):
+        if not self._convex(fit.z):
             return self.record(label, action, dim=dim, gap=gap,
                                reason='degenerate weights: d2H/du2 not positive definite')
         self._identified = True
-        change = change_point(win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s,
-                              rss=self.rss, dof=self.dof)
+        tested = self._settled_at is not None and self.k - self._settled_at >= tun.min_segment
+        change = None if not tested else change_point(
+            win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s, rss=self.rss, dof=self.dof)
+        fit, consistent, change = self._check_mode(fit, change, e)
+        if fit is None:
+            return self.record(label, action, dim=dim, gap=gap,
+                               reason='degenerate weights: d2H/du2 not positive definite')
         if change is not None:
             return self._changed(label, action, change)
-        q_z = lay.q_of(z)
-        q, C = (q_z, C) if lay.norm is None else summary.published(
-            q_z, C, lay, np.asarray(self.model.F(e.y, e.w), dtype=float))
-        std = np.sqrt(np.clip(np.diag(C), 0.0, None))
-        rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
+        q_z, q, C, std, rel = fit.q_z, fit.q, fit.C, fit.std, fit.rel
         self.publish(q, std, C)
-        self._settled = rel <= tun.settle
+        self._settled = rel <= tun.settle and consistent
+        if self._settled and self._settled_at is None:
+            self._settled_at = self.k  # first settled on the global mode
         residual = self.rss / self.dof if self.dof > 0 else None
-        self.certificate = summary.certify(tun, rel, moved, win.prior.distance(q_z),
+        self.certificate = certify(tun, rel, moved, win.prior.distance(q_z),
                                            self.scale, self.rss, self.dof)
+        young = self._settled_at is None or self.k - self._settled_at < tun.window
+        if self.certificate.certified and young:
+            self.certificate = Verdict(False, 'not settled for a window yet (a new segment)')
+        if self._misdeclared is not None and not self.certificate.certified:
+            why = (f'noise misdeclared: residuals {self._misdeclared:.3g} times the declared '
+                   'noise; set noise.scale: estimate')
+            self.certificate = Verdict(False, why)
+        ray_due = self.lin.lambda_free and self.k >= self._ray_ok_until
+        if (self.certificate.certified and ray_due
+                and not self._ray(fit)):
+            self.certificate = Verdict(False, 'profile likelihood flatter than the std says '
+                                              'along the scale of q (a wrong mode?)')
         return self.record(label, action, dim=1, identified=True, gap=gap,
                            residual=residual, error_bound=rel,
                            certified=self.certificate.certified, reason=why or 'identified')
@@ -401,10 +416,10 @@ class NoisyPMP(EstimatorBase):
         """Restart the estimate from the pair labelled ``start`` (a detected change)."""
         lay = self.layout
         kept = [e for e in self.window.pairs if e.label >= start]
-        f_meas, f_std = self._f_meas, self._f_std
+        f_meas, f_chol, f_cov, recent = self._f_meas, self._f_chol, self._f_cov, self._recent
         self._restart_segment()
         self._start_next, self._f_meas = False, f_meas  # the next pair follows the kept ones
-        self._f_std = f_std
+        self._f_chol, self._f_cov, self._recent = f_chol, f_cov, recent
         self.q = self.std = self.covariance = None
         for i, e in enumerate(kept):
             e.start = e.start or i == 0
@@ -415,7 +430,7 @@ class NoisyPMP(EstimatorBase):
         z = self.window.refit(kept, self._solve_lin, passes=3)
         self._z_lin, self._q_lin = z, lay.q_of(z)
         self.change = start
-        dim, gap = summary.dim(self.R, lay, self._a_lam, self.s, self.tuning.dim_std)
+        dim, gap = dimension(self.R, lay, self._a_lam, self.s, self.tuning.dim_std)
         self._identified = False
         self.certificate = Verdict(False, 'weights changed: restarted')
         return self.record(label, action, dim=dim, gap=gap,

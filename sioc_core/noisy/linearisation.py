@@ -15,11 +15,13 @@ estimator never asks which kind of model it has. Two implementations:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from sioc_core import hamiltonian
 from sioc_core.models import quadratic_weights
+from sioc_core.noisy.point import Point, Prepared
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -29,41 +31,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['ClosedForm', 'Linearisation', 'Point', 'Prepared', 'Taylor']
-
-
-class Point(NamedTuple):
-    """The model at one linearisation point.
-
-    ``fx, fu``: the dynamics' Jacobians; ``FxT, FuT``: the features' (transposed);
-    ``Hxx, Hux, Huu``: the Hessian of ``H = q̂ᵀF + λ̂ᵀf``; ``f``: ``f(x̂, û)``.
-    """
-
-    fx: Array
-    fu: Array
-    FxT: Array
-    FuT: Array
-    Hxx: Array
-    Hux: Array
-    Huu: Array
-    f: Array
-
-
-class Prepared(NamedTuple):
-    """What :class:`Taylor` keeps of one pair, computed once at its measurement.
-
-    ``Jf = [fx fu]``, ``JF = [Fx Fu]`` and their derivatives ``Df[j] = ∂Jf/∂z_j``,
-    ``DF[j] = ∂JF/∂z_j`` (``z = [x; u]``), ``f0 = f(y, w)``; ``Df_t``, ``DF_t``: them with the
-    contracted axis last, for the Hessian's products.
-    """
-
-    Jf: Array
-    JF: Array
-    Df: Array
-    DF: Array
-    f0: Array
-    Df_t: Array
-    DF_t: Array
+__all__ = ['ClosedForm', 'Linearisation', 'Point', 'Prepared', 'Taylor', 'positive_definite',
+           'transition_covariance']
 
 
 class Linearisation(Protocol):
@@ -100,8 +69,12 @@ class Linearisation(Protocol):
         """``f(y, w)`` at the measurement."""
         ...
 
-    def f_std(self, e: Pair, var_x: Array, var_u: Array) -> Array | None:
-        """Std of ``x_{k+1} − f(y_k, w_k)`` under the noise (``None``: keep the last)."""
+    def f_cov(self, e: Pair) -> Array:
+        """Covariance of ``x_{k+1} − f(y_k, w_k)`` under the noise model.
+
+        ``diag(σ_x²) + fx diag(σ_x²) fxᵀ + fu diag(σ_u²) fuᵀ``: the next state's own noise
+        and the noise of ``(y_k, w_k)`` carried through ``f`` (the jump test's).
+        """
         ...
 
     def costate(self, e: Pair, q: Array, lam: Array, off: Array) -> Array:
@@ -123,6 +96,11 @@ def positive_definite(H: Array, tol: float) -> bool:
     return bool(eig[0] > tol * max(float(np.abs(eig).max()), float(np.finfo(float).tiny)))
 
 
+def transition_covariance(fx: Array, fu: Array, var_x: Array, var_u: Array) -> Array:
+    """``diag(var_x) + fx diag(var_x) fxᵀ + fu diag(var_u) fuᵀ``."""
+    return np.asarray(np.diag(var_x) + (fx * var_x) @ fx.T + (fu * var_u) @ fu.T, dtype=float)
+
+
 class Taylor:
     """Points of a general model near a pair's measurement.
 
@@ -139,56 +117,27 @@ class Taylor:
 
     def prepare(self, y: Array, w: Array) -> Prepared | None:
         """Jacobians and their derivatives at the measurement."""
-        model, n = self.model, self.n
-        z = np.concatenate((y, w))
-        size = z.shape[0]
-
-        def jac(zz: Array) -> tuple[Array, Array]:
-            fx, fu, Fx, Fu = model.jacobians(zz[:n], zz[n:])
-            return (np.hstack((np.asarray(fx, dtype=float), np.asarray(fu, dtype=float))),
-                    np.hstack((np.asarray(Fx, dtype=float), np.asarray(Fu, dtype=float))))
-
-        Jf, JF = jac(z)
-        dJf = np.empty((size, n, size))
-        dJF = np.empty((size, self.n_f, size))
-        for j in range(size):
-            h = model.fd_step * max(1.0, abs(float(z[j])))
-            zp, zm = z.copy(), z.copy()
-            zp[j] += h
-            zm[j] -= h
-            fp, Fp = jac(zp)
-            fm, Fm = jac(zm)
-            dJf[j] = (fp - fm) / (2.0 * h)
-            dJF[j] = (Fp - Fm) / (2.0 * h)
-        f0 = np.asarray(model.f(y, w), dtype=float)
-        dJf_t = dJf.transpose(0, 2, 1).reshape(size * size, n)
-        dJF_t = dJF.transpose(0, 2, 1).reshape(size * size, self.n_f)
-        return Prepared(Jf, JF, dJf, dJF, f0, dJf_t, dJF_t)
+        return Prepared(hamiltonian.slopes(self.model, y, w),
+                        np.asarray(self.model.f(y, w), dtype=float))
 
     def at(self, prep: Prepared | None, y: Array, w: Array, dz: Array, q: Array,
            lam: Array) -> Point:
         """The linearisation at ``(y, w) + dz`` (``dz = [Δx; Δu]``) for ``q̂``, ``λ̂``."""
         pr = _prepared(prep)
+        sl = pr.slopes
         n, size = self.n, dz.shape[0]
         row = dz.reshape(1, size)  # Σ_j Δz_j ∂J/∂z_j (np.tensordot(dz, dJ, axes=(0, 0)))
-        dJf_dz = np.dot(row, pr.Df.reshape(size, -1)).reshape(n, size)
-        Jf_at = pr.Jf + dJf_dz
-        JF_at = pr.JF + np.dot(row, pr.DF.reshape(size, -1)).reshape(self.n_f, size)
-        H = self._hessian(pr, q, lam)
-        f = pr.f0 + pr.Jf @ dz + 0.5 * dJf_dz @ dz
+        dJf_dz = np.dot(row, sl.DJf.reshape(size, -1)).reshape(n, size)
+        Jf_at = sl.Jf + dJf_dz
+        JF_at = sl.JF + np.dot(row, sl.DJF.reshape(size, -1)).reshape(self.n_f, size)
+        H = hamiltonian.hessian(sl, q, lam)
+        f = pr.f0 + sl.Jf @ dz + 0.5 * dJf_dz @ dz
         return Point(Jf_at[:, :n], Jf_at[:, n:], JF_at[:, :n].T.copy(),
                      JF_at[:, n:].T.copy(), H[:n, :n], H[n:, :n], H[n:, n:], f)
 
     def huu(self, prep: Prepared | None, q: Array, lam: Array) -> Array:
         """``∂²H/∂u²`` of :meth:`at` (it does not depend on ``Δz``)."""
-        return self._hessian(_prepared(prep), q, lam)[self.n:, self.n:]
-
-    def _hessian(self, pr: Prepared, q: Array, lam: Array) -> Array:
-        """Hessian of ``qᵀF + λᵀf``: ``∂/∂z_j`` of its gradient ``J_Fᵀq + J_fᵀλ``."""
-        size = self.n + self.m
-        Hc = (np.dot(pr.DF_t, q.reshape(-1, 1)).reshape(size, size)
-              + np.dot(pr.Df_t, lam.reshape(-1, 1)).reshape(size, size))
-        return np.asarray(0.5 * (Hc + Hc.T), dtype=float)
+        return hamiltonian.control_hessian(_prepared(prep).slopes, q, lam, self.n)
 
 
 class ClosedForm:
@@ -217,7 +166,7 @@ class ClosedForm:
 
     def huu(self, prep: Prepared | None, q: Array, lam: Array) -> Array:
         """``R`` of ``q``: the (constant) control block of the Hessian."""
-        return quadratic_weights(q, self.n, self.m, self.model.kind)[1]
+        return hamiltonian.linear_control_hessian(self.model, q)
 
 
 def _prepared(prep: Prepared | None) -> Prepared:
