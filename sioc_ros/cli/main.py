@@ -175,11 +175,14 @@ def estimate_csv(problem: Problem, estimator: OnlineEstimator, path: str,
 
 def estimate_records(config: str, data: str, method: str | None = None,
                      bag_options: dict[str, Any] | None = None, strict: bool = False,
-                     counts: dict[str, int] | None = None) -> tuple[Problem, list[Estimate]]:
+                     counts: dict[str, int] | None = None,
+                     notes: list[str] | None = None) -> tuple[Problem, list[Estimate]]:
     """The problem of ``config`` and the records of ``data`` (a CSV or a bag), one per pair.
 
     What ``sioc estimate`` prints and ``sioc fleet`` tabulates. ``counts``, when given,
-    receives ``bad_input`` (rows or messages dropped) and, for a bag, ``missing_steps``.
+    receives ``bad_input`` (rows or messages dropped) and, for a bag, ``missing_steps``;
+    ``notes``, when given, receives the estimator's word on pairs off the model's
+    dynamics, if it has one (docs/numerics.md).
     """
     problem = load_problem(config)
     estimator = problem.estimator(method)
@@ -190,6 +193,10 @@ def estimate_records(config: str, data: str, method: str | None = None,
                                    **(bag_options or {}))
     else:
         records = estimate_csv(problem, estimator, data, strict, counts)
+    dynamics = getattr(estimator, 'dynamics', None)
+    note = dynamics.summary() if dynamics is not None else ''
+    if note and notes is not None:
+        notes.append(note)
     return problem, records
 
 
@@ -204,11 +211,11 @@ def estimate(config: str, data: str, fmt: str = 'jsonl', method: str | None = No
     model's dynamics are counted in one more warning line, which says when there are so
     many that the model does not match the data.
     """
-    problem, records = estimate_records(config, data, method, bag_options, strict)
+    notes: list[str] = []
+    problem, records = estimate_records(config, data, method, bag_options, strict,
+                                        notes=notes)
     _print_records(records, fmt, problem.model.labels)
-    dynamics = getattr(estimator, 'dynamics', None)
-    note = dynamics.summary() if dynamics is not None else ''
-    if note:  # pairs off x_(k+1) = f(x_k, u_k): said plainly (docs/numerics.md)
+    for note in notes:  # pairs off x_(k+1) = f(x_k, u_k): said plainly (docs/numerics.md)
         print(f'sioc: warning: {data}: {note}', file=sys.stderr)
     return 0
 
