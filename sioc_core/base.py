@@ -171,6 +171,7 @@ class EstimatorBase:
         self._pair: tuple[Array, Array] | None = None
         self._previous: tuple[Array, float] | None = None  # the sequence's last estimate
         self._compared = False
+        self._seen_precision = EPS  # largest precision read off the sequence's spare rows
 
     def set_precision(self, precision: ArrayLike | None, key: str = 'data_precision') -> None:
         """Declare the absolute precision of the pairs (``None``: not declared).
@@ -212,6 +213,7 @@ class EstimatorBase:
         self.prev_interior = None
         self.dynamics.forget()
         self._previous = None
+        self._seen_precision = EPS
         self.end_cycle()
 
     def end_cycle(self) -> None:
@@ -397,6 +399,8 @@ class CycleEstimator(EstimatorBase):
             precision = rule.precision(residual, spare, dyn.relative(x, u))
             if error_bound is not None:
                 precision *= self.agreement(q, rule.scaled_bound(error_bound, precision))
+        # rows from central-difference Jacobians are no better than their own precision
+        declared, precision = max(declared, dyn.floor), max(precision, dyn.floor)
         bound = None if error_bound is None else rule.scaled_bound(error_bound, precision)
         slack = 1e3 * EPS if bound is None or not math.isfinite(bound) else max(
             1e3 * EPS, 10.0 * bound)

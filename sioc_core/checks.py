@@ -89,6 +89,10 @@ class DynamicsCheck:
         self._recent: deque[float] = deque(maxlen=ADAPTIVE_WINDOW)
         self.linear = model if isinstance(model, LinearModel) else None
         self.precision = None if precision is None else np.asarray(precision, dtype=float)
+        # central-difference Jacobians make the rows less precise than eps: the
+        # certificate's precision is at least this ``floor`` (check 9)
+        floor = getattr(model, 'jacobian_precision', None)
+        self.floor = max(EPS, float(floor())) if callable(floor) else EPS
         self._tol: Array | None = None  # constant tolerance vector (linear, declared)
         if self.linear is not None:
             self._AB = np.hstack((self.linear.A, self.linear.B))

@@ -19,6 +19,7 @@ import numpy as np
 
 from sioc_core.differences import jacobian
 from sioc_core.errors import ModelError
+from sioc_core.linalg import EPS
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -38,6 +39,9 @@ __all__ = [
 ]
 
 FeatureKind = Literal['diagonal', 'full']
+
+#: The Jacobians a model may leave to central differences.
+JACOBIANS = ('fx', 'fu', 'Fx', 'Fu')
 
 
 class Model:
@@ -85,6 +89,25 @@ class Model:
     def Fu(self, x: Array, u: Array) -> Array:
         """``∂F/∂u`` at the pair, shape ``(n_f, m)``."""
         return jacobian(lambda z: self.F(x, z), u, self.fd_step)
+
+    def differenced(self) -> bool:
+        """Whether some Jacobian is central differences (not given by the class)."""
+        cls = type(self)
+        if cls.jacobians is not Model.jacobians or cls.stage_rows is not Model.stage_rows:
+            return False
+        return any(getattr(cls, name) is getattr(Model, name) for name in JACOBIANS)
+
+    def jacobian_precision(self) -> float:
+        """Relative precision of the per-pair rows (eqs. 7, 9) the Jacobians give.
+
+        Analytic Jacobians: eps. Central differences of relative step ``h = fd_step``:
+        their truncation ``h²`` (smooth models) plus their rounding ``eps / h``, which
+        the certificate's error bound must carry (measured on ``examples.pendulum``
+        without its Jacobians: errors up to 315 × an eps-level bound).
+        """
+        if not self.differenced():
+            return EPS
+        return self.fd_step ** 2 + EPS / self.fd_step
 
     def jacobians(self, x: Array, u: Array) -> tuple[Array, Array, Array, Array]:
         """Return ``(fx, fu, Fx, Fu)`` at one pair; subclasses may share work here."""
@@ -285,6 +308,10 @@ class FunctionModel(Model):
         if len(self.labels) != self.n_f:
             msg = f'labels has {len(self.labels)} names for {self.n_f} features'
             raise ModelError(msg)
+
+    def differenced(self) -> bool:
+        """Whether some Jacobian was not given (central differences)."""
+        return any(fun is None for fun in self._jac.values())
 
     def f(self, x: Array, u: Array) -> Array:
         """User dynamics."""

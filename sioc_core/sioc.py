@@ -282,7 +282,11 @@ class SIOC(CycleEstimator):
             return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
                                reason='dimension 1 but the known element of q is zero there')
         rule, spare = self.certificate_rule, self.rows - (self.N - 1)
-        precision = rule.precision(residual, spare, self._cycle_precision)
+        # the data's precision is the sequence's: a window whose pairs have decayed onto
+        # the slow modes can hide an inconsistency an earlier window read (check 9)
+        precision = max(rule.precision(residual, spare, self._cycle_precision),
+                        self._seen_precision)
+        self._seen_precision = precision
         bound = error_bound(sv, vt, d, v, q, self.normalization, self.n)
         precision *= self.agreement(q, rule.scaled_bound(bound, precision))  # check 4
         scaled = rule.scaled_bound(bound, precision)
