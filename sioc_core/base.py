@@ -427,7 +427,10 @@ class CycleEstimator(EstimatorBase):
         bounds: the data's precision is that much worse than assumed. ``q`` (bound
         ``bound``) becomes the estimate the next one is compared with.
         """
-        previous, self._compared = self._previous, self._previous is not None
+        previous = self._previous
+        # only an estimate precise enough to be certified itself can contradict this one
+        rule = self.certificate_rule
+        self._compared = previous is not None and previous[1] <= rule.tolerance / rule.safety
         if not math.isfinite(bound):
             return 1.0
         self._previous = (q.copy(), bound)

@@ -326,3 +326,46 @@ def test_paper_sims_keep_their_cycle_lengths() -> None:
         ids = [r for r in run_simulation(name).records if r.identified]
         assert {r.steps_in_cycle for r in ids} == {steps}
         assert sum(r.certified for r in ids) >= 6
+
+
+# ----------------------------------------------------------------- other people's solvers
+def test_solve_ocp_on_a_random_system() -> None:
+    """python-control's ``solve_ocp`` (SLSQP at ftol 1e-12, trust-constr defaults)."""
+    from helpers_third_party import solve_ocp
+
+    model, q, x0 = random_system(0, 2, 1)
+    for method, options in (('SLSQP', {'ftol': 1e-12}), ('trust-constr', {})):
+        xs, us = solve_ocp(model.A, model.B, q, x0, 10, options=options, method=method)
+        assert worst(certified(model, q, xs, us), q) <= WRONG
+
+
+def _talos_episode(seed: int, th_stop: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from helpers_third_party import crocoddyl_episode
+
+    nv = 7
+    rng = np.random.default_rng(seed)
+    q = np.concatenate((rng.uniform(0.2, 3, nv), rng.uniform(0.05, 0.5, nv),
+                        rng.uniform(0.01, 0.1, nv)))
+    x0 = np.concatenate((rng.uniform(-1, 1, nv) * rng.choice([0.1, 1, 2]),
+                         rng.uniform(-1, 1, nv) * rng.choice([0, 0.5])))
+    return q, *crocoddyl_episode('talos_arm', q, x0, 40, th_stop=th_stop)
+
+
+def test_fddp_on_talos_arm_at_tight_tolerances() -> None:
+    """Crocoddyl FDDP on talos_arm (armature from the SRDF), joint-space costs.
+
+    At ``th_stop`` 1e-12 (seed 10) the solver's error left no trace in the spare row
+    (residual 2.1e-16) and the estimate agreed with an earlier one whose bound was 1.1e-6:
+    certified 1.4e-6 off. Agreement now needs an earlier estimate precise enough to be
+    certified itself.
+    """
+    from sioc_core.robots import URDFModel
+
+    model = URDFModel('example-robot-data:talos_arm', 0.01)
+    for seed, th_stop in ((10, 1e-12), (12, 1e-12), (12, 1e-14), (12, 1e-20)):
+        q, xs, us = _talos_episode(seed, th_stop)
+        est = SIOC(model, Normalization(index=14, value=float(q[14])))
+        records = [r for r in est.batch(xs, us) if r.certified]
+        assert worst(records, q) <= WRONG, (seed, th_stop)
+        if th_stop == 1e-20:
+            assert len(records) >= 4  # the matched case: exact Crocoddyl data
