@@ -15,6 +15,7 @@ reset / :meth:`~EstimatorBase.break_sequence`, publishing and :meth:`~EstimatorB
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
@@ -41,6 +42,9 @@ if TYPE_CHECKING:
 
 __all__ = ['CycleEstimator', 'EstimatorBase', 'OnlineEstimator', 'batch', 'propagate',
            'stacked_H']
+
+#: Check 4 compares an estimate with this many earlier ones of its sequence.
+AGREEMENT_WINDOW = 8
 
 E = TypeVar('E', bound='EstimatorBase')
 C = TypeVar('C', bound='CycleEstimator')
@@ -169,7 +173,8 @@ class EstimatorBase:
         self.feasibility = Feasibility(self.model)
         self._off_note = ''
         self._pair: tuple[Array, Array] | None = None
-        self._previous: tuple[Array, float] | None = None  # the sequence's last estimate
+        # the sequence's latest estimates precise enough to be certified (check 4)
+        self._earlier: deque[tuple[Array, float]] = deque(maxlen=AGREEMENT_WINDOW)
         self._compared = False
         self._seen_precision = EPS  # largest precision read off the sequence's spare rows
 
@@ -212,7 +217,7 @@ class EstimatorBase:
         """
         self.prev_interior = None
         self.dynamics.forget()
-        self._previous = None
+        self._earlier.clear()
         self._seen_precision = EPS
         self.end_cycle()
 
@@ -421,23 +426,28 @@ class CycleEstimator(EstimatorBase):
                            steps=steps)._replace(checks=verdict.checks)
 
     def agreement(self, q: Array, bound: float) -> float:
-        """Check 4: how far the spread to the sequence's previous estimate exceeds the bounds.
+        """Check 4: how far the spread to the sequence's earlier estimates exceeds the bounds.
 
-        Returns the factor (at least 1) by which the spread exceeds the sum of the two
-        bounds: the data's precision is that much worse than assumed. ``q`` (bound
-        ``bound``) becomes the estimate the next one is compared with.
+        Returns the largest factor (at least 1) by which the spread to one of the last
+        :data:`AGREEMENT_WINDOW` estimates of the sequence precise enough to be certified
+        (bound at most ``tolerance / safety``) exceeds the sum of the two bounds: the
+        data's precision is that much worse than assumed. Only such an estimate can
+        contradict this one (on talos_arm FDDP data at ``th_stop`` 1e-12 an estimate
+        1.4e-6 off agreed with one of bound 1.1e-6), and a solver's error drifts slowly
+        along a run, so the next estimate alone agrees (double pendulum: 35 × the bound).
+        ``q`` joins them if it is precise enough.
         """
-        previous = self._previous
-        # only an estimate precise enough to be certified itself can contradict this one
         rule = self.certificate_rule
-        self._compared = previous is not None and previous[1] <= rule.tolerance / rule.safety
+        earlier = self._earlier
+        self._compared = bool(earlier)
         if not math.isfinite(bound):
             return 1.0
-        self._previous = (q.copy(), bound)
-        if previous is None:
-            return 1.0
-        spread = float(np.linalg.norm(q - previous[0])) / max(float(np.linalg.norm(q)), TINY)
-        return max(1.0, spread / max(bound + previous[1], TINY))
+        size = max(float(np.linalg.norm(q)), TINY)
+        factor = max((float(np.linalg.norm(q - p)) / size / max(bound + b, TINY)
+                      for p, b in earlier), default=1.0)
+        if bound <= rule.tolerance / rule.safety:
+            earlier.append((q.copy(), bound))
+        return max(1.0, factor)
 
     @classmethod
     def from_params(cls: type[C], model: Model, normalization: Normalization,

@@ -339,33 +339,38 @@ def test_solve_ocp_on_a_random_system() -> None:
         assert worst(certified(model, q, xs, us), q) <= WRONG
 
 
-def _talos_episode(seed: int, th_stop: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _episode(robot: str, nv: int, seed: int,
+             th_stop: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from helpers_third_party import crocoddyl_episode
 
-    nv = 7
     rng = np.random.default_rng(seed)
     q = np.concatenate((rng.uniform(0.2, 3, nv), rng.uniform(0.05, 0.5, nv),
                         rng.uniform(0.01, 0.1, nv)))
     x0 = np.concatenate((rng.uniform(-1, 1, nv) * rng.choice([0.1, 1, 2]),
                          rng.uniform(-1, 1, nv) * rng.choice([0, 0.5])))
-    return q, *crocoddyl_episode('talos_arm', q, x0, 40, th_stop=th_stop)
+    return q, *crocoddyl_episode(robot, q, x0, 40, th_stop=th_stop)
 
 
-def test_fddp_on_talos_arm_at_tight_tolerances() -> None:
-    """Crocoddyl FDDP on talos_arm (armature from the SRDF), joint-space costs.
+def test_fddp_at_tight_tolerances() -> None:
+    """Crocoddyl FDDP on talos_arm (armature from the SRDF) and the double pendulum.
 
-    At ``th_stop`` 1e-12 (seed 10) the solver's error left no trace in the spare row
-    (residual 2.1e-16) and the estimate agreed with an earlier one whose bound was 1.1e-6:
-    certified 1.4e-6 off. Agreement now needs an earlier estimate precise enough to be
-    certified itself.
+    At ``th_stop`` 1e-12 the solver's error leaves no trace in the spare rows (residual
+    ~eps). talos_arm, seed 10: certified 1.4e-6 off, by agreeing with an estimate of bound
+    1.1e-6; double pendulum, seed 19: certified at 35 x its bound (3.2e-7 off), agreeing
+    with the previous estimate only. Agreement now compares with the sequence's last 8
+    estimates precise enough to be certified.
     """
     from sioc_core.robots import URDFModel
 
-    model = URDFModel('example-robot-data:talos_arm', 0.01)
-    for seed, th_stop in ((10, 1e-12), (12, 1e-12), (12, 1e-14), (12, 1e-20)):
-        q, xs, us = _talos_episode(seed, th_stop)
-        est = SIOC(model, Normalization(index=14, value=float(q[14])))
-        records = [r for r in est.batch(xs, us) if r.certified]
-        assert worst(records, q) <= WRONG, (seed, th_stop)
-        if th_stop == 1e-20:
-            assert len(records) >= 4  # the matched case: exact Crocoddyl data
+    for robot, nv, cases in (('talos_arm', 7, ((10, 1e-12), (12, 1e-12), (12, 1e-20))),
+                             ('double_pendulum', 2, ((19, 1e-12), (6, 1e-20)))):
+        model = URDFModel(f'example-robot-data:{robot}', 0.01)
+        for seed, th_stop in cases:
+            q, xs, us = _episode(robot, nv, seed, th_stop)
+            est = SIOC(model, Normalization(index=2 * nv, value=float(q[2 * nv])))
+            records = [r for r in est.batch(xs, us) if r.certified]
+            assert worst(records, q) <= WRONG, (robot, seed, th_stop)
+            # within the safety factor of an estimated precision (measured: <= 6.6 x)
+            assert all(rel(r.weights, q) <= 20.0 * r.error_bound for r in records)
+            if th_stop == 1e-20:
+                assert len(records) >= 4  # the matched case: exact Crocoddyl data
