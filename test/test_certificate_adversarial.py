@@ -80,7 +80,7 @@ def pmp_fit(A: np.ndarray, B: np.ndarray, xs: np.ndarray,
     M = np.vstack(rows)
     M /= np.linalg.norm(M, axis=0)  # equilibrated columns
     scale = np.linalg.norm(np.vstack(rows), axis=0)
-    _u, sv, vt = np.linalg.svd(M)
+    _u, sv, vt = np.linalg.svd(M, full_matrices=False)
     s = vt[-1] / scale
     q = s[n * L:] / s[-1]
     return q, float(sv[-1] / sv[0])
@@ -233,12 +233,12 @@ def test_receding_horizon_laws_certified_only_when_exactly_optimal() -> None:
         for T in (2, 3, 5):
             xs, us = closed_loop(model.A, model.B, mpc_gain(model.A, model.B, q, T), x0, 60)
             xs, us = xs[start:start + 40], us[start:start + 40]
-            for r in certified(model, q, xs, us):
-                if rel(r.weights, q) > WRONG:
-                    seen += 1
-                    fit, misfit = pmp_fit(model.A, model.B, xs, us)
-                    assert misfit < 1e3 * EPS  # one costate sequence fits all the pairs
-                    assert np.all(fit > 0) and rel(r.weights, fit) <= WRONG
+            wrong = [r for r in certified(model, q, xs, us) if rel(r.weights, q) > WRONG]
+            if wrong:
+                seen += len(wrong)
+                fit, misfit = pmp_fit(model.A, model.B, xs, us)
+                assert misfit < 1e3 * EPS  # one costate sequence fits all the pairs
+                assert np.all(fit > 0) and worst(wrong, fit) <= WRONG
     assert seen > 10
 
 
