@@ -367,7 +367,7 @@ def test_progress_goes_to_stderr_only(tmp_path, problem, capsys, monkeypatch):
     rng = np.random.default_rng(3)
     xs, us = rng.normal(size=(300, 3)), rng.normal(size=(300, 2))
     path = bag.write_trajectory(tmp_path / 'long.mcap', xs, us)
-    monkeypatch.setattr(bag, 'PROGRESS_MIN_MESSAGES', 100)
+    monkeypatch.setattr(bag.progress, 'PROGRESS_MIN_MESSAGES', 100)
     rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(path)], capsys)
     assert rc == 0
     lines = out.splitlines()
@@ -378,9 +378,10 @@ def test_progress_goes_to_stderr_only(tmp_path, problem, capsys, monkeypatch):
     assert re.fullmatch(r'bag: 100\.0% 600/600 msgs, \d+ msgs/s, ETA 0:00:00', progress[-1])
     assert 3 <= len(progress) <= 11  # one line per 10 % when stderr is not a terminal
     # below the threshold: no bar
-    monkeypatch.setattr(bag, 'PROGRESS_MIN_MESSAGES', 10_000)
+    monkeypatch.setattr(bag.progress, 'PROGRESS_MIN_MESSAGES', 10_000)
     rc, out, err = run_cli(['estimate', str(SIM1), '--data', str(path)], capsys)
-    assert rc == 0 and err == ''
+    # (random pairs: the estimator's one warning line that they are off the dynamics stays)
+    assert rc == 0 and not [line for line in err.splitlines() if line.startswith('bag')]
 
 
 def test_progress_bar_on_a_terminal():
