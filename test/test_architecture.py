@@ -116,11 +116,9 @@ SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltoni
          'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py',
          'sioc_core/baselines/*.py', 'sioc_core/robots/*.py']
 MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
-#: Units still over their limit (``path:name``), each to be shortened: sioc_core/robots was
-#: split by a pure move while another branch edits these two. An entry that is no longer
-#: over fails the test, so the list only shrinks.
-OVER_LIMIT = {'sioc_core/robots/urdf_model.py:URDFModel',
-              'sioc_core/robots/episodes.py:plan_episode'}
+#: Units still over their limit (``path:name``), each to be shortened. An entry that is no
+#: longer over fails the test, so the set only shrinks.
+OVER_LIMIT: set[str] = set()
 
 
 def _oversized(path: Path) -> list[str]:

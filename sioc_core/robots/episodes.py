@@ -106,35 +106,8 @@ def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int,
     if steps < 1:
         msg = f'steps must be 1 or more, got {steps}'
         raise ModelError(msg)
-    nv, dt = model.nv, model.dt
-    state = croc.StateMultibody(model.pin_model)
-    actuation = croc.ActuationModelFull(state)
-    x_ref = np.concatenate((model.q_ref, np.zeros(nv)))
-
-    def costs(scale: float, with_control: bool) -> Any:
-        total = croc.CostModelSum(state, nv)
-        total.addCost('state', croc.CostModelResidual(
-            state, croc.ActivationModelWeightedQuad(q[:2 * nv] * scale),
-            croc.ResidualModelState(state, x_ref, nv)), 1.0)
-        if with_control:
-            total.addCost('control', croc.CostModelResidual(
-                state, croc.ActivationModelWeightedQuad(q[2 * nv:3 * nv] * scale),
-                croc.ResidualModelControl(state, nv)), 1.0)
-        if model.frame_id is not None:
-            total.addCost('frame', croc.CostModelResidual(
-                state, croc.ResidualModelFrameTranslation(state, model.frame_id,
-                                                          model.target, nv)),
-                float(q[3 * nv]) * scale)
-        return total
-
-    running = croc.IntegratedActionModelEuler(
-        croc.DifferentialActionModelFreeFwdDynamics(state, actuation, costs(1.0 / dt, True)),
-        dt)
-    terminal = croc.IntegratedActionModelEuler(
-        croc.DifferentialActionModelFreeFwdDynamics(
-            state, actuation, costs(float(terminal_weight), False)), 0.0)
-    problem = croc.ShootingProblem(x_start, [running] * steps, terminal)
-    problem.nthreads = max(1, int(nthreads))
+    problem, running = _shooting_problem(croc, model, q, x_start, steps,
+                                         float(terminal_weight), nthreads)
     solver = croc.SolverFDDP(problem)
     solver.th_stop = float(tol)
     xs_init = [x_start.copy() for _ in range(steps + 1)]
@@ -146,6 +119,44 @@ def plan_episode(model: URDFModel, q_true: ArrayLike, x0: ArrayLike, steps: int,
     us = np.array(solver.us, dtype=float)
     return Episode(xs[:-1], us, xs[-1], np.array(solver.Vx, dtype=float), int(solver.iter),
                    float(solver.stop), converged)
+
+
+def _costs(croc: Any, state: Any, model: URDFModel, q: Array, scale: float,
+           with_control: bool) -> Any:
+    """The cost sum of one node: ``scale·q`` on the state, torque and frame residuals."""
+    nv = model.nv
+    x_ref = np.concatenate((model.q_ref, np.zeros(nv)))
+    total = croc.CostModelSum(state, nv)
+    total.addCost('state', croc.CostModelResidual(
+        state, croc.ActivationModelWeightedQuad(q[:2 * nv] * scale),
+        croc.ResidualModelState(state, x_ref, nv)), 1.0)
+    if with_control:
+        total.addCost('control', croc.CostModelResidual(
+            state, croc.ActivationModelWeightedQuad(q[2 * nv:3 * nv] * scale),
+            croc.ResidualModelControl(state, nv)), 1.0)
+    if model.frame_id is not None:
+        total.addCost('frame', croc.CostModelResidual(
+            state, croc.ResidualModelFrameTranslation(state, model.frame_id,
+                                                      model.target, nv)),
+            float(q[3 * nv]) * scale)
+    return total
+
+
+def _shooting_problem(croc: Any, model: URDFModel, q: Array, x_start: Array, steps: int,
+                      terminal_weight: float, nthreads: int) -> tuple[Any, Any]:
+    """Crocoddyl's shooting problem of :func:`plan_episode`, and its running node."""
+    state = croc.StateMultibody(model.pin_model)
+    actuation = croc.ActuationModelFull(state)
+    running = croc.IntegratedActionModelEuler(
+        croc.DifferentialActionModelFreeFwdDynamics(
+            state, actuation, _costs(croc, state, model, q, 1.0 / model.dt, True)),
+        model.dt)
+    terminal = croc.IntegratedActionModelEuler(
+        croc.DifferentialActionModelFreeFwdDynamics(
+            state, actuation, _costs(croc, state, model, q, terminal_weight, False)), 0.0)
+    problem = croc.ShootingProblem(x_start, [running] * steps, terminal)
+    problem.nthreads = max(1, int(nthreads))
+    return problem, running
 
 
 def _check_binaries(croc: Any, running: Any, model: URDFModel, x: Array, u: Array) -> None:

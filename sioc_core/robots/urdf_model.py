@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['URDFModel', 'urdf_model']
+__all__ = ['URDFModel', 'semi_implicit_condition_bounds', 'urdf_model']
 
 
 class URDFModel(Model):
@@ -309,16 +309,8 @@ class URDFModel(Model):
         """Upper bounds on ``cond₂ fx`` and ``cond₂ fu`` at ``x``, from its stage rows.
 
         Cheap (a few norms and one CRBA) where an SVD would be needed otherwise; the
-        certificate uses them to skip the per-pair rank checks of Theorem 1.
-
-        - ``fx = E G`` with ``E = [[I, dt I], [0, I]]``, ``G = [[I, 0], [B, C]]``,
-          ``B = dt a_q``, ``C = I + dt a_v`` (semi-implicit Euler). With
-          ``δ = ‖C − I‖_F < 1``, ``‖C⁻¹‖ ≤ 1/(1 − δ)``, ``‖G⁻¹‖ ≤ 1 + ‖C⁻¹‖(‖B‖ + 1)`` and
-          ``‖E⁻¹‖ ≤ 1 + dt``, so
-          ``cond fx ≤ ‖fx‖_F (1 + dt) (1 + (‖B‖_F + 1)/(1 − δ))`` (``inf`` if ``δ ≥ 1``).
-        - ``fu = [dt²; dt] ⊗ M⁻¹`` has the singular values ``dt √(1 + dt²) λ(M⁻¹)``
-          (``M`` symmetric positive definite), so
-          ``cond fu = cond M ≤ tr(M) tr(M⁻¹)``, ``M`` from CRBA and ``M⁻¹ = S[:, nv:n]/dt``.
+        certificate uses them to skip the per-pair rank checks of Theorem 1. The bounds
+        are derived in :func:`semi_implicit_condition_bounds`.
 
         Parameters
         ----------
@@ -326,23 +318,52 @@ class URDFModel(Model):
         Mt, S : ndarray
             :meth:`stage_rows` at ``x`` (``Mt[:, :n] = fxᵀ``, ``S[:, :n] = fuᵀ``).
         """
-        nv, n, dt = self.nv, self.n, self.dt
-        sq = np.square(Mt[:, :n])  # fxᵀ squared
-        fro = math.sqrt(float(sq.sum()))
-        b = math.sqrt(float(sq[:nv, nv:].sum()))  # ‖Bᵀ‖_F = ‖B‖_F
-        d = Mt[nv:, nv:n] - self._eye  # Cᵀ − I
-        delta = math.sqrt(float(np.vdot(d, d)))
-        cond_fx = (fro * (1.0 + dt) * (1.0 + (b + 1.0) / (1.0 - delta)) if delta < 1.0
-                   else math.inf)
-        mass = self._pin.crba(self.pin_model, self._mass, x[:nv])  # upper triangle; diagonal
-        cond_fu = float(mass.trace()) * float(S[:, nv:n].trace()) / dt
-        return cond_fx, cond_fu
+        mass = self._pin.crba(self.pin_model, self._mass, x[:self.nv])  # upper triangle
+        return semi_implicit_condition_bounds(Mt, S, np.asarray(mass, dtype=float), self.dt,
+                                              self._eye)
 
     def state(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
         """``x = [q; v]`` (``v`` default 0), checked for length."""
         qa = as_vector(q, self.nv, 'q', f'one per joint, nv={self.nv}')
         va = as_vector(v, self.nv, 'v', f'one per joint, nv={self.nv}')
         return np.concatenate((qa, va))
+
+
+def semi_implicit_condition_bounds(Mt: Array, S: Array, mass: Array, dt: float,
+                                   eye: Array) -> tuple[float, float]:
+    """Upper bounds on ``cond₂ fx`` and ``cond₂ fu`` of a semi-implicit Euler step.
+
+    - ``fx = E G`` with ``E = [[I, dt I], [0, I]]``, ``G = [[I, 0], [B, C]]``,
+      ``B = dt a_q``, ``C = I + dt a_v`` (semi-implicit Euler). With
+      ``δ = ‖C − I‖_F < 1``, ``‖C⁻¹‖ ≤ 1/(1 − δ)``, ``‖G⁻¹‖ ≤ 1 + ‖C⁻¹‖(‖B‖ + 1)`` and
+      ``‖E⁻¹‖ ≤ 1 + dt``, so
+      ``cond fx ≤ ‖fx‖_F (1 + dt) (1 + (‖B‖_F + 1)/(1 − δ))`` (``inf`` if ``δ ≥ 1``).
+    - ``fu = [dt²; dt] ⊗ M⁻¹`` has the singular values ``dt √(1 + dt²) λ(M⁻¹)``
+      (``M`` symmetric positive definite), so
+      ``cond fu = cond M ≤ tr(M) tr(M⁻¹)``, ``M`` from CRBA and ``M⁻¹ = S[:, nv:n]/dt``.
+
+    Parameters
+    ----------
+    Mt, S : ndarray
+        :meth:`URDFModel.stage_rows` (``Mt[:, :n] = fxᵀ``, ``S[:, :n] = fuᵀ``, ``n = 2 nv``).
+    mass : ndarray (nv, nv)
+        The joint-space inertia ``M(q)`` (CRBA: the diagonal and upper triangle suffice).
+    dt : float
+        The time step.
+    eye : ndarray (nv, nv)
+        The identity (the caller's, made once: these bounds are computed per pair).
+    """
+    nv = eye.shape[0]
+    n = 2 * nv
+    sq = np.square(Mt[:, :n])  # fxᵀ squared
+    fro = math.sqrt(float(sq.sum()))
+    b = math.sqrt(float(sq[:nv, nv:].sum()))  # ‖Bᵀ‖_F = ‖B‖_F
+    d = Mt[nv:, nv:n] - eye  # Cᵀ − I
+    delta = math.sqrt(float(np.vdot(d, d)))
+    cond_fx = (fro * (1.0 + dt) * (1.0 + (b + 1.0) / (1.0 - delta)) if delta < 1.0
+               else math.inf)
+    cond_fu = float(mass.trace()) * float(S[:, nv:n].trace()) / dt
+    return cond_fx, cond_fu
 
 
 def urdf_model(urdf: str | Path, dt: float, integrator: str = 'euler',
