@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 
     from sioc_core.crb import CramerRaoBound
     from sioc_core.problem import Problem
+    from sioc_ros.cli.args import Subparsers
 
     Array = NDArray[np.float64]
 
@@ -362,9 +363,9 @@ def _run(args: argparse.Namespace) -> int:
                allow_code=args.allow_code)
 
 
-def add_crb_parser(subparsers: Any) -> argparse.ArgumentParser:
+def add_crb_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """Add ``sioc crb`` to the ``sioc`` parser."""
-    p: argparse.ArgumentParser = subparsers.add_parser(
+    p = subparsers.add_parser(
         'crb', help='Cramer-Rao bound on the weights (demo trajectory or data)',
         description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument('config')

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING
 
 from sioc_ros.cli.args import positive
+
+if TYPE_CHECKING:
+    from sioc_ros.cli.args import Subparsers
 
 __all__ = ['FAILED', 'add_fleet_parser']
 
@@ -46,7 +49,7 @@ def _run(args: argparse.Namespace) -> int:
     return FAILED if result.failed else 0
 
 
-def add_fleet_parser(subparsers: Any) -> argparse.ArgumentParser:
+def add_fleet_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """Add ``sioc fleet`` to the ``sioc`` parser (Dask is imported only when it runs)."""
     p = subparsers.add_parser(
         'fleet', help='estimate many recordings on Dask, pool them, find the odd ones',

@@ -38,7 +38,7 @@ POLL = 0.5
 class Planned(NamedTuple):
     """One planned episode: its index, start, FDDP result and planning time (s)."""
 
-    index: int
+    index: int  # type: ignore[assignment]  # the field shadows tuple.index; read as .index
     x0: Array
     episode: Episode
     seconds: float
@@ -54,7 +54,7 @@ def model_spec(model: URDFModel) -> dict[str, Any]:
 def random_start(x0: Array, rng: np.random.Generator) -> Array:
     """A random state of norm ``‖x0‖`` (1 for a zero ``x0``): a uniformly random direction."""
     norm = float(np.linalg.norm(x0)) or 1.0
-    direction = rng.normal(size=x0.shape[0])
+    direction = rng.normal(size=int(x0.shape[0]))
     return direction * (norm / float(np.linalg.norm(direction)))
 
 

@@ -21,6 +21,14 @@ def _is_service_event(topic: str, msgtype: str) -> bool:
             and topic.endswith('/_service_event'))
 
 
+def _serialization_format(conn: Connection) -> str:
+    """A rosbag2 connection's serialisation format (``cdr``)."""
+    from rosbags.interfaces import ConnectionExtRosbag2  # noqa: PLC0415
+
+    ext = conn.ext
+    return ext.serialization_format if isinstance(ext, ConnectionExtRosbag2) else 'unknown'
+
+
 def _time_text(ns: int) -> str:
     """``Nov 14 2023 22:13:20.000000000 (1700000000.000000000)``, local time as rosbag2."""
     sec, frac = divmod(int(ns), 1_000_000_000)
@@ -101,14 +109,14 @@ def bag_info(path: str | Path, topic_names: bool = False) -> str:
     service_msgs = sum(c.msgcount for cs in services.values() for c in cs)
     out.append(f'Messages:          {count - service_msgs}')
     lines = [f'Topic: {t} | Type: {cs[0].msgtype} | Count: {sum(c.msgcount for c in cs)} | '
-             f'Serialization Format: {cs[0].ext.serialization_format}'
+             f'Serialization Format: {_serialization_format(cs[0])}'
              for t, cs in topics.items() if t not in services]
     out.append('Topic information: ' + f'\n{indent}'.join(lines))
     out.append(f'Service:           {len(services)}')
     svc = [f"Service: {t.removesuffix('/_service_event')} | "
            f"Type: {cs[0].msgtype.removesuffix('_Event')} | "
            f'Event Count: {sum(c.msgcount for c in cs)} | '
-           f'Serialization Format: {cs[0].ext.serialization_format}'
+           f'Serialization Format: {_serialization_format(cs[0])}'
            for t, cs in services.items()]
     out.append('Service information: ' + f"\n{' ' * 21}".join(svc))
     qos_lines = []

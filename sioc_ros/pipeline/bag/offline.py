@@ -77,13 +77,15 @@ def run_bag(problem: Problem, estimator: OnlineEstimator, path: str | Path,
                 raise BagError(msg)
             live.reject(sample.error.reason, sample.kind)
             continue
+        value = sample.value
+        assert value is not None  # noqa: S101 - a Sample without an error has a value
         if sample.kind == 'joint_states':  # one message: x then u
             n = problem.model.n
-            add(live.joint_state(sample.stamp, sample.value[:n], sample.value[n:]))
+            add(live.joint_state(sample.stamp, value[:n], value[n:]))
         elif sample.kind == 'state':
-            add(live.state(sample.stamp, sample.value))
+            add(live.state(sample.stamp, value))
         else:
-            add(live.control(sample.stamp, sample.value))
+            add(live.control(sample.stamp, value))
     add(live.flush())  # pairs still held by the step clock at the end
     return records, live
 
