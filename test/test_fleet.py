@@ -119,7 +119,7 @@ def test_corrupt_recordings_are_error_rows(fleet, job):
         assert row['error'] and str(path) in row['error'], row
         assert row['weights'] is None and row['pooled'] is False
     kinds = {p.name.split('-', 1)[1]: rows[str(p)]['error'] for p in fleet.corrupt}
-    assert 'truncated or corrupted' in kinds['truncated.mcap']
+    assert 'truncated MCAP' in kinds['truncated.mcap']  # open_reader's check of the footer
     assert 'header must be' in kinds['columns.csv']
     assert 'Float64MultiArray' in kinds['array.mcap']
 

@@ -33,8 +33,13 @@ __all__ = ['RecordingTimeout', 'deadline', 'error_row', 'run_recording']
 MAX_TEXT = 2000
 
 
-class RecordingTimeout(Exception):  # noqa: N818 - the name says what happened
-    """A recording took longer than the per-recording time limit."""
+class RecordingTimeout(BaseException):
+    """A recording took longer than the per-recording time limit.
+
+    A ``BaseException``, as ``KeyboardInterrupt``: it is raised asynchronously at any
+    bytecode, and the ``except Exception`` of the code it interrupts (a bag reader turning
+    any storage failure into a ``BagError``) must not take it for that code's own error.
+    """
 
 
 @contextlib.contextmanager
