@@ -1,10 +1,14 @@
 """The architecture stays as documented: types, import graph, layers, the paper module.
 
-- ``mypy --strict`` on ``sioc_core`` (configured in pyproject.toml) reports 0 errors;
+- ``mypy --strict`` on ``sioc_core`` (configured in pyproject.toml) reports 0 errors, and
+  on ``sioc_ros`` errors only in the modules of ``MYPY_PENDING``;
 - no import cycle among ``sioc_core``'s modules, counting lazy and ``TYPE_CHECKING`` imports;
 - no module imports another module's private (``_name``) attributes;
 - only ``sioc_ros/nodes/`` imports rclpy or ROS message packages;
-- the module that defines ``SIOC`` stays within 300 lines.
+- the module that defines ``SIOC`` stays within 300 lines;
+- every module of ``sioc_core`` and ``sioc_ros`` within 500 lines, every class within 300
+  and every function within 80, but for the units of ``PENDING``;
+- one definition each of the shared pieces (central differences, the LQR gain, ...).
 """
 
 from __future__ import annotations
@@ -47,6 +51,34 @@ def test_mypy_strict_on_sioc_core_is_clean() -> None:
                           text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'Success: no issues found' in proc.stdout
+
+
+#: The modules of sioc_ros where ``mypy --strict`` still finds errors: helper rosuser's
+#: branch edits them (issue 20). The test requires exactly these: a new module with errors
+#: fails it, and so does an entry that is clean now (remove it), so the set only shrinks.
+MYPY_PENDING = {
+    'sioc_ros/cli/bag_commands.py',
+    'sioc_ros/cli/plots.py',
+    'sioc_ros/nodes/bag_tools.py',
+    'sioc_ros/nodes/common.py',
+    'sioc_ros/nodes/demo_lqr.py',
+    'sioc_ros/nodes/estimator.py',
+    'sioc_ros/nodes/monitor.py',
+    'sioc_ros/nodes/robot_planner.py',
+}
+
+
+def test_mypy_strict_on_sioc_ros_only_in_pending_modules() -> None:
+    # strict by pyproject.toml's [tool.mypy] (its ``files`` are sioc_core's; named here)
+    proc = subprocess.run([sys.executable, '-m', 'mypy', 'sioc_ros'], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600, check=False)
+    errors = [line for line in proc.stdout.splitlines() if ': error: ' in line]
+    assert errors or proc.returncode == 0, proc.stdout + proc.stderr
+    where = {line.split(':')[0] for line in errors}
+    new = [line for line in errors if line.split(':')[0] not in MYPY_PENDING]
+    assert not new, '\n'.join(new)
+    clean = sorted(MYPY_PENDING - where)
+    assert not clean, f'mypy --strict is clean on these now, remove from MYPY_PENDING: {clean}'
 
 
 def test_sioc_core_has_no_import_cycle() -> None:
@@ -111,39 +143,71 @@ def test_the_paper_module_is_short() -> None:
 
 
 # ------------------------------------------------------------------ sizes (issue 20)
-#: Modules held to the size limits below; extend the list as modules are split.
-SIZED = ['sioc_core/active.py', 'sioc_core/differences.py', 'sioc_core/hamiltonian.py',
-         'sioc_core/lqr.py', 'sioc_core/noise_model.py', 'sioc_core/crb/*.py',
-         'sioc_core/baselines/*.py', 'sioc_core/robots/*.py']
+#: Every module of the two packages is held to these limits (lines, counted from a
+#: definition's ``def``/``class`` line to its last line; decorators excluded).
 MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
-#: Units still over their limit (``path:name``), each to be shortened. An entry that is no
-#: longer over fails the test, so the set only shrinks.
-OVER_LIMIT: set[str] = set()
+#: The units still over their limit: ``path`` for a module, ``path:Qual.name`` for a class
+#: or a function. The test requires this to be exactly the set of offenders: a new
+#: offender fails it, and so does an entry that is no longer over (remove it), so the set
+#: only shrinks. Each is being split on another branch (issue 20):
+PENDING = {
+    # helper noisy: sioc_core/noisy.py becomes the package sioc_core/noisy/
+    'sioc_core/noisy.py',
+    'sioc_core/noisy.py:NoisyPMP',
+    # helper rosuser edits these two modules
+    'sioc_ros/pipeline/live.py',
+    'sioc_ros/pipeline/live.py:LiveEstimator.statuses',
+    'sioc_ros/nodes/bag_tools.py',
+    'sioc_ros/nodes/bag_tools.py:play',
+}
 
 
-def _oversized(path: Path) -> list[str]:
-    text = path.read_text(encoding='utf-8')
-    where = path.relative_to(ROOT)
-    out = [] if len(text.splitlines()) <= MODULE_LINES else [
-        f'{where}: {len(text.splitlines())} lines > {MODULE_LINES}']
-    for node in ast.walk(ast.parse(text)):
-        limit = (CLASS_LINES if isinstance(node, ast.ClassDef) else FUNCTION_LINES
-                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) else None)
-        if limit is not None and node.end_lineno is not None:
-            size = node.end_lineno - node.lineno + 1
-            if size > limit:
-                out.append(f'{where}:{node.name}: {size} lines > {limit}')
+def _over_limits(text: str) -> dict[str, str]:
+    """``{unit: why}`` for a module's source over a limit: ``''`` the module itself, else the
+    qualified name of a class or function (``Class.method``, ``function.inner``)."""
+    lines = len(text.splitlines())
+    out = {} if lines <= MODULE_LINES else {'': f'{lines} lines > {MODULE_LINES}'}
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                name = f'{prefix}{child.name}'
+                limit = CLASS_LINES if isinstance(child, ast.ClassDef) else FUNCTION_LINES
+                size = (child.end_lineno or child.lineno) - child.lineno + 1
+                if size > limit:
+                    out[name] = f'{size} lines > {limit}'
+                visit(child, f'{name}.')
+            else:
+                visit(child, prefix)
+
+    visit(ast.parse(text), '')
     return out
 
 
-def test_split_modules_keep_to_the_size_limits() -> None:
-    paths = sorted({p for pattern in SIZED for p in ROOT.glob(pattern)})
-    assert len(paths) >= len(SIZED), 'a SIZED entry matches no file'
-    over = [line for path in paths for line in _oversized(path)]
-    bad = [line for line in over if line.split(': ')[0] not in OVER_LIMIT]
-    assert not bad, bad
-    fixed = OVER_LIMIT - {line.split(': ')[0] for line in over}
-    assert not fixed, f'no longer over the limit, remove from OVER_LIMIT: {sorted(fixed)}'
+def test_every_module_keeps_to_the_size_limits() -> None:
+    over = {}
+    for path in _sources('sioc_core', 'sioc_ros'):
+        where = str(path.relative_to(ROOT))
+        for unit, why in _over_limits(path.read_text(encoding='utf-8')).items():
+            over[f'{where}:{unit}' if unit else where] = why
+    new = sorted(f'{unit}: {why}' for unit, why in over.items() if unit not in PENDING)
+    assert not new, f'over the size limits: {new}'
+    fixed = sorted(PENDING - set(over))
+    assert not fixed, f'no longer over the limits, remove from PENDING: {fixed}'
+
+
+def test_the_size_check_counts_lines_as_documented() -> None:
+    def function(name: str, lines: int, indent: str = '') -> str:  # ``lines`` in all
+        body = ''.join(f'{indent}    x{i} = {i}\n' for i in range(lines - 1))
+        return f'{indent}@staticmethod\n{indent}def {name}() -> None:\n{body}'
+
+    method = function('long', FUNCTION_LINES + 1, '    ')
+    source = f'class Big:\n{method}\n' + function('short', FUNCTION_LINES)
+    source += 'x = 0\n' * (MODULE_LINES - len(source.splitlines()))  # exactly at the limit
+    assert _over_limits(source) == {'Big.long': f'{FUNCTION_LINES + 1} lines > {FUNCTION_LINES}'}
+    assert set(_over_limits(source + 'x = 1\n')) == {'', 'Big.long'}
+    big = 'class Huge:\n' + ''.join(f'    x{i} = {i}\n' for i in range(CLASS_LINES))
+    assert set(_over_limits(big)) == {'Huge'}
 
 
 # ------------------------------------------------------------------ one of each (issue 20)
