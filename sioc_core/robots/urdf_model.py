@@ -97,12 +97,7 @@ class URDFModel(Model):
         model = load_urdf(pin, self.urdf)
         if str(urdf).startswith(EXAMPLE_PREFIX):
             example_rotors(pin, model, str(urdf)[len(EXAMPLE_PREFIX):])
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-            msg = f'dt must be a positive number, got {dt!r}'
-            raise ModelError(msg)
-        if integrator not in INTEGRATORS:
-            msg = f"unknown integrator {integrator!r}; expected one of {', '.join(INTEGRATORS)}"
-            raise ModelError(msg)
+        _check_step(dt, integrator)
         nv = int(model.nv)
         self.pin_model: Any = model
         self._data: Any = model.createData()  # dynamics
@@ -120,10 +115,7 @@ class URDFModel(Model):
         self._set_frame(frame, target)
         self.n, self.m = 2 * nv, nv
         self.n_f = 3 * nv + (frame is not None)
-        self.labels = ([f'q:{j}^2' for j in self.joints] + [f'v:{j}^2' for j in self.joints]
-                       + [f'tau:{j}^2' for j in self.joints])
-        if frame is not None:
-            self.labels.append(f'ee:{frame}^2')
+        self.labels = _labels(self.joints, frame)
         self._build_templates()
 
     def _set_frame(self, frame: str | None, target: ArrayLike | None) -> None:
@@ -327,6 +319,25 @@ class URDFModel(Model):
         qa = as_vector(q, self.nv, 'q', f'one per joint, nv={self.nv}')
         va = as_vector(v, self.nv, 'v', f'one per joint, nv={self.nv}')
         return np.concatenate((qa, va))
+
+
+def _check_step(dt: float, integrator: str) -> None:
+    """Refuse a ``dt`` that is not a positive number, or an unknown integrator."""
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+        msg = f'dt must be a positive number, got {dt!r}'
+        raise ModelError(msg)
+    if integrator not in INTEGRATORS:
+        msg = f"unknown integrator {integrator!r}; expected one of {', '.join(INTEGRATORS)}"
+        raise ModelError(msg)
+
+
+def _labels(joints: list[str], frame: str | None) -> list[str]:
+    """The feature labels: ``q:``, ``v:``, ``tau:`` per joint, then ``ee:<frame>``."""
+    labels = ([f'q:{j}^2' for j in joints] + [f'v:{j}^2' for j in joints]
+              + [f'tau:{j}^2' for j in joints])
+    if frame is not None:
+        labels.append(f'ee:{frame}^2')
+    return labels
 
 
 def semi_implicit_condition_bounds(Mt: Array, S: Array, mass: Array, dt: float,
