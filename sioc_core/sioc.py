@@ -282,11 +282,8 @@ class SIOC(CycleEstimator):
             return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
                                reason='dimension 1 but the known element of q is zero there')
         rule, spare = self.certificate_rule, self.rows - (self.N - 1)
-        # the data's precision is the sequence's: a window whose pairs have decayed onto
-        # the slow modes can hide an inconsistency an earlier window read (check 9)
-        precision = max(rule.precision(residual, spare, self._cycle_precision),
-                        self._seen_precision)
-        self._seen_precision = precision
+        precision = self._seen_precision = max(  # check 9: the sequence's largest
+            rule.precision(residual, spare, self._cycle_precision), self._seen_precision)
         bound = error_bound(sv, vt, d, v, q, self.normalization, self.n)
         precision *= self.agreement(q, rule.scaled_bound(bound, precision))  # check 4
         scaled = rule.scaled_bound(bound, precision)
@@ -295,9 +292,8 @@ class SIOC(CycleEstimator):
                                error_bound=scaled, reason=f'dimension 1, not published: error '
                                f'bound {scaled:.1e} > max_error (precision {precision:.1e})')
         self.publish(q)
-        vq, costate = v[self.n:], None  # λ_{k+1} at q's scale (rows: v is s_k), check 8
-        if self.method == 'rows' and self.feasibility.controls is None:
-            costate = v[:self.n] * (float(q @ vq) / float(vq @ vq))
+        vq, rows = v[self.n:], self.method == 'rows' and self.feasibility.controls is None
+        costate = v[:self.n] * (float(q @ vq) / float(vq @ vq)) if rows else None  # λ_{k+1}
         return self.identified(label, 'intersect', gap=gap, residual=residual,
                                error_bound=bound, monitor=self.theorem1, spare=spare,
                                costate=costate, precision=precision,
