@@ -37,12 +37,12 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import signal
 import sys
 import time
 from typing import TYPE_CHECKING, Any, TextIO
 
 from sioc_ros.nodes.bag_control import PlayerControl, PlayStart
+from sioc_ros.nodes.signals import Stop
 from sioc_ros.pipeline.bag import (
     BagError,
     BagWriteError,
@@ -194,49 +194,6 @@ def _policy_text(qos: QoSProfile) -> str:
 
 
 # --------------------------------------------------------------------------- ROS setup
-class Stop:
-    """SIGINT / SIGTERM as a flag the command's loops poll (instead of rclpy's handlers).
-
-    rclpy's own handlers shut the context down from the signal, and the next rcl call
-    of a loop that does not spin (publishing, matching counts) then raises
-    ``RCLError: ... context is invalid``. Here the signal only sets :attr:`signal`;
-    the command ends its loop, closes what it wrote and shuts ROS down itself.
-    """
-
-    def __init__(self) -> None:
-        self.signal: int | None = None
-        self._previous: dict[int, Any] = {}
-
-    def __bool__(self) -> bool:
-        return self.signal is not None
-
-    def install(self) -> Stop:
-        """Catch SIGINT and SIGTERM from now on; returns ``self``."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._previous[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def restore(self) -> None:
-        """Put the previous handlers back."""
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        del frame
-        self.signal = signum
-
-    def sleep(self, seconds: float) -> bool:
-        """Sleep up to ``seconds`` in short steps; ``False`` as soon as a signal came."""
-        end = time.monotonic() + seconds
-        while not self:
-            left = end - time.monotonic()
-            if left <= 0.0:
-                return True
-            time.sleep(min(0.02, left))
-        return False
-
-
 def _init(ros_args: list[str] | None) -> None:
     import rclpy  # noqa: PLC0415
     from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415

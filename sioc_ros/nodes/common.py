@@ -6,7 +6,6 @@ Imports rclpy (only the node modules, the demo launcher and tests import this).
 from __future__ import annotations
 
 import math
-import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,6 +23,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from sioc_core.errors import ConfigError
 from sioc_core.schema import REQUIRED
+from sioc_ros.nodes.signals import Stop
 from sioc_ros.pipeline.params import KEYS, problem_from_params
 
 if TYPE_CHECKING:
@@ -374,39 +374,9 @@ def check_params_files(argv: Sequence[str]) -> str | None:
 SPIN_TIMEOUT = 0.1
 
 
-class _Stop:
-    """SIGINT / SIGTERM as a flag (:func:`run` polls it between spins); truthy once signalled.
-
-    A node that blocks in its constructor (waiting for ``/robot_description``) polls it
-    too and gives up when it is set.
-    """
-
-    def __init__(self) -> None:
-        self.signal: int | None = None
-        self._previous: dict[int, Any] = {}
-
-    def __bool__(self) -> bool:
-        return self.signal is not None
-
-    def install(self) -> None:
-        """Catch SIGINT and SIGTERM from now on (clears an earlier signal)."""
-        self.signal = None
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._previous[sig] = signal.signal(sig, self._handler)
-
-    def restore(self) -> None:
-        """Put the previous handlers back."""
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        del frame
-        self.signal = signum
-
-
-#: The signal flag of the running node (:func:`run`).
-STOP = _Stop()
+#: The signal flag of the running node (:func:`run`); a node that blocks in its
+#: constructor (waiting for ``/robot_description``) polls it too.
+STOP = Stop()
 
 
 def run(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:

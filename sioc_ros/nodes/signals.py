@@ -1,0 +1,55 @@
+"""The signal flag of sioc's nodes and bag commands (:class:`Stop`)."""
+
+from __future__ import annotations
+
+import signal
+import time
+from typing import Any
+
+__all__ = ['Stop']
+
+
+class Stop:
+    """SIGINT / SIGTERM as a flag the loops poll (rclpy's handlers off); truthy once set.
+
+    rclpy's own handlers shut the context down from the signal, and the next rcl call
+    of a loop that does not spin (publishing, matching counts) then raises
+    ``RCLError: ... context is invalid``. Here the signal only sets :attr:`signal`;
+    the loop ends, closes what it wrote and shuts ROS down itself. A second signal a few
+    ms later (``ros2 launch`` forwards the terminal's Ctrl-C: two SIGINTs) only sets it
+    again. Used by the nodes' :func:`~sioc_ros.nodes.common.run` and by the bag commands.
+    """
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+    def install(self) -> Stop:
+        """Catch SIGINT and SIGTERM from now on (clears an earlier signal); returns ``self``."""
+        self.signal = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        del frame
+        self.signal = signum
+
+    def sleep(self, seconds: float) -> bool:
+        """Sleep up to ``seconds`` in short steps; ``False`` as soon as a signal came."""
+        end = time.monotonic() + seconds
+        while not self:
+            left = end - time.monotonic()
+            if left <= 0.0:
+                return True
+            time.sleep(min(0.02, left))
+        return False
