@@ -486,10 +486,13 @@ def _executor(node: Node) -> Any:
 
 
 def _cleanup(executor: Any, node: Node | None) -> None:
-    """Shut the executor down, destroy the node, shut rclpy down, restore the handlers.
+    """Shut the executor down, destroy the node, shut rclpy down.
 
     The executor first: the C++ EventsExecutor left to the interpreter's exit, its node
-    already gone, aborted the process (``pybind11::error_already_set``, exit 134).
+    already gone, aborted the process (``pybind11::error_already_set``, exit 134). The
+    signal flag stays installed until the process exits: launch's forwarded second SIGINT
+    can land after the cleanup, and Python's own handler would then raise
+    ``KeyboardInterrupt`` in the interpreter's exit (a traceback and exit -2, seen in CI).
     """
     import rclpy  # noqa: PLC0415
 
@@ -498,4 +501,3 @@ def _cleanup(executor: Any, node: Node | None) -> None:
     if node is not None:
         node.destroy_node()
     rclpy.try_shutdown()
-    STOP.restore()
