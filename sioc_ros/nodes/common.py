@@ -489,10 +489,10 @@ def _cleanup(executor: Any, node: Node | None) -> None:
     """Shut the executor down, destroy the node, shut rclpy down.
 
     The executor first: the C++ EventsExecutor left to the interpreter's exit, its node
-    already gone, aborted the process (``pybind11::error_already_set``, exit 134). The
-    signal flag stays installed until the process exits: launch's forwarded second SIGINT
-    can land after the cleanup, and Python's own handler would then raise
-    ``KeyboardInterrupt`` in the interpreter's exit (a traceback and exit -2, seen in CI).
+    already gone, aborted the process (``pybind11::error_already_set``, exit 134). Then
+    further signals are ignored (:meth:`~sioc_ros.nodes.signals.Stop.ignore_further`):
+    launch's forwarded second SIGINT can land after the cleanup, in the interpreter's exit,
+    which has put the default handler back (exit -2, seen in CI with the lifecycle node).
     """
     import rclpy  # noqa: PLC0415
 
@@ -501,3 +501,4 @@ def _cleanup(executor: Any, node: Node | None) -> None:
     if node is not None:
         node.destroy_node()
     rclpy.try_shutdown()
+    STOP.ignore_further()

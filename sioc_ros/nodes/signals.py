@@ -40,6 +40,16 @@ class Stop:
             signal.signal(sig, handler)
         self._previous.clear()
 
+    def ignore_further(self) -> None:
+        """Ignore SIGINT and SIGTERM from now on (a process that has cleaned up, ending).
+
+        A Python handler does not survive the interpreter's exit, which puts the default
+        back: a second signal landing then (launch's forwarded Ctrl-C, 3 ms after the
+        terminal's) would kill the process with exit -2.
+        """
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
     def _handler(self, signum: int, frame: Any) -> None:
         del frame
         self.signal = signum
