@@ -52,11 +52,17 @@ T0 = 1_700_000_000 * 10**9
 PERIOD = 20_000_000
 
 
-def call(ros, client, request, timeout=10.0):
+def call(ros, client, request, timeout=10.0, tries=3):
+    """The service's response; a request is sent again when no response came (the first
+    call right after discovery can be lost: the server may not yet match the client's
+    response reader when wait_for_service already sees the service)."""
     assert client.wait_for_service(timeout_sec=timeout), client.srv_name
-    future = client.call_async(request)
-    assert ros.spin_until(future.done, timeout), client.srv_name
-    return future.result()
+    for _ in range(tries):
+        future = client.call_async(request)
+        if ros.spin_until(future.done, timeout):
+            return future.result()
+        client.remove_pending_request(future)
+    raise AssertionError(f'{client.srv_name}: no response to {tries} requests')
 
 
 def dump(ros, node):
