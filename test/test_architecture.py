@@ -9,6 +9,8 @@
 - every module of ``sioc_core`` and ``sioc_ros`` within 500 lines, every class within 300
   and every function within 80, but for the units of ``PENDING``;
 - one definition each of the shared pieces (central differences, the LQR gain, ...).
+- the tests mirror the packages: ``test/core/`` for sioc_core, ``test/ros/`` for sioc_ros,
+  only the repo-level checks directly in ``test/`` (test/README.md).
 """
 
 from __future__ import annotations
@@ -265,3 +267,40 @@ def test_one_hamiltonian_hessian() -> None:
                    if isinstance(node, ast.FunctionDef) and 'hessian' in node.name.lower()
                    and not p.match('sioc_core/hamiltonian.py'))
     assert not found, found
+
+
+# ------------------------------------------------------------------ the test tree (issue 20)
+#: The repo-level checks (package.xml, launch/, docs, scripts, the colcon build, the
+#: architecture): the only test files directly in test/. Any other test file lives under
+#: the tree that mirrors the packages (test/README.md).
+REPO_LEVEL = {'test_architecture.py', 'test_colcon.py', 'test_docs.py', 'test_env.py',
+              'test_launch.py', 'test_package_xml.py'}
+#: test/<top> → the package it mirrors; a directory below mirrors the subpackage of the
+#: same path (test/core/noisy/ → sioc_core/noisy/) unless it is named in TEST_HOMES.
+MIRRORS = {'core': 'sioc_core', 'ros': 'sioc_ros'}
+#: test directories whose package is not at the same path: the bag tests gather
+#: sioc_ros.pipeline.bag with the bag nodes and ``sioc bag`` (test/README.md).
+TEST_HOMES = {'ros/bag': 'sioc_ros/pipeline/bag'}
+
+
+def test_the_tests_mirror_the_packages() -> None:
+    test = ROOT / 'test'
+    flat = sorted(p.name for p in test.glob('test_*.py'))
+    assert flat == sorted(REPO_LEVEL), (
+        f'test files directly in test/ other than the repo-level checks: '
+        f'{sorted(set(flat) - REPO_LEVEL)}; move them under test/core or test/ros '
+        f'(test/README.md), or list a removed one: {sorted(REPO_LEVEL - set(flat))}')
+    wrong = []
+    for path in sorted(test.rglob('test_*.py')):
+        where = path.parent.relative_to(test)
+        if not where.parts:
+            continue
+        home = TEST_HOMES.get(where.as_posix())
+        if where.parts[0] in MIRRORS and home is None:
+            home = '/'.join([MIRRORS[where.parts[0]], *where.parts[1:]])
+        packages = [test.joinpath(*where.parts[:i]) for i in range(1, len(where.parts) + 1)]
+        if (home is None or not (ROOT / home / '__init__.py').is_file()
+                or not all((d / '__init__.py').is_file() for d in packages)):
+            wrong.append(str(path.relative_to(ROOT)))
+    assert not wrong, (f'test files outside the mirrored tree (each directory a package '
+                       f'with __init__.py, mirroring one of sioc_core/sioc_ros): {wrong}')

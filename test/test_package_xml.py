@@ -69,9 +69,11 @@ def ament_packages() -> set[str]:
 
 
 def local_modules() -> set[str]:
-    """This repository's own top-level modules (the packages, the test helpers)."""
+    """This repository's own top-level modules (the packages, the test helpers and the
+    test packages such as ``core`` and ``ros``, test/README.md)."""
     names = {'sioc_core', 'sioc_ros'}
     names |= {p.stem for p in (ROOT / 'test').glob('*.py')}
+    names |= {p.parent.name for p in (ROOT / 'test').glob('*/__init__.py')}
     return names
 
 

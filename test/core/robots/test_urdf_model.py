@@ -379,7 +379,7 @@ def test_cli_exits_2_naming_the_key_or_the_file(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- portable names
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_example_robot_data_names_resolve_and_bad_names_are_named(tmp_path: Path) -> None:

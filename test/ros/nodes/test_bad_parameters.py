@@ -1,7 +1,7 @@
 """Bad configuration at the nodes: refused at start, the parameter named.
 
-The same sweep as ``test_hardening_config.py`` (every key of ``KEYS``, wrong type,
-length, range, non-finite), applied to the estimator node and the demo publisher as
+The same sweep as ``test/ros/pipeline/test_params_bad_values.py`` (every key of ``KEYS``,
+wrong type, length, range, non-finite), applied to the estimator node and the demo publisher as
 rclpy parameter overrides in this process (one context, domain 161), then as real
 processes started with ``--params-file`` / ``-p`` (domains 162-163): exit code 2,
 the key in the log, no traceback. Needs the network rule (``scripts/test.sh``).
@@ -16,8 +16,14 @@ from typing import Any
 
 import pytest
 from helpers_nodes import finish, node_cmd, spawn
-from test_hardening_config import CASES, MODEL_KEYS, RELATED, base_params, write_params
 
+from ros.pipeline.test_params_bad_values import (
+    CASES,
+    MODEL_KEYS,
+    RELATED,
+    base_params,
+    write_params,
+)
 from sioc_core.errors import ConfigError
 
 pytestmark = pytest.mark.ros

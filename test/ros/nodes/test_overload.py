@@ -18,7 +18,7 @@ import pytest
 
 pytestmark = pytest.mark.ros
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_diagnostics_and_reset_stay_responsive_at_5000_pairs_per_s(tmp_path: Path) -> None:

@@ -26,7 +26,7 @@ from sioc_ros.nodes.bag_tools import WRITE_FAILED
 from sioc_ros.pipeline import bag
 from sioc_ros.pipeline.recording import CHUNK_MESSAGES, recover
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 SENT, KILL_AT = 1000, 500
 STRING = 'std_msgs/msg/String'
 

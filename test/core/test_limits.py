@@ -22,7 +22,7 @@ from sioc_core.errors import ConfigError
 from sioc_core.limits import MAX_DEPTH, MAX_FILE_BYTES, MAX_STEPS, read_yaml
 from sioc_ros.pipeline.params import load_problem
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SIM1 = config_path('sim1')
 LIMIT = 1 << 30  # 1 GiB of address space
 SECONDS = 10.0

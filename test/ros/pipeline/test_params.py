@@ -167,7 +167,7 @@ def test_model_and_linear_keys_are_exclusive() -> None:
 def test_key_table_in_the_docs_is_current() -> None:
     from sioc_core.schema import keys_table
 
-    doc = Path(__file__).resolve().parents[1] / 'docs' / 'problem-file.md'
+    doc = Path(__file__).resolve().parents[3] / 'docs' / 'problem-file.md'
     text = doc.read_text(encoding='utf-8')
     block = text.split('<!-- keys:begin -->\n', 1)[1].split('<!-- keys:end -->', 1)[0]
     assert block == keys_table(KEYS), 'run: .venv/bin/python scripts/keys_table.py'

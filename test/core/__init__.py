@@ -1,0 +1,1 @@
+"""Tests of sioc_core (numpy/scipy only, no ROS): one file per module or subpackage."""

@@ -1,0 +1,1 @@
+"""Tests of sioc_core.robots: the URDF model and its structural slopes."""
