@@ -61,7 +61,7 @@
        pip (scripts/setup.sh, constraints.txt), with bokeh for Dask's dashboard. -->
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-hypothesis</test_depend>     <!-- test/test_properties.py -->
+  <test_depend>python3-hypothesis</test_depend>     <!-- test/core/test_sioc_properties.py -->
   <test_depend>python3-mypy</test_depend>           <!-- type check of sioc_core (strict) -->
   <!-- test/test_colcon.py builds a workspace and resolves `ros2 run` through the ament
        index (ament_index_python, in a child process). -->

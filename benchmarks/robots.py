@@ -15,7 +15,7 @@ starts, a hole between episodes). Per pair, timed on its own with ``perf_counter
 - ``upd_svd``: the same update with the certificate's Theorem 1 monitor blind to the
   URDF structure, so that it ranks ``fxᵀ`` and ``fuᵀ`` by SVD on every pair (what the
   update cost before ``URDFModel.condition_bounds`` let it skip them); the verdicts
-  are the same (test_robots);
+  are the same (test/core/robots/test_urdf_model.py);
 - ``mon`` / ``mon_svd``: the Theorem 1 monitor's ``observe`` alone (one step of a
   cycle, stage rows computed beforehand), with the URDF shortcut / blind (SVD ranks).
 

@@ -37,7 +37,7 @@ conditions under which every step of a cycle shrinks ``Ω``. An identification i
    For noisy data of known relative precision ``δ`` the bound is scaled by ``δ / eps``.
 
 Ranks are numerical: ``rank X = #{σ_j(X) > rank_tol · σ_1(X)}``. The promise (tested
-by ``test/test_properties.py``): on noiseless data a certified estimate is within
+by ``test/core/test_sioc_properties.py``): on noiseless data a certified estimate is within
 ``tolerance`` (relative) of the weights that generated the data.
 
 Cost: for :class:`~sioc_core.models.LinearModel` the Jacobians ``fx = A`` and ``fu = B``

@@ -9,7 +9,7 @@ For ``x⁺ = A x + B u`` and the stage cost ``qᵀF = ½(xᵀQx + uᵀRu)``
 the demo publisher, the LQR Cramér–Rao bound and the output-error fit all use it. It does
 exactly what ``control.dlqr`` (python-control 0.10, without slycot) does — scipy's
 ``solve_discrete_are`` then ``scipy.linalg.solve`` — so the data of every earlier run are
-reproduced bit for bit (``test/test_lqr.py`` compares the two). It is ``eps · cond``
+reproduced bit for bit (``test/core/test_lqr.py`` compares the two). It is ``eps · cond``
 accurate, not exact: for data optimal to the last bit see
 :func:`sioc_core.simulate.reference_lqr`.
 

@@ -12,7 +12,7 @@ with it is one of:
   the maximum-likelihood values, all or some given the others;
 - :func:`covariance`: the marginal covariance of the trailing unknowns.
 
-Each is checked against ``numpy.linalg.lstsq`` on the stacked rows (test/test_noisy_srif.py).
+Each is checked against ``numpy.linalg.lstsq`` on the stacked rows (test/core/noisy/test_srif.py).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The certificate against data made to break it (issue 17's promise, adversarially).
 
-Each case builds its own data, unlike test/test_certificate_third_party.py: random
+Each case builds its own data, unlike test/core/test_certificate_third_party.py: random
 systems (n 2-6, m 1-3), the nonlinear ``sioc_core.examples.pendulum`` (with and without
 its Jacobians), x0 over 12 decades, long horizons that decay by 1e8, controls near an
 undeclared or slightly wrong box, sequences with gaps, CSV files rounded to 6-12

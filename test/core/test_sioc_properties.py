@@ -4,7 +4,7 @@ Profiles: the default runs a few hundred examples (seconds); CI selects
 ``HYPOTHESIS_PROFILE=ci`` (``.ci/run``): 10⁴ examples of the main property, derandomised
 so a CI run is reproducible. Run it by hand with::
 
-    HYPOTHESIS_PROFILE=ci .venv/bin/python -m pytest test/test_properties.py -q
+    HYPOTHESIS_PROFILE=ci .venv/bin/python -m pytest test/core/test_sioc_properties.py -q
 """
 
 from __future__ import annotations
