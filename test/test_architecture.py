@@ -59,16 +59,11 @@ def test_mypy_strict_on_sioc_core_is_clean() -> None:
 MYPY_PENDING = {
     'sioc_ros/cli/bag_commands.py',
     'sioc_ros/cli/plots.py',
-    'sioc_ros/nodes/bag_control.py',
     'sioc_ros/nodes/bag_tools.py',
-    'sioc_ros/nodes/common.py',
     'sioc_ros/nodes/demo_lqr.py',
-    'sioc_ros/nodes/estimator.py',
-    'sioc_ros/nodes/lifecycle_estimator.py',
     'sioc_ros/nodes/monitor.py',
     'sioc_ros/nodes/outputs.py',
     'sioc_ros/nodes/robot_planner.py',
-    'sioc_ros/nodes/runtime.py',
 }
 
 
@@ -157,8 +152,6 @@ MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
 PENDING = {
     # grew with issues 17, 19, 21 and 23 while the split went on (issue 20, still open)
     'sioc_core/base.py',
-    'sioc_ros/nodes/common.py',
-    'sioc_ros/nodes/estimator.py:EstimatorNode',
     'sioc_ros/pipeline/live.py',
     'sioc_ros/pipeline/live.py:LiveEstimator',
     'sioc_ros/pipeline/live.py:LiveEstimator.statuses',
