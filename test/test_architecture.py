@@ -59,7 +59,6 @@ def test_mypy_strict_on_sioc_core_is_clean() -> None:
 MYPY_PENDING = {
     'sioc_ros/cli/bag_commands.py',
     'sioc_ros/cli/plots.py',
-    'sioc_ros/nodes/bag_tools.py',
     'sioc_ros/nodes/demo_lqr.py',
     'sioc_ros/nodes/monitor.py',
     'sioc_ros/nodes/outputs.py',
@@ -155,8 +154,6 @@ PENDING = {
     'sioc_ros/pipeline/live.py',
     'sioc_ros/pipeline/live.py:LiveEstimator',
     'sioc_ros/pipeline/live.py:LiveEstimator.statuses',
-    'sioc_ros/nodes/bag_tools.py',
-    'sioc_ros/nodes/bag_tools.py:play',
 }
 
 
