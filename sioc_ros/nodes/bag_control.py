@@ -19,12 +19,13 @@ from __future__ import annotations
 import re
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
     from rclpy.node import Node
+    from std_srvs.srv import Trigger
 
 __all__ = ['PlayStart', 'PlayerControl', 'topic_selector']
 
@@ -79,24 +80,28 @@ class PlayerControl:
         spent, self.paused_at = now - self.paused_at, now if self.paused else None
         return spent
 
-    def _pause(self, request: Any, response: Any) -> Any:
+    def _pause(self, request: Trigger.Request,
+               response: Trigger.Response) -> Trigger.Response:
         del request
         if not self.paused:
             self.paused, self.paused_at = True, time.monotonic()
         response.success, response.message = True, 'paused'
         return response
 
-    def _resume(self, request: Any, response: Any) -> Any:
+    def _resume(self, request: Trigger.Request,
+                response: Trigger.Response) -> Trigger.Response:
         del request
         if self.paused:
             self.paused = False  # paused_at stays until the player took the pause time
         response.success, response.message = True, 'playing'
         return response
 
-    def _toggle(self, request: Any, response: Any) -> Any:
+    def _toggle(self, request: Trigger.Request,
+                response: Trigger.Response) -> Trigger.Response:
         return (self._resume if self.paused else self._pause)(request, response)
 
-    def _play_next(self, request: Any, response: Any) -> Any:
+    def _play_next(self, request: Trigger.Request,
+                   response: Trigger.Response) -> Trigger.Response:
         del request
         if not self.paused:
             response.success, response.message = False, 'not paused'

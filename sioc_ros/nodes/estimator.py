@@ -73,6 +73,11 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
     from rclpy.clock import TimeJump
+    from rclpy.impl.rcutils_logger import RcutilsLogger
+    from rclpy.publisher import Publisher
+    from rclpy.qos import QoSProfile
+    from rclpy.service import Service
+    from rclpy.subscription import Subscription
     from rclpy.timer import Timer
 
 __all__ = ['LOG_EVERY', 'NODE_NAME', 'EstimatorNode', 'main']
@@ -103,9 +108,12 @@ class EstimatorNode(Node):
                  **kwargs: Any) -> None:
         super().__init__(node_name, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
+        # the node's logger, typed (rclpy leaves Node.get_logger unannotated)
+        self.log: RcutilsLogger = self.get_logger()  # type: ignore[no-untyped-call]
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._log_every = LogThrottle(LOG_EVERY)
-        self._interfaces: list[Any] = []  # what _activate created (_deactivate destroys)
+        # what _activate created (_deactivate destroys)
+        self._interfaces: list[Subscription | Publisher | Service | Timer] = []
         self.diagnostics_timer: Timer | None = None
         self._runtime = RuntimeParameters(self, lambda: getattr(self, 'live', None),
                                           lambda: self.diagnostics_timer)
@@ -156,12 +164,12 @@ class EstimatorNode(Node):
         self._interfaces = [*self.inputs.subs, *self.outputs.entities, self.diagnostics_pub,
                             reset_srv, self.diagnostics_timer]
         self._fqn = self.get_fully_qualified_name()
-        self.get_logger().info(
+        self.log.info(
             f"{s.mode} input on {', '.join(sub.topic_name for sub in self.inputs.subs)} "
             f'({s.reliability}); n={self.n}, m={self.m}, q = [{", ".join(self.labels)}], '
             f'method {self.live.problem.method}, {self.executor_kind} executor')
 
-    def _subscribe(self, mode: str, qos: Any) -> None:
+    def _subscribe(self, mode: str, qos: QoSProfile) -> None:
         """The input subscriptions of ``mode``, raw (bytes that do not deserialise count).
 
         JointState bytes are read by :func:`~sioc_ros.pipeline.convert.parse_joint_state`,
@@ -213,7 +221,7 @@ class EstimatorNode(Node):
     def _rejected(self, kind: str, exc: MessageError) -> None:
         self.live.reject(exc.reason, kind)
         if self._log_every(f'drop.{kind}'):  # kind is the relative topic name
-            self.get_logger().warning(f'{self.inputs.topics[kind]}: message dropped ({exc}); '
+            self.log.warning(f'{self.inputs.topics[kind]}: message dropped ({exc}); '
                                       'counted in diagnostics')
 
     def state_callback(self, data: bytes) -> None:
@@ -293,7 +301,7 @@ class EstimatorNode(Node):
         self.live.reset(time.monotonic())
         response.success = True
         response.message = f'estimator reset after {pairs} pairs'
-        self.get_logger().info(response.message)
+        self.log.info(response.message)
         return response
 
 

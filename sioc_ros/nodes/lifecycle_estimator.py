@@ -42,7 +42,7 @@ class LifecycleEstimatorNode(LifecycleNodeMixin, EstimatorNode):
         LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
         self.finished = False
         self._active = False
-        self.get_logger().info('unconfigured: waiting for configure (lifecycle node)')
+        self.log.info('unconfigured: waiting for configure (lifecycle node)')
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         """Read the parameters, build the estimator (FAILURE naming a bad parameter)."""
@@ -51,9 +51,9 @@ class LifecycleEstimatorNode(LifecycleNodeMixin, EstimatorNode):
             self._configure()
         except (ConfigError, InvalidParameterTypeException,
                 InvalidParameterValueException, ValueError) as exc:
-            self.get_logger().error(f'configure failed: bad parameter {exc}')
+            self.log.error(f'configure failed: bad parameter {exc}')
             return TransitionCallbackReturn.FAILURE
-        self.get_logger().info('configured')
+        self.log.info('configured')
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
@@ -67,7 +67,7 @@ class LifecycleEstimatorNode(LifecycleNodeMixin, EstimatorNode):
         """Stop subscribing and publishing (the estimate is kept)."""
         del state
         self._stop_interfaces()
-        self.get_logger().info('deactivated')
+        self.log.info('deactivated')
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
@@ -75,7 +75,7 @@ class LifecycleEstimatorNode(LifecycleNodeMixin, EstimatorNode):
         del state
         self._stop_interfaces()
         del self.live
-        self.get_logger().info('cleaned up')
+        self.log.info('cleaned up')
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: State) -> TransitionCallbackReturn:
@@ -83,7 +83,7 @@ class LifecycleEstimatorNode(LifecycleNodeMixin, EstimatorNode):
         del state
         self._stop_interfaces()
         self.finished = True
-        self.get_logger().info('shut down')
+        self.log.info('shut down')
         return TransitionCallbackReturn.SUCCESS
 
     def _stop_interfaces(self) -> None:
