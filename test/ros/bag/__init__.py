@@ -1,0 +1,1 @@
+"""Tests of the bag support: sioc_ros.pipeline.bag offline, sioc bag record/play."""
