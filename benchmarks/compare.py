@@ -64,8 +64,8 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from sioc_core.base import batch  # noqa: E402
 from sioc_core.errors import SiocError  # noqa: E402
+from sioc_core.online import batch  # noqa: E402
 from sioc_core.output_error import fit_output_error  # noqa: E402
 from sioc_core.paper import config_path  # noqa: E402
 from sioc_core.problem import Problem, load_problem, problem_from_params  # noqa: E402

@@ -1,35 +1,32 @@
-"""What every online estimator shares: the :class:`OnlineEstimator` protocol and its base.
+"""What every online estimator shares: :class:`EstimatorBase` and :class:`CycleEstimator`.
 
-All estimators here (SIOC, the peers, the robust and the noisy-data estimators) work on
-the paper's per-pair blocks (Cao, Luo, Quan 2023, eqs. 7-9), in the unknowns
-``s_k = [λ_{k+1}; q] ∈ R^N``, ``N = n + n_f``::
-
-    S_k = [fu(k)ᵀ  Fu(k)ᵀ]                  (m, N)  stationarity at k, eq. (7)
-    M_k = [[fx(k)ᵀ, Fx(k)ᵀ], [0, I_{n_f}]]  (N, N)  M_k s_k = s_{k-1}, eq. (9)
-
-:class:`EstimatorBase` holds the input checks (:meth:`~EstimatorBase.pair`), the costate
-propagation ``rows · M_k`` (:func:`propagate`), the previous pair's state for eq. (18),
-reset / :meth:`~EstimatorBase.break_sequence`, publishing and :meth:`~EstimatorBase.batch`.
+Every estimator works on the paper's per-pair blocks ``S_k`` (eq. 7) and ``M_k`` (eq. 9)
+(:mod:`sioc_core.blocks`) and is driven through :class:`sioc_core.online.OnlineEstimator`.
+:class:`EstimatorBase` holds the input checks (:meth:`~EstimatorBase.pair`), the previous
+pair's state for eq. (18), reset / :meth:`~EstimatorBase.break_sequence`, publishing, the
+records and :meth:`~EstimatorBase.batch`; :class:`CycleEstimator` adds the cycle's limits
+and judges its identifications by the one certificate rule.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 from scipy.linalg import blas
 
+from sioc_core.agreement import Agreement
 from sioc_core.certificate import CertificateRule, Evidence, Verdict
 from sioc_core.checks import DynamicsCheck, Feasibility
 from sioc_core.constraints import Box
 from sioc_core.errors import ConfigError
-from sioc_core.linalg import EPS, TINY
+from sioc_core.linalg import EPS
+from sioc_core.online import OnlineEstimator, batch
 from sioc_core.records import Estimate
 
 if TYPE_CHECKING:
-    from collections.abc import Iterable, Mapping, Sequence
+    from collections.abc import Mapping, Sequence
 
     from numpy.typing import ArrayLike, NDArray
 
@@ -40,61 +37,11 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['CycleEstimator', 'EstimatorBase', 'OnlineEstimator', 'batch', 'propagate',
-           'stacked_H']
-
-#: Check 4 compares an estimate with this many earlier ones of its sequence.
-AGREEMENT_WINDOW = 8
+#: ``OnlineEstimator`` and ``batch`` live in :mod:`sioc_core.online` (re-exported here)
+__all__ = ['CycleEstimator', 'EstimatorBase', 'OnlineEstimator', 'batch']
 
 E = TypeVar('E', bound='EstimatorBase')
 C = TypeVar('C', bound='CycleEstimator')
-
-
-@runtime_checkable
-class OnlineEstimator(Protocol):
-    """What the pipeline (CLI, nodes, bags) needs of an estimator."""
-
-    method: str
-    model: Model
-    n: int
-    m: int
-    n_f: int
-    N: int
-    q: Array | None
-    certificate: Verdict
-
-    def update(self, x: ArrayLike, u: ArrayLike, step: int | None = None) -> Estimate:
-        """Process one pair ``(x_k, u_k)``."""
-        ...
-
-    def reset(self) -> None:
-        """Forget everything."""
-        ...
-
-    def break_sequence(self) -> None:
-        """The next pair does not follow the last one."""
-        ...
-
-    def batch(self, xs: ArrayLike, us: ArrayLike,
-              steps: Sequence[int] | None = None) -> list[Estimate]:
-        """Run :meth:`update` over whole arrays."""
-        ...
-
-
-def propagate(rows: Array, Mt: Array, n: int) -> Array:
-    """``rows · M_k``: constraints on ``s_{k-1}`` rewritten on ``s_k`` (eq. 9).
-
-    ``Mt = [fx(k)ᵀ Fx(k)ᵀ]`` is the top block row of ``M_k``; its lower rows ``[0 I]``
-    carry the q-columns over unchanged.
-    """
-    out = rows[:, :n] @ Mt
-    out[:, n:] += rows[:, n:]
-    return out
-
-
-def stacked_H(S_prev: Array, Mt: Array, S: Array) -> Array:
-    """``H_k = [S_{k-1} M_k; S_k]`` (2m, N), eq. (8)."""
-    return np.vstack((propagate(S_prev, Mt, Mt.shape[0]), S))
 
 
 class EstimatorBase:
@@ -132,6 +79,8 @@ class EstimatorBase:
         Number of pairs processed.
     certificate : Verdict
         Verdict of the latest identification (:mod:`sioc_core.certificate`).
+    agreeing : Agreement
+        The sequence's earlier estimates for check 4 (:mod:`sioc_core.agreement`).
     """
 
     method: str = ''
@@ -139,6 +88,9 @@ class EstimatorBase:
     #: the method is meant for noisy pairs: without a declared precision its dynamics
     #: check looks for jumps against the recent defects (``DynamicsCheck(adaptive=True)``)
     noisy_data: ClassVar[bool] = False
+    #: the keys of :attr:`Estimate.stats <sioc_core.records.Estimate.stats>` the method
+    #: fills, each defined in the table of docs/comparison.md
+    stats_keys: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, model: Model, normalization: Normalization,
                  box: Box | None = None) -> None:
@@ -173,9 +125,7 @@ class EstimatorBase:
         self.feasibility = Feasibility(self.model)
         self._off_note = ''
         self._pair: tuple[Array, Array] | None = None
-        # the sequence's latest estimates precise enough to be certified (check 4)
-        self._earlier: deque[tuple[Array, float]] = deque(maxlen=AGREEMENT_WINDOW)
-        self._compared = False
+        self.agreeing = Agreement()  # check 4: the sequence's earlier precise estimates
         self._seen_precision = EPS  # largest precision read off the sequence's spare rows
 
     def set_precision(self, precision: ArrayLike | None, key: str = 'data_precision') -> None:
@@ -217,7 +167,7 @@ class EstimatorBase:
         """
         self.prev_interior = None
         self.dynamics.forget()
-        self._earlier.clear()
+        self.agreeing.forget()
         self._seen_precision = EPS
         self.end_cycle()
 
@@ -312,21 +262,21 @@ class EstimatorBase:
         return self.q
 
     def record(self, label: int, action: Action, *, dim: int | None = None,
-               identified: bool = False, gap: float | None = None,
-               residual: float | None = None, error_bound: float | None = None,
-               certified: bool = False, reason: str = '',
+               identified: bool = False, stats: Mapping[str, float] | None = None,
+               error_bound: float | None = None, certified: bool = False, reason: str = '',
                steps: int | None = None) -> Estimate:
         """An :class:`Estimate` carrying the latest published estimate.
 
-        A pair off the dynamics (:meth:`check_dynamics`) says so first in ``reason``.
+        ``stats``: the method's statistics of the step, by :attr:`stats_keys`. A pair off
+        the dynamics (:meth:`check_dynamics`) says so first in ``reason``.
         """
         if self._off_note:
             reason = f'{self._off_note}; {reason}' if reason else self._off_note
         return Estimate(step=label, action=action, dim=dim, identified=identified,
-                        weights=self.q, gap=gap,
+                        weights=self.q,
                         steps_in_cycle=self.steps_in_cycle if steps is None else steps,
-                        residual=residual, error_bound=error_bound, certified=certified,
-                        reason=reason, std=self.std, covariance=self.covariance)
+                        error_bound=error_bound, certified=certified, reason=reason,
+                        std=self.std, covariance=self.covariance, stats=stats)
 
     def uncertified(self, why: str) -> bool:
         """Record that an identification is not certified, and why; returns ``False``."""
@@ -363,6 +313,8 @@ class CycleEstimator(EstimatorBase):
     """
 
     param_keys: ClassVar[tuple[tuple[str, str], ...]] = ()
+    #: ``Estimate.stats`` names of the decision statistic and of the residual (:meth:`stats`)
+    stats_keys: ClassVar[tuple[str, ...]] = ('sigma_ratio', 'rel_residual')
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  max_cycle_steps: int = 200, gap_min: float = 1e3,
@@ -379,8 +331,21 @@ class CycleEstimator(EstimatorBase):
         self.floor = float(floor) if floor is not None else 100.0 * size * EPS
         super().__init__(model, normalization, box)
 
+    def stats(self, statistic: float | None,
+              residual: float | None = None) -> dict[str, float] | None:
+        """A record's ``stats``: the decision statistic and the residual, by :attr:`stats_keys`.
+
+        ``statistic`` is what the method compares with its threshold to decide that the
+        cycle identifies (the certificate's ``rank`` check compares it with ``gap_min``),
+        ``residual`` how far the best ``s`` is from the cycle's constraints (its
+        ``consistency`` check). Only those given; ``None`` for neither.
+        """
+        out = {key: value for key, value in zip(self.stats_keys, (statistic, residual),
+                                                strict=True) if value is not None}
+        return out or None
+
     def identified(self, label: int, action: Action, *, dim: int = 1,  # noqa: PLR0913
-                   gap: float | None = None,
+                   statistic: float | None = None,
                    residual: float | None = None, error_bound: float | None = None,
                    steps: int | None = None, monitor: Theorem1Monitor | None = None,
                    spare: int | None = None, costate: Array | None = None,
@@ -394,6 +359,7 @@ class CycleEstimator(EstimatorBase):
         ``spare`` rows and the declared precision (``declared_precision``, relative;
         default the pair's), times :meth:`agreement`. ``costate``:
         ``λ_{k+1}`` of the pair, for ``∂²H/∂u²`` of a general model (check 7).
+        ``statistic`` and ``residual``: as for :meth:`stats`.
         """
         rule, dyn = self.certificate_rule, self.dynamics
         q = self.q if self.q is not None else np.zeros(self.n_f)
@@ -413,41 +379,21 @@ class CycleEstimator(EstimatorBase):
             np.concatenate((costate, q))  # only a general model's ∂²H/∂u² needs it
         evidence = Evidence(dyn.off, dyn.pairs, spare,
                             self.feasibility(q, x, u, s, slack), precision,
-                            self._compared, precision > declared * (1.0 + 1e-12))
+                            self.agreeing.compared, precision > declared * (1.0 + 1e-12))
         self.certificate = verdict = rule.verdict(
-            gap, residual, bound, self.gap_min, self.floor,
+            statistic, residual, bound, self.gap_min, self.floor,
             0 if monitor is None else monitor.violations, self.method,
             monitor is not None and monitor.in_range, evidence)
         reason = ('identified, certified' if verdict.certified
                   else f'identified, not certified: {verdict.reason}')
-        return self.record(label, action, dim=dim, identified=True, gap=gap,
-                           residual=residual, error_bound=bound,
+        return self.record(label, action, dim=dim, identified=True,
+                           stats=self.stats(statistic, residual), error_bound=bound,
                            certified=verdict.certified, reason=reason,
                            steps=steps)._replace(checks=verdict.checks)
 
     def agreement(self, q: Array, bound: float) -> float:
-        """Check 4: how far the spread to the sequence's earlier estimates exceeds the bounds.
-
-        Returns the largest factor (at least 1) by which the spread to one of the last
-        :data:`AGREEMENT_WINDOW` estimates of the sequence precise enough to be certified
-        (bound at most ``tolerance / safety``) exceeds the sum of the two bounds: the
-        data's precision is that much worse than assumed. Only such an estimate can
-        contradict this one (on talos_arm FDDP data at ``th_stop`` 1e-12 an estimate
-        1.4e-6 off agreed with one of bound 1.1e-6), and a solver's error drifts slowly
-        along a run, so the next estimate alone agrees (double pendulum: 35 × the bound).
-        ``q`` joins them if it is precise enough.
-        """
-        rule = self.certificate_rule
-        earlier = self._earlier
-        self._compared = bool(earlier)
-        if not math.isfinite(bound):
-            return 1.0
-        size = max(float(np.linalg.norm(q)), TINY)
-        factor = max((float(np.linalg.norm(q - p)) / size / max(bound + b, TINY)
-                      for p, b in earlier), default=1.0)
-        if bound <= rule.tolerance / rule.safety:
-            earlier.append((q.copy(), bound))
-        return max(1.0, factor)
+        """Check 4 for ``q`` of error bound ``bound`` (:meth:`Agreement.factor`)."""
+        return self.agreeing.factor(q, bound, self.certificate_rule)
 
     @classmethod
     def from_params(cls: type[C], model: Model, normalization: Normalization,
@@ -469,38 +415,4 @@ class CycleEstimator(EstimatorBase):
 def _frozen(a: Array) -> Array:
     out = np.array(a, dtype=float)
     out.flags.writeable = False  # records share it; a new array per identification
-    return out
-
-
-def batch(estimator: OnlineEstimator, xs: ArrayLike, us: ArrayLike,
-          steps: Iterable[int] | None = None) -> list[Estimate]:
-    """Feed every row of ``xs`` (K, n) and ``us`` (K, m) to ``estimator.update``.
-
-    Parameters
-    ----------
-    estimator : OnlineEstimator
-    xs, us : array_like
-        States and controls, one row per step.
-    steps : iterable of int, optional
-        Step labels; a jump of more than one between consecutive labels is a missing
-        step and calls ``estimator.break_sequence()`` first.
-
-    Returns
-    -------
-    list of Estimate
-        One record per row, as the online updates produced them.
-    """
-    xa = np.asarray(xs, dtype=float)
-    ua = np.asarray(us, dtype=float)
-    if xa.ndim != 2 or ua.ndim != 2 or xa.shape[0] != ua.shape[0]:
-        msg = f'xs and us must be 2-D with the same number of rows; got {xa.shape}, {ua.shape}'
-        raise ValueError(msg)
-    labels = list(range(xa.shape[0])) if steps is None else [int(s) for s in steps]
-    out = []
-    last: int | None = None
-    for x, u, k in zip(xa, ua, labels, strict=True):
-        if last is not None and k != last + 1:
-            estimator.break_sequence()
-        out.append(estimator.update(x, u, step=k))
-        last = k
     return out

@@ -36,18 +36,20 @@ class Estimate(NamedTuple):
         True on a step that produced a new estimate.
     weights : ndarray (n_f,) or None
         Latest identified ``q̂`` (``None`` before the first identification); read only.
-    gap : float or None
-        The method's decision statistic; for SIOC ``σ_{N-1}/σ_N`` when ``dim == 1``.
     steps_in_cycle : int
         Pairs the current (or, at an identification, the identifying) cycle holds.
-    residual : float or None
-        How far the best ``s`` is from satisfying the cycle's constraints.
     error_bound : float or None
-        First-order bound on ``‖q̂ − q‖ / ‖q‖`` at the data's precision (declared, or
-        read off the data: :meth:`sioc_core.certificate.CertificateRule.precision`).
+        First-order bound on ``‖q̂ − q‖ / ‖q‖`` at the data's precision (declared, or read
+        off the data: :meth:`sioc_core.certificate.CertificateRule.precision`): the bound
+        the certificate's ``conditioning`` check compares with its tolerance and SIOC's
+        ``estimator.max_error`` gates publication with. ``None`` when the method computes
+        no such bound (every method but ``rows`` and ``paper``).
     certified : bool
-        The data were checked against the model and the estimate is within its stated
-        ``error_bound`` (every check of :mod:`sioc_core.certificate` passed).
+        The data were checked against the model and the estimate is as accurate as the
+        method's certificate states (every check passed): for the exact methods that of
+        :mod:`sioc_core.certificate` (``error_bound`` times a safety factor within its
+        tolerance), for ``noisy`` its own (``stats['rel_std']`` at most 0.025, among
+        others: :mod:`sioc_core.noisy.estimator`).
     reason : str
         Why the step went the way it did, for logs; on an identification
         ``identified, certified`` or ``identified, not certified: <first failed check>``;
@@ -64,6 +66,11 @@ class Estimate(NamedTuple):
         On an identification: every check of the certificate
         (:data:`sioc_core.certificate.CHECKS`) → passed; ``reason`` names the first
         that failed. ``None`` on other records.
+    stats : mapping of str to float, or None
+        The method's own decision statistics, by names that say what each is and that
+        differ between methods (``stats_keys`` of the estimator class; the table of
+        docs/comparison.md defines each); only those the step computed, ``None`` for none.
+        The decision statistic (what the method compares with its threshold) comes first.
     """
 
     step: int
@@ -71,9 +78,7 @@ class Estimate(NamedTuple):
     dim: int | None
     identified: bool
     weights: Array | None
-    gap: float | None
     steps_in_cycle: int
-    residual: float | None = None
     error_bound: float | None = None
     certified: bool = False
     reason: str = ''
@@ -81,6 +86,7 @@ class Estimate(NamedTuple):
     covariance: Array | None = None
     change: int | None = None
     checks: Mapping[str, bool] | None = None
+    stats: Mapping[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping (the ``sioc estimate --format jsonl`` record)."""
@@ -90,9 +96,7 @@ class Estimate(NamedTuple):
             'dim': self.dim,
             'identified': self.identified,
             'weights': _floats(self.weights),
-            'gap': _finite_or_none(self.gap),
             'steps_in_cycle': self.steps_in_cycle,
-            'residual': _finite_or_none(self.residual),
             'error_bound': _finite_or_none(self.error_bound),
             'certified': self.certified,
             'reason': self.reason,
@@ -101,6 +105,8 @@ class Estimate(NamedTuple):
                            else [[float(v) for v in row] for row in self.covariance]),
             'change': self.change,
             'checks': None if self.checks is None else dict(self.checks),
+            'stats': (None if self.stats is None
+                      else {k: _finite_or_none(v) for k, v in self.stats.items()}),
         }
 
 

@@ -18,8 +18,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sioc_core.base import CycleEstimator, propagate
+from sioc_core.base import CycleEstimator
 from sioc_core.baselines import solve_rows
+from sioc_core.blocks import propagate
 from sioc_core.linalg import inverse_column_norms, null_dimension, qr_r, singular_values, svd
 
 if TYPE_CHECKING:
@@ -76,13 +77,16 @@ class RobustSIOC(CycleEstimator):
     Notes
     -----
     ``identified`` is true at every inactive pair that passes the gap test (each
-    publishes a new ``q̂``); ``steps_in_cycle`` is the number of pairs the estimate rests
-    on, ``min(steps since the segment start, ⌈window⌉)``. ``certified`` follows the one
+    publishes a new ``q̂``); ``stats['sigma_ratio']`` is that ``σ_{N-1}/σ_N`` (at the
+    null-space edge), ``stats['rel_residual']`` ``‖R_k v‖ / ‖R_k‖_F`` at the unit ``v``;
+    ``steps_in_cycle`` is the number of pairs the estimate rests on, ``min(steps since
+    the segment start, ⌈window⌉)``. ``certified`` follows the one
     certificate rule (:mod:`sioc_core.certificate`); this method supplies no error bound,
     so it is false.
     """
 
     method = 'robust'
+    stats_keys = ('sigma_ratio', 'rel_residual')  # Estimate.stats (docs/comparison.md)
     noisy_data = True
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
@@ -172,7 +176,7 @@ class RobustSIOC(CycleEstimator):
             if dim != 1 or not gap >= self.gap_min:
                 why = (f'gap {gap:.3g} < gap_min' if dim == 1 else
                        'no common solution' if dim == 0 else f'null space of dimension {dim}')
-                return self.record(label, action, dim=dim, gap=gap, reason=why)
+                return self.record(label, action, dim=dim, stats=self.stats(gap), reason=why)
             features = self.model.F(xa, ua)
             if self.solver == 'ls':
                 # min ‖R s‖ under the normalisation: constrained least squares for a known
@@ -185,11 +189,11 @@ class RobustSIOC(CycleEstimator):
         except np.linalg.LinAlgError:
             return self.record(label, action, reason='SVD did not converge')
         if q is None or v is None or not np.all(np.isfinite(q)):
-            return self.record(label, action, dim=dim, gap=gap,
+            return self.record(label, action, dim=dim, stats=self.stats(gap),
                                reason='q cannot be normalised (known element is zero)')
         v = v / np.linalg.norm(v)
         residual = float(np.linalg.norm(R @ v) / scale)
         self.publish(q)
-        return self.identified(label, action, gap=gap, residual=residual,
+        return self.identified(label, action, statistic=gap, residual=residual,
                                spare=self.m * self.steps_in_cycle - (self.N - 1),
                                costate=v[:n] * (float(q @ v[n:]) / float(v[n:] @ v[n:])))

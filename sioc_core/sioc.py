@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from scipy.linalg import blas, lapack
 
-from sioc_core.base import CycleEstimator, stacked_H
+from sioc_core.base import CycleEstimator
+from sioc_core.blocks import stacked_H
 from sioc_core.certificate import Theorem1Monitor, error_bound
 from sioc_core.linalg import (
     TINY,
@@ -38,10 +39,9 @@ if TYPE_CHECKING:
     from sioc_core.records import Estimate
 
     Array = NDArray[np.float64]
+    Method = Literal['rows', 'paper']
 
 __all__ = ['SIOC', 'PaperIntersection', 'RowIntersection']
-
-Method = Literal['rows', 'paper']
 
 
 class PaperIntersection:
@@ -247,16 +247,16 @@ class SIOC(CycleEstimator):
         dim, gap = null_dimension(self.omega.spectrum(), self.gap_min, self.floor)
         self.theorem1.observe(dim, xa, ua, M_top, S)
         if dim > 1 and self.steps_in_cycle < self.max_cycle_steps:
-            return self.record(label, 'intersect', dim=dim, gap=gap, reason=reason)
+            return self.record(label, 'intersect', dim=dim, stats=self.stats(gap), reason=reason)
         spare, need = self.rows - (self.N - 1), self.certificate_rule.spare_min
         if dim == 1 and gap >= self.gap_min and spare < need \
                 and self.steps_in_cycle < self.max_cycle_steps:  # check 3: one more pair
-            return self.record(label, 'intersect', dim=dim, gap=gap,
+            return self.record(label, 'intersect', dim=dim, stats=self.stats(gap),
                                reason=f'dimension 1, waiting for spare rows ({spare} of {need})')
         if dim == 1 and gap >= self.gap_min:
             est = self._identify(label, gap, xa, ua)
         else:
-            est = self.record(label, 'intersect', dim=dim, gap=gap, reason=(
+            est = self.record(label, 'intersect', dim=dim, stats=self.stats(gap), reason=(
                 'empty intersection: restarted' if dim == 0 else
                 'no clear gap: restarted' if dim == 1 else 'max_cycle_steps: restarted'))
         # the next cycle starts from this step's own H_k, as the paper does
@@ -279,7 +279,7 @@ class SIOC(CycleEstimator):
         residual = float(sv[-1] / max(np.sqrt(sv @ sv), TINY))
         q = self.normalization.apply(v[self.n:], self.model.F(x, u))  # eq. (17)
         if q is None:
-            return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
+            return self.record(label, 'intersect', dim=1, stats=self.stats(gap, residual),
                                reason='dimension 1 but the known element of q is zero there')
         rule, spare = self.certificate_rule, self.rows - (self.N - 1)
         precision = self._seen_precision = max(  # check 9: the sequence's largest
@@ -288,13 +288,13 @@ class SIOC(CycleEstimator):
         precision *= self.agreement(q, rule.scaled_bound(bound, precision))  # check 4
         scaled = rule.scaled_bound(bound, precision)
         if scaled > self.max_error:
-            return self.record(label, 'intersect', dim=1, gap=gap, residual=residual,
+            return self.record(label, 'intersect', dim=1, stats=self.stats(gap, residual),
                                error_bound=scaled, reason=f'dimension 1, not published: error '
                                f'bound {scaled:.1e} > max_error (precision {precision:.1e})')
         self.publish(q)
         vq, rows = v[self.n:], self.method == 'rows' and self.feasibility.controls is None
         costate = v[:self.n] * (float(q @ vq) / float(vq @ vq)) if rows else None  # λ_{k+1}
-        return self.identified(label, 'intersect', gap=gap, residual=residual,
+        return self.identified(label, 'intersect', statistic=gap, residual=residual,
                                error_bound=bound, monitor=self.theorem1, spare=spare,
                                costate=costate, precision=precision,
                                declared_precision=self._cycle_precision)

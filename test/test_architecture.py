@@ -156,7 +156,6 @@ MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
 #: only shrinks. Each is being split on another branch (issue 20):
 PENDING = {
     # grew with issues 17, 19, 21 and 23 while the split went on (issue 20, still open)
-    'sioc_core/base.py',
     'sioc_ros/nodes/common.py',
     'sioc_ros/nodes/estimator.py:EstimatorNode',
     'sioc_ros/pipeline/live.py',

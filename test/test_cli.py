@@ -40,12 +40,12 @@ def test_estimate_jsonl_round_trip(tmp_path: Path) -> None:
     proc = run('estimate', str(config_path('sim1')), '--data', str(out))
     records = [json.loads(line) for line in proc.stdout.splitlines()]
     assert len(records) == 50
-    required = {'step', 'action', 'dim', 'identified', 'weights', 'gap', 'steps_in_cycle'}
+    required = {'step', 'action', 'dim', 'identified', 'weights', 'stats', 'steps_in_cycle'}
     assert all(required <= set(r) for r in records)
     assert [r['step'] for r in records] == list(range(50))
     assert records[0]['weights'] is None and records[0]['dim'] is None
     assert [r['dim'] for r in records[1:6]] == [5, 4, 3, 2, 1]
-    assert records[5]['identified'] and records[5]['gap'] > 1e3
+    assert records[5]['identified'] and records[5]['stats']['sigma_ratio'] > 1e3
     q = np.array([1.0, 4.0, 2.0, 3.0, 1.0])
     ids = [r for r in records if r['identified']]
     assert all(np.linalg.norm(np.array(r['weights']) - q) / np.linalg.norm(q) < 1e-7
@@ -61,6 +61,7 @@ def test_estimate_table_and_method(tmp_path: Path) -> None:
     proc = run('estimate', str(config_path('sim2')), '--data', str(out), '--format', 'table',
                '--method', 'paper')
     assert 'skip' in proc.stdout and 'reinit' in proc.stdout
+    assert proc.stdout.splitlines()[0].split()[4] == 'sigma_ratio'  # the paper's statistic
     assert proc.stdout.splitlines()[-1].startswith('labels: x1^2')
 
 

@@ -209,7 +209,10 @@ def test_every_bad_message_is_counted_and_changes_nothing(sim1, tmp_path):
     # the certificate of the latest identification, as the core gave it
     last = [r for r in records if r.identified][-1]
     assert estimate['last_certified'] == ('true' if last.certified else 'false')
-    assert float(estimate['last_identified_gap']) == pytest.approx(last.gap, rel=1e-5)
+    assert float(estimate['last_identified_stats.sigma_ratio']) == pytest.approx(
+        last.stats['sigma_ratio'], rel=1e-5)
+    assert float(estimate['last_identified_stats.rel_residual']) == pytest.approx(
+        last.stats['rel_residual'], rel=1e-5)
     assert float(estimate['last_error_bound']) == pytest.approx(last.error_bound, rel=1e-5)
     assert estimate['certified'] == str(sum(r.certified for r in records))
     verdict = core_estimator.certificate.reason

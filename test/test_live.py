@@ -92,6 +92,13 @@ def test_rejects_and_statuses(data):
     assert status_est.level == OK and status_est.message == 'identified'
     est = dict(status_est.values)
     assert est['identifications'] == '1' and est['dim'] == '1'
+    # the method's statistics by their names (docs/comparison.md), as the records gave them
+    for prefix, rec in (('stats.', live.last), ('last_identified_stats.', live.last_identified)):
+        assert rec is not None and rec.stats is not None
+        assert {k for k in est if k.startswith(prefix)} == {
+            prefix + k for k in ('sigma_ratio', 'rel_residual')}
+        assert all(est[prefix + k] == f'{v:.6g}' for k, v in rec.stats.items())
+    assert float(est['last_identified_stats.sigma_ratio']) >= 1e3  # estimator.gap_min
     _, status_est = live.statuses(9.0)
     assert status_est.level == WARN and 'no identification for 6.0 s' in status_est.message
 

@@ -150,7 +150,7 @@ def test_bag_with_a_switch_and_noise_flags_it_and_reaches_the_new_weights(tmp_pa
     # the floor: the Cramér–Rao bound of the pairs after the switch, for the new weights
     floor = crb.crb_pmp(problem.model, Q_SWITCH, xs[switch:], us[switch:], sx, su,
                         problem.normalization)
-    assert final['error_bound'] == pytest.approx(floor.rms, rel=0.3)
+    assert final['stats']['rel_std'] == pytest.approx(floor.rms, rel=0.3)
     # the old weights are far outside it
     assert consistency(q, problem.demo().q_true, C)[1] > 1e3 * limit
 

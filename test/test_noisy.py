@@ -103,7 +103,7 @@ def test_accuracy_near_the_efficient_error_on_sim1() -> None:
     assert np.median(errs) <= 1.5 * eff_median
     assert np.percentile(errs, 90) <= 1.5 * eff_p90
     # the covariance is the floor's: same rms within 25 %
-    assert recs[-1].error_bound == pytest.approx(bound.rms, rel=0.25)
+    assert recs[-1].stats['rel_std'] == pytest.approx(bound.rms, rel=0.25)
 
 
 def test_coverage_of_the_95_intervals_over_many_seeds() -> None:
@@ -208,7 +208,7 @@ def test_estimated_scale_recovers_the_noise_factor() -> None:
     assert np.mean(covered) >= 0.85
     # the given scale keeps s = 1 and reports a misfit instead
     est, recs = run(problem.model, problem.normalization, xn, un, sx / 4.0, su / 4.0)
-    assert est.s == 1.0 and recs[-1].residual > 10.0 and not recs[-1].certified
+    assert est.s == 1.0 and recs[-1].stats['rss_per_dof'] > 10.0 and not recs[-1].certified
 
 
 def test_known_norm_gives_the_projected_covariance() -> None:

@@ -40,8 +40,9 @@ def noisy(xs: np.ndarray, us: np.ndarray, sigma: float,
 def check_finite(records: list[Estimate]) -> None:
     for r in records:
         assert r.weights is None or np.all(np.isfinite(r.weights))
-        assert r.gap is None or not math.isnan(r.gap)
-        assert r.residual is None or math.isfinite(r.residual)
+        stats = r.stats or {}
+        assert not math.isnan(stats.get('sigma_ratio', 0.0))
+        assert math.isfinite(stats.get('rel_residual', 0.0))
 
 
 @pytest.mark.parametrize('x0', [None, [0.3, -1.2, 0.8]])

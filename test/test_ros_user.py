@@ -288,6 +288,8 @@ def test_stamped_estimate_carries_everything(tmp_path):
         assert e['weights'] == list(w.data)
         assert np.linalg.norm(np.array(e['weights']) - q) <= 1e-6 * np.linalg.norm(q)
         assert e['std'] is None and e['covariance'] is None  # exact-data estimator
+        assert set(e['stats']) == {'sigma_ratio', 'rel_residual'}  # docs/comparison.md
+        assert e['stats']['sigma_ratio'] >= 1e3  # estimator.gap_min: a clear decision
 
 
 # ------------------------------------------------------------------ clock jumps
@@ -549,3 +551,4 @@ def test_estimate_message_round_trip_with_std_and_covariance():
     assert got['weights'] == [float(w) for w in rec.weights]
     assert got['std'] == [float(v) for v in np.sqrt(np.diag(cov))]
     assert np.array_equal(np.array(got['covariance']), cov)
+    assert rec.stats and got['stats'] == dict(rec.stats)  # %.17g: every bit back

@@ -35,9 +35,10 @@ the restart keeps the information SIOC keeps (its ``H_k``: the stationarity rows
 last two pairs), so steps per cycle are compared on equal terms.
 
 Record fields: ``dim`` is the method's own null-space dimension (documented per class);
-``gap`` is the method's own decision statistic. ``certified`` follows the one documented
-rule (:mod:`sioc_core.certificate`): the peers supply no error bound, so it is false,
-with that reason in ``certificate``.
+``stats`` holds the method's own decision statistic and residual (``kappa``,
+``margin``, ``sigma_ratio``; ``rel_residual``: docs/comparison.md). ``certified``
+follows the one documented rule (:mod:`sioc_core.certificate`): the peers supply no
+error bound, so it is false, with that reason in ``certificate``.
 """
 
 from __future__ import annotations

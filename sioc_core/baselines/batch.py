@@ -6,8 +6,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sioc_core.base import CycleEstimator, propagate
+from sioc_core.base import CycleEstimator
 from sioc_core.baselines.rows import residual, solve_rows
+from sioc_core.blocks import propagate
 from sioc_core.linalg import inverse_column_norms, null_dimension, singular_values
 
 if TYPE_CHECKING:
@@ -47,11 +48,13 @@ class BatchPMP(CycleEstimator):
     Notes
     -----
     ``dim`` is the null dimension of the equilibrated ``R`` by
-    :func:`sioc_core.linalg.null_dimension`; ``gap`` is its ``σ_{N-1}/σ_N``;
+    :func:`sioc_core.linalg.null_dimension`; ``stats['sigma_ratio']`` is its ``σ_{N-1}/σ_N``
+    (at the null-space edge), ``stats['rel_residual']`` ``‖R v‖ / (‖R‖_F ‖v‖)``;
     ``steps_in_cycle`` is the number of pairs in the window.
     """
 
     method = 'batch'
+    stats_keys = ('sigma_ratio', 'rel_residual')  # Estimate.stats (docs/comparison.md)
     param_keys = (('window', 'estimator.window'),)
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
@@ -107,9 +110,9 @@ class BatchPMP(CycleEstimator):
         q, v, _ratio = solve_rows(self.R, self.n, self.normalization, self.model.F(xa, ua),
                                   self.floor)
         if q is None or v is None:
-            return self.record(label, 'intersect', dim=dim, gap=gap,
+            return self.record(label, 'intersect', dim=dim, stats=self.stats(gap),
                                reason='minimiser not unique')
         self.publish(q)
-        return self.identified(label, 'intersect', dim=dim, gap=gap,
+        return self.identified(label, 'intersect', dim=dim, statistic=gap,
                                residual=residual(self.R, v),
                                spare=self.R.shape[0] - (self.N - 1), costate=v[:self.n])

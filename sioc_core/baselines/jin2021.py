@@ -7,8 +7,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sioc_core.base import CycleEstimator, propagate
+from sioc_core.base import CycleEstimator
 from sioc_core.baselines.rows import residual, solve_rows
+from sioc_core.blocks import propagate
 from sioc_core.linalg import inverse_column_norms, null_dimension, singular_values
 
 if TYPE_CHECKING:
@@ -54,10 +55,12 @@ class Jin2021(CycleEstimator):
     Notes
     -----
     ``dim`` is the null dimension of ``H`` by :func:`sioc_core.linalg.null_dimension`;
-    ``gap`` is ``κ``.
+    ``stats['kappa']`` is ``κ`` (0 while ``H`` has fewer than ``N`` rows) and, at an
+    identification, ``stats['rel_residual']`` is ``‖H v‖ / (‖H‖_F ‖v‖)``.
     """
 
     method = 'jin2021'
+    stats_keys = ('kappa', 'rel_residual')  # Estimate.stats (docs/comparison.md)
     param_keys = (('gamma', 'estimator.gamma'),)
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
@@ -119,16 +122,16 @@ class Jin2021(CycleEstimator):
             self._restart(M_top, S_prev, prev, label)
             if q is not None and v is not None:
                 self.publish(q)
-                return self.identified(label, 'intersect', gap=kappa, residual=residual(H, v),
+                return self.identified(label, 'intersect', statistic=kappa, residual=residual(H, v),
                                        spare=H.shape[0] - (self.N - 1), costate=v[:self.n],
                                        steps=steps)
-            return self.record(label, 'intersect', dim=dim, gap=kappa, steps=steps,
+            return self.record(label, 'intersect', dim=dim, stats=self.stats(kappa), steps=steps,
                                reason='κ ≥ γ but q cannot be normalised: restarted')
         if self.steps_in_cycle >= self.max_cycle_steps:
-            est = self.record(label, 'intersect', dim=dim, gap=kappa,
+            est = self.record(label, 'intersect', dim=dim, stats=self.stats(kappa),
                               reason='max_cycle_steps: restarted')
             self._restart(M_top, S_prev, prev, label)
             return est
-        return self.record(label, 'intersect', dim=dim, gap=kappa,
+        return self.record(label, 'intersect', dim=dim, stats=self.stats(kappa),
                            reason=f'κ = {kappa:.3g} < γ' if kappa < self.gamma else
                            'σ_(N-1) at rounding level: rank H < N-1')

@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 
-from sioc_core.base import CycleEstimator, propagate
+from sioc_core.base import CycleEstimator
+from sioc_core.blocks import propagate
 from sioc_core.errors import NotApplicableError
 from sioc_core.linalg import EPS
 from sioc_core.models import LinearModel
@@ -64,8 +65,9 @@ class Molloy2020(CycleEstimator):
     Notes
     -----
     ``dim`` is ``1 +`` the number of eigenvalues of the reduced Gram matrix below the
-    threshold (the nullity of ``G`` for a generic known element); ``gap`` is the margin
-    of the test, ``λ_min / (pd_tol · λ_max)`` (≥ 1: identified).
+    threshold (the nullity of ``G`` for a generic known element); ``stats['margin']`` is
+    the margin of the test, ``λ_min / (pd_tol · λ_max)`` (> 1: identified), and at an
+    identification ``stats['rel_residual']`` is ``sqrt(zᵀGz) / (sqrt(tr G) ‖z‖)``.
 
     The forward map multiplies by ``fx⁻ᵀ`` at every pair: for a stable ``A`` it grows like
     ``|λ_min(A)|^{-k}`` and the new rows align with the fastest-decaying mode, so on
@@ -75,6 +77,7 @@ class Molloy2020(CycleEstimator):
     """
 
     method = 'molloy2020'
+    stats_keys = ('margin', 'rel_residual')  # Estimate.stats (docs/comparison.md)
     param_keys = (('pd_tol', 'estimator.pd_tol'), ('inv_tol', 'estimator.inv_tol'))
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
@@ -181,15 +184,15 @@ class Molloy2020(CycleEstimator):
             steps = self.steps_in_cycle
             costate = self.L @ z  # λ_{k+1} = L_k z
             self._restart(M_top, S, S_prev, prev, interior, label)
-            return self.identified(label, action, gap=margin, residual=residual, steps=steps,
+            return self.identified(label, action, statistic=margin, residual=residual, steps=steps,
                                    spare=self.m * (steps + 1) - (self.N - 1),
                                    costate=costate)
         if self.steps_in_cycle >= self.max_cycle_steps:
-            est = self.record(label, action, dim=dim, gap=margin,
+            est = self.record(label, action, dim=dim, stats=self.stats(margin),
                               reason='max_cycle_steps: restarted')
             self._restart(M_top, S, S_prev, prev, interior, label)
             return est
-        return self.record(label, action, dim=dim, gap=margin,
+        return self.record(label, action, dim=dim, stats=self.stats(margin),
                            reason='reduced Gram matrix not positive definite')
 
     def _solve(self, x: Array, u: Array) -> tuple[Array | None, Array | None, int, float]:

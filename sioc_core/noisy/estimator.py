@@ -9,11 +9,13 @@ unless a direction SIOC resolves is itself weaker than that at the declared nois
 at σ = 10⁻³: one pair later); with noise, a direction determined only to worse than
 ``10⁴`` times its size counts as undetermined. ``dim == 1`` is an identification:
 ``weights`` is published with ``std`` and ``covariance`` at every such pair (however large
-the std: ``certified`` says whether it is useful). ``gap`` is ``1/‖M⁻¹‖_F`` of that scaled
-square-root information ``M``, a lower bound on its smallest singular value (the weakest
-direction's size over its std, ``≥ 10⁻⁴`` when identified); ``residual`` is ``RSS / dof``
-(about 1 when the noise model holds); ``error_bound`` is the relative rms standard error
-``sqrt(tr C_q)/‖q̂‖``; ``steps_in_cycle`` the pairs of the segment.
+the std: ``certified`` says whether it is useful). The record's ``stats``
+(docs/comparison.md): ``info_gap`` is ``1/‖M⁻¹‖_F`` of that scaled square-root
+information ``M``, a lower bound on its smallest singular value (the weakest direction's
+size over its std, ``≥ 10⁻⁴`` when identified); at an identification also
+``rss_per_dof``, ``RSS / dof`` (about 1 when the noise model holds), and ``rel_std``, the
+relative rms standard error ``sqrt(tr C_q)/‖q̂‖``. ``error_bound`` is ``None`` (no
+first-order bound at the data's precision); ``steps_in_cycle`` the pairs of the segment.
 
 ``certified`` (every condition; the first failed one in :attr:`NoisyPMP.certificate`):
 identified; ``4 · sqrt(tr C_q)/‖q̂‖ ≤ 0.1`` (``cert_rms``), so an error above 0.1 would be
@@ -180,6 +182,7 @@ class NoisyPMP(Settling, EstimatorBase):
     """
 
     method = 'noisy'
+    stats_keys = ('info_gap', 'rss_per_dof', 'rel_std')  # Estimate.stats (docs/comparison.md)
 
     def __init__(self, model: Model, normalization: Normalization, box: Box | None = None,
                  *, state_std: ArrayLike, control_std: ArrayLike,
@@ -365,7 +368,7 @@ class NoisyPMP(Settling, EstimatorBase):
         dim, gap = dimension(self.R, lay, self._a_lam, self.s, tun.dim_std)
         self._identified = self._settled = False
         if dim != 1:
-            return self.record(label, action, dim=dim, gap=gap,
+            return self.record(label, action, dim=dim, stats={'info_gap': gap},
                                reason=why or f'{dim - 1} direction(s) not yet determined')
         z = srif_solve(self.R, self.b)
         due = self.lin.lambda_free and self.k >= self._next_check
@@ -373,10 +376,10 @@ class NoisyPMP(Settling, EstimatorBase):
             z = self._global_mode(z)[0]  # never stuck: a start of its own (modes.py)
         fit = None if z is None else fit_at(z, self.R, lay, self.s, self.model, e)
         if fit is None:
-            return self.record(label, action, dim=dim, gap=gap,
+            return self.record(label, action, dim=dim, stats={'info_gap': gap},
                                reason='dimension 1 but the factor is singular')
         if not self._convex(fit.z):
-            return self.record(label, action, dim=dim, gap=gap,
+            return self.record(label, action, dim=dim, stats={'info_gap': gap},
                                reason='degenerate weights: d2H/du2 not positive definite')
         self._identified = True
         tested = self._settled_at is not None and self.k - self._settled_at >= tun.min_segment
@@ -384,7 +387,7 @@ class NoisyPMP(Settling, EstimatorBase):
             win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s, rss=self.rss, dof=self.dof)
         fit, consistent, change = self._check_mode(fit, change, e)
         if fit is None:
-            return self.record(label, action, dim=dim, gap=gap,
+            return self.record(label, action, dim=dim, stats={'info_gap': gap},
                                reason='degenerate weights: d2H/du2 not positive definite')
         if change is not None:
             return self._changed(label, action, change)
@@ -393,7 +396,9 @@ class NoisyPMP(Settling, EstimatorBase):
         self._settled = rel <= tun.settle and consistent
         if self._settled and self._settled_at is None:
             self._settled_at = self.k  # first settled on the global mode
-        residual = self.rss / self.dof if self.dof > 0 else None
+        stats = {'info_gap': gap}  # in the order of stats_keys; RSS/dof needs a dof
+        stats |= {'rss_per_dof': self.rss / self.dof} if self.dof > 0 else {}
+        stats['rel_std'] = rel
         self.certificate = certify(tun, rel, moved, win.prior.distance(q_z),
                                            self.scale, self.rss, self.dof)
         young = self._settled_at is None or self.k - self._settled_at < tun.window
@@ -408,8 +413,7 @@ class NoisyPMP(Settling, EstimatorBase):
                 and not self._ray(fit)):
             self.certificate = Verdict(False, 'profile likelihood flatter than the std says '
                                               'along the scale of q (a wrong mode?)')
-        return self.record(label, action, dim=1, identified=True, gap=gap,
-                           residual=residual, error_bound=rel,
+        return self.record(label, action, dim=1, identified=True, stats=stats,
                            certified=self.certificate.certified, reason=why or 'identified')
 
     def _changed(self, label: int, action: Action, start: int) -> Estimate:
@@ -433,6 +437,6 @@ class NoisyPMP(Settling, EstimatorBase):
         dim, gap = dimension(self.R, lay, self._a_lam, self.s, self.tuning.dim_std)
         self._identified = False
         self.certificate = Verdict(False, 'weights changed: restarted')
-        return self.record(label, action, dim=dim, gap=gap,
+        return self.record(label, action, dim=dim, stats={'info_gap': gap},
                            reason=f'change detected: restarted from step {start}',
                            )._replace(change=start)

@@ -27,7 +27,7 @@ from sioc_ros.cli.args import add_allow_code, floats
 from sioc_ros.pipeline.params import load_problem
 
 if TYPE_CHECKING:
-    from collections.abc import Iterable, Sequence
+    from collections.abc import Sequence
 
     from sioc_core.base import OnlineEstimator
     from sioc_core.problem import Problem
@@ -93,19 +93,22 @@ def simulate(config: str, out: str, steps: int | None = None,
     return 0
 
 
-def _print_records(records: Iterable[Estimate], fmt: str, labels: Sequence[str]) -> None:
+def _print_records(records: Sequence[Estimate], fmt: str, labels: Sequence[str]) -> None:
     out = sys.stdout
+    # the table's statistic: the method's decision statistic, stats' first key
+    key = next((next(iter(r.stats)) for r in records if r.stats), 'stats')
     if fmt == 'table':
-        out.write(f"{'step':>6} {'action':>9} {'dim':>4} {'id':>3} {'gap':>9}  weights\n")
+        out.write(f"{'step':>6} {'action':>9} {'dim':>4} {'id':>3} {key:>11}  weights\n")
     for rec in records:
         if fmt == 'jsonl':
             out.write(json.dumps(rec.to_dict()) + '\n')
             continue
         dim = '-' if rec.dim is None else str(rec.dim)
-        gap = '-' if rec.gap is None else f'{rec.gap:9.2e}'
+        value = None if rec.stats is None else rec.stats.get(key)
+        stat = '-' if value is None else f'{value:11.2e}'
         w = '-' if rec.weights is None else ' '.join(f'{v:.6g}' for v in rec.weights)
         out.write(f'{rec.step:>6} {rec.action:>9} {dim:>4} {"*" if rec.identified else "":>3} '
-                  f'{gap:>9}  {w}\n')
+                  f'{stat:>11}  {w}\n')
     if fmt == 'table':
         out.write(f"labels: {' '.join(labels)}\n")
 

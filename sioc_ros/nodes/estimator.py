@@ -407,7 +407,8 @@ class EstimatorNode(Node):
             q = ', '.join(f'{w:.6g}' for w in self._weights.data)
             std = ('' if est.std is None else
                    f' ± [{", ".join(f"{1.96 * s:.2g}" for s in est.std)}] (1.96 std)')
-            self.get_logger().info(f'identified q = [{q}]{std} (gap {est.gap:.3g}, '
+            stats = ''.join(f'{k} {v:.3g}, ' for k, v in (est.stats or {}).items())
+            self.get_logger().info(f'identified q = [{q}]{std} ({stats}'
                                    f'{est.steps_in_cycle} steps in cycle)')
 
     def diagnostics_callback(self) -> None:

@@ -6,7 +6,8 @@ identification) carries together what ``~/weights``, ``~/weights_std``,
 the stamp of the pair that gave the estimate, and its one status
 (``<node FQN>: estimate``, level OK when certified, else WARN) holds the key/values
 
-``step``, ``dim``, ``certified`` (true/false), ``gap``, ``error_bound``, ``labels``
+``step``, ``dim``, ``certified`` (true/false), ``error_bound``, ``stats.<name>`` per
+statistic of the method (``Estimate.stats``, docs/comparison.md), ``labels``
 (space-separated, the order of every list), ``q.<label>`` per weight, ``std.<label>``
 per weight and ``covariance`` (n_f² numbers, row-major, space-separated) when the
 estimator gives an uncertainty, and ``reason``.
@@ -59,8 +60,10 @@ def estimate_message(est: Estimate, stamp: int, labels: Sequence[str], fqn: str,
     """
     weights = [] if est.weights is None else [float(v) for v in est.weights]
     values = [('step', str(est.step)), ('dim', str(size if est.dim is None else est.dim)),
-              ('certified', 'true' if est.certified else 'false'), ('gap', _num(est.gap)),
-              ('error_bound', _num(est.error_bound)), ('labels', ' '.join(labels))]
+              ('certified', 'true' if est.certified else 'false'),
+              ('error_bound', _num(est.error_bound))]
+    values += [(f'stats.{name}', _num(v)) for name, v in (est.stats or {}).items()]
+    values.append(('labels', ' '.join(labels)))
     values += [(f'q.{label}', _num(w)) for label, w in zip(labels, weights, strict=False)]
     if est.std is not None:
         values += [(f'std.{label}', _num(s)) for label, s in zip(labels, est.std,
@@ -81,8 +84,8 @@ def read_estimate(msg: DiagnosticArray) -> dict[str, Any]:
     """An ``~/estimate`` message back as numbers.
 
     Keys: ``stamp`` (ns), ``step``, ``dim``, ``certified``, ``labels``, ``weights``,
-    ``std`` and ``covariance`` (lists, ``None`` when absent), ``gap``, ``error_bound``,
-    ``reason``.
+    ``std`` and ``covariance`` (lists, ``None`` when absent), ``error_bound``, ``stats``
+    (name → value, ``None`` when absent), ``reason``.
     """
     kv = {v.key: v.value for v in msg.status[0].values}
     labels = kv['labels'].split()
@@ -100,8 +103,9 @@ def read_estimate(msg: DiagnosticArray) -> dict[str, Any]:
         'labels': labels, 'weights': numbers('q.'), 'std': numbers('std.'),
         'covariance': (None if cov is None else
                        [[float(v) for v in cov.split()[i * n:(i + 1) * n]] for i in range(n)]),
-        'gap': float(kv['gap']) if kv['gap'] else None,
         'error_bound': float(kv['error_bound']) if kv['error_bound'] else None,
+        'stats': {k[len('stats.'):]: float(v) for k, v in kv.items()
+                  if k.startswith('stats.')} or None,
         'reason': kv['reason']}
 
 

@@ -590,7 +590,7 @@ class LiveEstimator:
                ('off_dynamics', str(off[0])), ('dynamics_checked', str(off[1])),
                ('dim', '' if last is None else str(published_dim(last, self.N))),
                ('steps_in_cycle', '' if last is None else str(last.steps_in_cycle)),
-               ('last_gap', _fmt(None if last is None else last.gap)),
+               *_stats('stats.', last, self.estimator),
                *_certificate(self.last_identified, self.estimator),
                ('seconds_since_identification',
                 '' if identified is None else f'{since:.3f}'),
@@ -632,14 +632,21 @@ def _change(count: int, est: Estimate | None) -> list[tuple[str, str]]:
 def _certificate(est: Estimate | None, estimator: OnlineEstimator) -> list[tuple[str, str]]:
     """Diagnostics of the latest identification's certificate.
 
-    ``certified`` (true/false) by the rule of :mod:`sioc_core.certificate`, with the
-    numbers it judged: ``gap`` (σ_{N-1}/σ_N), ``residual`` (σ_N/‖R‖_F),
-    ``error_bound`` (first-order relative error bound), and the verdict's reason.
+    ``certified`` (true/false) by the method's certificate, with the numbers it judged:
+    ``error_bound`` (first-order relative error bound) and the method's statistics
+    (``last_identified_stats.<name>``, docs/comparison.md), and the verdict's reason.
     """
+    stats = _stats('last_identified_stats.', est, estimator)
     if est is None:
-        return [('last_certified', ''), ('last_identified_gap', ''), ('last_residual', ''),
-                ('last_error_bound', ''), ('last_certificate', '')]
+        return [('last_certified', ''), *stats, ('last_error_bound', ''),
+                ('last_certificate', '')]
     reason = estimator.certificate.reason
-    return [('last_certified', 'true' if est.certified else 'false'),
-            ('last_identified_gap', _fmt(est.gap)), ('last_residual', _fmt(est.residual)),
+    return [('last_certified', 'true' if est.certified else 'false'), *stats,
             ('last_error_bound', _fmt(est.error_bound)), ('last_certificate', str(reason))]
+
+
+def _stats(prefix: str, est: Estimate | None,
+           estimator: OnlineEstimator) -> list[tuple[str, str]]:
+    """``<prefix><name>`` per statistic the method has (empty when the step had none)."""
+    stats = {} if est is None or est.stats is None else est.stats
+    return [(f'{prefix}{name}', _fmt(stats.get(name))) for name in estimator.stats_keys]
