@@ -62,7 +62,7 @@ from sioc_core.noisy.relinearise import Relinearisation
 from sioc_core.noisy.settling import Settling
 from sioc_core.noisy.srif import back_substitute
 from sioc_core.noisy.srif import solve as srif_solve
-from sioc_core.noisy.summary import DofCount, certify
+from sioc_core.noisy.summary import DofCount, certify, statistics
 from sioc_core.noisy.summary import dim as dimension
 from sioc_core.noisy.summary import estimate as fit_at
 from sioc_core.noisy.tuning import Tuning
@@ -396,9 +396,6 @@ class NoisyPMP(Settling, EstimatorBase):
         self._settled = rel <= tun.settle and consistent
         if self._settled and self._settled_at is None:
             self._settled_at = self.k  # first settled on the global mode
-        stats = {'info_gap': gap}  # in the order of stats_keys; RSS/dof needs a dof
-        stats |= {'rss_per_dof': self.rss / self.dof} if self.dof > 0 else {}
-        stats['rel_std'] = rel
         self.certificate = certify(tun, rel, moved, win.prior.distance(q_z),
                                            self.scale, self.rss, self.dof)
         young = self._settled_at is None or self.k - self._settled_at < tun.window
@@ -413,6 +410,7 @@ class NoisyPMP(Settling, EstimatorBase):
                 and not self._ray(fit)):
             self.certificate = Verdict(False, 'profile likelihood flatter than the std says '
                                               'along the scale of q (a wrong mode?)')
+        stats = statistics(gap, self.rss, self.dof, rel)
         return self.record(label, action, dim=1, identified=True, stats=stats,
                            certified=self.certificate.certified, reason=why or 'identified')
 

@@ -1,4 +1,4 @@
-"""What the factor says, as the record reports it: ``dim``, the covariance, the certificate.
+"""What the factor says, as the record reports it: ``dim``, covariance, stats, certificate.
 
 All functions of the current factor ``R`` (separator ``(ε_ξ, λ, θ)``) and the layout; the
 estimator only calls them.
@@ -26,7 +26,8 @@ if TYPE_CHECKING:
 
     Array = NDArray[np.float64]
 
-__all__ = ['DofCount', 'Fit', 'certify', 'covariance', 'dim', 'estimate', 'published']
+__all__ = ['DofCount', 'Fit', 'certify', 'covariance', 'dim', 'estimate', 'published',
+           'statistics']
 
 
 def dim(R: Array, lay: Layout, a_lam: float, s: float, dim_std: float) -> tuple[int, float]:
@@ -115,6 +116,19 @@ def estimate(z: Array, R: Array, lay: Layout, s: float, model: Model, e: Pair) -
     std = np.sqrt(np.clip(np.diag(C), 0.0, None))
     rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
     return Fit(z, q_z, q, C, std, rel)
+
+
+def statistics(info_gap: float, rss: float, dof: int, rel: float) -> dict[str, float]:
+    """The ``stats`` of an identification (docs/comparison.md), in ``NoisyPMP.stats_keys``' order.
+
+    ``info_gap`` as :func:`dim` gives it, ``rss_per_dof`` (only with ``dof ≥ 1``) and
+    ``rel_std``, the relative rms standard error ``Fit.rel``.
+    """
+    out = {'info_gap': info_gap}
+    if dof > 0:
+        out['rss_per_dof'] = rss / dof
+    out['rel_std'] = rel
+    return out
 
 
 def certify(tun: Tuning, rel: float, moved: float, far: float, scale: str, rss: float,
