@@ -21,7 +21,7 @@ from sioc_core.noisy import NoisyPMP
 from sioc_core.records import Estimate
 from sioc_core.registry import METHODS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 HEADING = "## The record's `stats`, per method"
 
 
