@@ -159,9 +159,6 @@ PENDING = {
     'sioc_core/base.py',
     'sioc_ros/nodes/common.py',
     'sioc_ros/nodes/estimator.py:EstimatorNode',
-    'sioc_ros/pipeline/live.py',
-    'sioc_ros/pipeline/live.py:LiveEstimator',
-    'sioc_ros/pipeline/live.py:LiveEstimator.statuses',
     'sioc_ros/nodes/bag_tools.py',
     'sioc_ros/nodes/bag_tools.py:play',
 }
