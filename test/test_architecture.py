@@ -57,18 +57,10 @@ def test_mypy_strict_on_sioc_core_is_clean() -> None:
 #: branch edits them (issue 20). The test requires exactly these: a new module with errors
 #: fails it, and so does an entry that is clean now (remove it), so the set only shrinks.
 MYPY_PENDING = {
-    'sioc_ros/cli/bag_commands.py',
-    'sioc_ros/cli/plots.py',
-    'sioc_ros/nodes/bag_control.py',
     'sioc_ros/nodes/bag_tools.py',
     'sioc_ros/nodes/common.py',
-    'sioc_ros/nodes/demo_lqr.py',
     'sioc_ros/nodes/estimator.py',
     'sioc_ros/nodes/lifecycle_estimator.py',
-    'sioc_ros/nodes/monitor.py',
-    'sioc_ros/nodes/outputs.py',
-    'sioc_ros/nodes/robot_planner.py',
-    'sioc_ros/nodes/runtime.py',
 }
 
 

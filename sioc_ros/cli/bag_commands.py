@@ -7,12 +7,15 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from sioc_ros.cli.args import positive
 from sioc_ros.nodes.bag_control import PlayStart, topic_selector
 from sioc_ros.nodes.bag_tools import WAIT_TIMEOUT, play, record
 from sioc_ros.pipeline.bag import BagError, bag_info
+
+if TYPE_CHECKING:
+    from sioc_ros.cli.args import Subparsers
 
 __all__ = ['add_bag_parser']
 
@@ -83,7 +86,7 @@ def _seconds(text: str) -> float:
     return value
 
 
-def add_bag_parser(subparsers: Any) -> argparse.ArgumentParser:
+def add_bag_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """Add ``sioc bag info``, ``sioc bag record`` and ``sioc bag play`` to the ``sioc`` parser."""
     bag = subparsers.add_parser('bag', help='inspect, record and play rosbag2 bags',
                                 description='Inspect rosbag2 bags, record and play them over '

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -68,8 +68,8 @@ def plot_weights(ax: Axes, steps: NDArray[np.float64] | Sequence[int],
     return lines
 
 
-def _finish(ax: Any, ylabel: str, legend: dict[str, Any] | None = None,
-            which: str = 'major') -> None:
+def _finish(ax: Axes, ylabel: str, legend: dict[str, Any] | None = None,
+            which: Literal['major', 'minor', 'both'] = 'major') -> None:
     """Axis labels (x: the step), an optional legend, a light grid."""
     ax.set_xlabel('step k')
     ax.set_ylabel(ylabel)
@@ -96,14 +96,14 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
     steps = np.array([r.step for r in records])
     paths: list[Path] = []
 
-    def shade(ax: plt.Axes) -> None:
+    def shade(ax: Axes) -> None:
         if box_active is None:
             return
         for k, active in zip(steps, box_active, strict=False):
             if active:
                 ax.axvspan(k - 0.5, k + 0.5, color='0.85', lw=0)
 
-    def save(fig: plt.Figure, suffix: str) -> None:
+    def save(fig: Figure, suffix: str) -> None:
         path = out / f'{name}_{suffix}.png'
         fig.tight_layout()
         fig.savefig(path, dpi=110)
@@ -137,8 +137,9 @@ def plot_run(out_dir: str | Path, name: str, xs: NDArray[np.float64], us: NDArra
 
     if q_true is not None and ident:
         fig, ax = plt.subplots(figsize=(7, 3.2))
-        err = [float(np.linalg.norm(r.weights - q_true)) for r in ident]  # eq. (22)
-        ax.semilogy([r.step for r in ident], np.maximum(err, 1e-17), 'o-')
+        found = [(r.step, r.weights) for r in ident if r.weights is not None]
+        err = [float(np.linalg.norm(q - q_true)) for _, q in found]  # eq. (22)
+        ax.semilogy([k for k, _ in found], np.maximum(err, 1e-17), 'o-')
         _finish(ax, 'e = ‖q̂ − q‖', which='both')
         save(fig, 'error')
     return paths

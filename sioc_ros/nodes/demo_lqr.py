@@ -58,6 +58,8 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from numpy.typing import NDArray
+    from rclpy.impl.rcutils_logger import RcutilsLogger
+    from rclpy.publisher import Publisher
 
     Array = NDArray[np.float64]
 
@@ -91,6 +93,8 @@ class DemoLqrNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
+        #: The node's logger (``get_logger()``, typed: rclpy leaves it unannotated).
+        self.log: RcutilsLogger = self.get_logger()  # type: ignore[no-untyped-call]
         problem = node_problem(self)
         model = problem.linear
         if model is None:
@@ -127,7 +131,7 @@ class DemoLqrNode(Node):
                  if stream.x_std.any() or stream.u_std.any() else '')
         switch = (f'; q = {demo.q_switch.tolist()} from pair {demo.switch_step}'
                   if demo.q_switch is not None else '')
-        self.get_logger().info(
+        self.log.info(
             f'LQR demo: {self.mode} pairs at {self.rate:g} Hz on {topics}; '
             f'q_true = {demo.q_true.tolist()}{switch}{noise}'
             + (f'; {self.max_steps} steps' if self.max_steps else ''))
@@ -152,7 +156,7 @@ class DemoLqrNode(Node):
         """Initial states used so far."""
         return self.stream.episodes
 
-    def _create_publishers(self, p: dict[str, Any], n: int, m: int) -> list[Any]:
+    def _create_publishers(self, p: dict[str, Any], n: int, m: int) -> list[Publisher]:
         """The data publishers of ``input.mode``, joints named as the estimator reads them."""
         depth = int(p['input.qos_depth'])
         half = n // 2 if self.velocity else n
@@ -199,7 +203,7 @@ class DemoLqrNode(Node):
         if q is not self._truth:  # the weights switch with this pair: say so first
             self._truth = q
             self.truth_pub.publish(weights_message(q, self.labels))
-            self.get_logger().info(f'pair {self.published}: the weights switch to '
+            self.log.info(f'pair {self.published}: the weights switch to '
                                    f'{q.tolist()}')
         pair = self.stream.tick()
         if pair is None:  # a hole before a re-excitation
@@ -258,7 +262,7 @@ class DemoLqrNode(Node):
         if acked or time.monotonic() - float(self._done_at or 0.0) >= LINGER:
             self.timer.cancel()
             self.finished = True
-            self.get_logger().info(f'published {self.published} pairs '
+            self.log.info(f'published {self.published} pairs '
                                    f'({self.episodes} episodes); done')
 
 

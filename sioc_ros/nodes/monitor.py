@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import signal
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import rclpy
@@ -13,11 +13,16 @@ from numpy.typing import NDArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import try_shutdown
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt32
 
 from sioc_ros.nodes.common import LATCHED_QOS, data_qos
 from sioc_ros.nodes.outputs import read_estimate
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable
+    from types import FrameType
 
 __all__ = ['INTERRUPTS', 'DemoMonitor']
 
@@ -31,11 +36,11 @@ ESTIMATES_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
 INTERRUPTS = (KeyboardInterrupt, ExternalShutdownException)
 
 
-def _fmt(values: Any) -> str:
+def _fmt(values: Iterable[float]) -> str:
     return '[' + ' '.join(f'{v:8.5f}' for v in values) + ']'
 
 
-def _interrupt(signum: int, frame: Any) -> None:
+def _interrupt(signum: int, frame: FrameType | None) -> None:
     """SIGINT/SIGTERM: a ``KeyboardInterrupt`` in the demo's loop, once.
 
     rclpy's own handlers are not installed: they shut the context down from the signal,
@@ -105,12 +110,12 @@ class DemoMonitor:
             self.node.create_subscription(Float64MultiArray, 'control', self._control_array,
                                           deep)
 
-    def _dim(self, msg: Any) -> None:
+    def _dim(self, msg: UInt32) -> None:
         self.dim_times.append(time.monotonic())
         self.dims.append(int(msg.data))
         print(f'step {len(self.dims) - 1:4d}  dim {msg.data}', flush=True)
 
-    def _estimate(self, msg: Any) -> None:
+    def _estimate(self, msg: DiagnosticArray) -> None:
         """One ``~/estimate``: the step it identified at, q̂, its std and covariance."""
         est = read_estimate(msg)
         self.identified.append((est['step'], np.array(est['weights'], dtype=float)))
@@ -146,15 +151,15 @@ class DemoMonitor:
         """The covariance of the ``i``-th identification (``None`` if none)."""
         return self.covariances[i] if i < len(self.covariances) else None
 
-    def _truth(self, msg: Any) -> None:
+    def _truth(self, msg: Float64MultiArray) -> None:
         self.truth = np.array(msg.data, dtype=float)
         self.truths.append((max(len(self.dims), 0), self.truth))
 
-    def _state(self, msg: Any) -> None:
+    def _state(self, msg: JointState) -> None:
         self.input_times.append(time.monotonic())
         self.xs.append(list(msg.position) + list(msg.velocity))
 
-    def _joint_states(self, msg: Any) -> None:
+    def _joint_states(self, msg: JointState) -> None:
         where = {name: i for i, name in enumerate(msg.name)}
         if not all(j in where for j in self.joints):
             return
@@ -163,14 +168,14 @@ class DemoMonitor:
         self.xs.append([msg.position[i] for i in idx] + [msg.velocity[i] for i in idx])
         self.us.append([msg.effort[i] for i in idx])
 
-    def _state_array(self, msg: Any) -> None:
+    def _state_array(self, msg: Float64MultiArray) -> None:
         self.input_times.append(time.monotonic())
         self.xs.append(list(msg.data))
 
-    def _control(self, msg: Any) -> None:
+    def _control(self, msg: JointState) -> None:
         self.us.append(list(msg.effort))
 
-    def _control_array(self, msg: Any) -> None:
+    def _control_array(self, msg: Float64MultiArray) -> None:
         self.us.append(list(msg.data))
 
     def lag(self) -> NDArray[np.float64]:
@@ -180,15 +185,15 @@ class DemoMonitor:
         per pair. Pairs are matched by order (the estimator publishes one dim per pair).
         """
         count = min(len(self.input_times), len(self.dim_times))
-        return (np.array(self.dim_times[:count], dtype=float)
-                - np.array(self.input_times[:count], dtype=float))
+        return (np.asarray(self.dim_times[:count], dtype=np.float64)
+                - np.asarray(self.input_times[:count], dtype=np.float64))
 
     def estimator_matched(self) -> bool:
         """The estimator's outputs are discovered by this node's subscriptions."""
         return (self._dim_sub.get_publisher_count() >= 1
                 and self._weights_sub.get_publisher_count() >= 1)
 
-    def spin_until(self, done: Any, timeout: float) -> bool:
+    def spin_until(self, done: Callable[[], bool], timeout: float) -> bool:
         """Spin until ``done()`` is true (``True``) or ``timeout`` s have passed (``False``)."""
         end = time.monotonic() + timeout
         while not done():
@@ -205,4 +210,4 @@ class DemoMonitor:
     def close(self) -> None:
         """Destroy the node and shut rclpy down."""
         self.node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()

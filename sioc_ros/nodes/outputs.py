@@ -34,6 +34,11 @@ if TYPE_CHECKING:
 
     from rclpy.clock import TimeJump
     from rclpy.node import Node
+    from rclpy.publisher import Publisher
+    from rclpy.service import Service
+    from rclpy.subscription import Subscription
+    from rclpy.timer import Timer
+    from rclpy.topic_endpoint_info import TopicEndpointInfo
 
     from sioc_core.records import Estimate
     from sioc_ros.pipeline.live import LiveEstimator
@@ -124,7 +129,10 @@ def wait_for_string(node: Node, topic: str, stopped: Callable[[], bool]) -> str:
     got: list[str] = []
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    sub = node.create_subscription(String, topic, lambda msg: got.append(msg.data), qos)
+    def heard(msg: String) -> None:
+        got.append(msg.data)
+
+    sub = node.create_subscription(String, topic, heard, qos)
     name = sub.topic_name
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
@@ -161,18 +169,22 @@ def urdf_file(text: str, topic: str) -> str:
 
 
 def type_name(msg_type: Any) -> str:
-    """``pkg/msg/Name`` of an rclpy message class (as the graph reports types)."""
+    """``pkg/msg/Name`` of an rclpy message class (as the graph reports types).
+
+    (``Any``: the message packages are untyped, and rclpy annotates
+    ``Subscription.msg_type`` with a type variable of no generic class.)
+    """
     return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
 
 
-def _node_of(info: Any) -> str:
+def _node_of(info: TopicEndpointInfo) -> str:
     """The publishing node's full name in a graph entry (until discovered: says so)."""
     if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
         return 'a node not yet discovered'
     return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
-def wrong_type_publishers(node: Node, sub: Any) -> str:
+def wrong_type_publishers(node: Node, sub: Subscription) -> str:
     """The publishers on ``sub``'s topic of another type: ``/ns/node (pkg/msg/T), ...``."""
     ours = type_name(sub.msg_type)
     return ', '.join(sorted({f'{_node_of(i)} ({i.topic_type})'
@@ -180,7 +192,8 @@ def wrong_type_publishers(node: Node, sub: Any) -> str:
                              if i.topic_type != ours}))
 
 
-def destroy_entities(node: Node, entities: Sequence[Any]) -> None:
+def destroy_entities(node: Node,
+                     entities: Sequence[Subscription | Publisher | Service | Timer]) -> None:
     """Destroy subscriptions, publishers, services and timers of ``node``."""
     from rclpy.publisher import Publisher  # noqa: PLC0415
     from rclpy.service import Service  # noqa: PLC0415
@@ -197,7 +210,7 @@ def destroy_entities(node: Node, entities: Sequence[Any]) -> None:
             node.destroy_timer(entity)
 
 
-def check_types(node: Node, subs: Sequence[Any], found: dict[str, str],
+def check_types(node: Node, subs: Sequence[Subscription], found: dict[str, str],
                 only: str | None = None) -> None:
     """Compare the publishers' types on each input with ours; keep ``found`` current.
 

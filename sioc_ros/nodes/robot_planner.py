@@ -56,6 +56,7 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from numpy.typing import NDArray
+    from rclpy.impl.rcutils_logger import RcutilsLogger
 
     Array = NDArray[np.float64]
 
@@ -95,6 +96,8 @@ class RobotPlannerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
+        #: The node's logger (``get_logger()``, typed: rclpy leaves it unannotated).
+        self.log: RcutilsLogger = self.get_logger()  # type: ignore[no-untyped-call]
         given = collect_params(self)  # what the file or -p set (before any declaration)
         problem = node_problem(self)
         model = problem.model
@@ -145,7 +148,7 @@ class RobotPlannerNode(Node):
         self.timer = self.create_timer(1.0 / self.rate, self.timer_callback)
         noise = (f'; noise std x {self.x_std.max():g}, u {self.u_std.max():g}'
                  if self.x_std.any() or self.u_std.any() else '')
-        self.get_logger().info(
+        self.log.info(
             f'robot planner: {model.urdf.name} ({model.nv} joints), episodes of '
             f'{self.steps} FDDP pairs, dt {model.dt:g} s, at {self.rate:g} Hz on '
             f'{self.pub.topic_name}{noise}'
@@ -207,7 +210,7 @@ class RobotPlannerNode(Node):
             try:
                 planned = self.source.poll()
             except RuntimeError as exc:
-                self.get_logger().fatal(f'planning failed: {exc}')
+                self.log.fatal(f'planning failed: {exc}')
                 self.exit_code, self.finished = 1, True
                 self.timer.cancel()
                 return None
@@ -218,7 +221,7 @@ class RobotPlannerNode(Node):
                 self.episodes += 1
                 return planned
             self.skipped += 1
-            self.get_logger().warning(
+            self.log.warning(
                 f'episode {planned.index}: FDDP did not converge ({planned.episode.iterations}'
                 f' iterations, stop {planned.episode.stop:.1e}); skipped')
 
@@ -249,7 +252,7 @@ class RobotPlannerNode(Node):
         if acked or time.monotonic() - float(self._done_at or 0.0) >= LINGER:
             self.timer.cancel()
             self.finished = True
-            self.get_logger().info(self.summary())
+            self.log.info(self.summary())
 
     def summary(self) -> str:
         """Pairs, episodes, achieved rate and FDDP planning times so far (one line)."""
@@ -265,7 +268,7 @@ class RobotPlannerNode(Node):
     def destroy_node(self) -> None:
         """Stop the planning process, then destroy the node."""
         self.source.close()
-        super().destroy_node()
+        super().destroy_node()  # type: ignore[no-untyped-call]  # (unannotated in rclpy)
 
 
 def main(args: Sequence[str] | None = None) -> int:
