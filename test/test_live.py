@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from helpers_nodes import CONFIG
 
+from sioc_core.pairing import Pair, StepClock
 from sioc_core.schema import load_params
 from sioc_core.simulate import dlqr_gain, simulate_lqr
 from sioc_ros.pipeline.live import (
@@ -178,3 +179,33 @@ def test_pairs_lost_are_counted_from_the_stamp_gaps(period, data):
     assert inputs['pairs_processed'] == str(30 - 5)
     status = live.statuses(2.0)[0]
     assert 'pairs lost' not in status.message  # reported once, in the window it happened
+
+
+
+def test_the_step_decisions_are_the_step_clocks_on_a_drifting_stream():
+    """The live estimator leaves the step clock's learned period alone: same decisions.
+
+    A stream whose period drifts (±3 % a step) and whose stamps jitter (±P/4), with
+    holes of 1-2 steps: the pairs' ``follows`` equal those of a
+    :class:`~sioc_core.pairing.StepClock` fed the same pairs, and asked for its period
+    only where the loss in a hole is counted (reading it refines a learned period).
+    """
+    p = problem()  # no input.period: learned from the stamps
+    xs, us = simulate_lqr(p.linear, dlqr_gain(p.linear, p.demo().q_true),
+                          np.array([0.5, 1.0, -1.0]), 60)
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        live, clock = LiveEstimator(p), StepClock(None, p.params['input.gap_factor'])
+        t, period, ours, theirs = T0, P, [], []
+        for k in range(60):
+            period = int(period * (1 + rng.uniform(-0.03, 0.03)))
+            t += period * (1 if rng.random() > 0.1 else int(rng.integers(2, 4)))
+            stamp = t + int(rng.integers(-P // 4, P // 4))
+            live.state(stamp, xs[k])
+            ours += [o.follows for o in live.control(stamp, us[k])]
+            for _pair, follows in clock.push(Pair(stamp, xs[k], us[k])):
+                if theirs and not follows:
+                    assert clock.period is not None  # as the loss count reads it
+                theirs.append(follows)
+        assert ours == theirs, seed
+        assert live.missing_steps == clock.gaps >= 1

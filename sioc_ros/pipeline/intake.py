@@ -167,9 +167,10 @@ class Intake:
         if self._prev_stamp is not None:
             diff_ns = stamp - self._prev_stamp
             self.last_stamp_gap = diff_ns * 1e-9
-            period = self.clock.period
-            if not follows and period and diff_ns > 0:
-                lost = max(0, round(diff_ns * 1e-9 / period) - 1)
+            if not follows:  # (reading the period refines a learned one: only when needed)
+                period = self.clock.period
+                if period and diff_ns > 0:
+                    lost = max(0, round(diff_ns * 1e-9 / period) - 1)
         self._prev_stamp = stamp
         return lost
 
