@@ -203,8 +203,7 @@ class DemoLqrNode(Node):
         if q is not self._truth:  # the weights switch with this pair: say so first
             self._truth = q
             self.truth_pub.publish(weights_message(q, self.labels))
-            self.log.info(f'pair {self.published}: the weights switch to '
-                                   f'{q.tolist()}')
+            self.log.info(f'pair {self.published}: the weights switch to {q.tolist()}')
         pair = self.stream.tick()
         if pair is None:  # a hole before a re-excitation
             return
@@ -262,8 +261,7 @@ class DemoLqrNode(Node):
         if acked or time.monotonic() - float(self._done_at or 0.0) >= LINGER:
             self.timer.cancel()
             self.finished = True
-            self.log.info(f'published {self.published} pairs '
-                                   f'({self.episodes} episodes); done')
+            self.log.info(f'published {self.published} pairs ({self.episodes} episodes); done')
 
 
 def main(args: Sequence[str] | None = None) -> int:

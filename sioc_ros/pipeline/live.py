@@ -160,8 +160,12 @@ class LiveEstimator:
 
     @property
     def clock(self) -> StepClock:
-        """The step clock of the pairs (:attr:`Intake.clock`)."""
+        """The step clock of the pairs (:attr:`Intake.clock`; settable: another rule)."""
         return self.intake.clock
+
+    @clock.setter
+    def clock(self, clock: StepClock) -> None:
+        self.intake.clock = clock
 
     @property
     def rejected(self) -> Counter[str]:
