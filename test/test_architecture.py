@@ -1,13 +1,13 @@
 """The architecture stays as documented: types, import graph, layers, the paper module.
 
-- ``mypy --strict`` on ``sioc_core`` (configured in pyproject.toml) reports 0 errors, and
-  on ``sioc_ros`` errors only in the modules of ``MYPY_PENDING``;
+- ``mypy --strict`` (configured in pyproject.toml) reports 0 errors on ``sioc_core`` and on
+  ``sioc_ros``;
 - no import cycle among ``sioc_core``'s modules, counting lazy and ``TYPE_CHECKING`` imports;
 - no module imports another module's private (``_name``) attributes;
 - only ``sioc_ros/nodes/`` imports rclpy or ROS message packages;
 - the module that defines ``SIOC`` stays within 300 lines;
 - every module of ``sioc_core`` and ``sioc_ros`` within 500 lines, every class within 300
-  and every function within 80, but for the units of ``PENDING``;
+  and every function within 80;
 - one definition each of the shared pieces (central differences, the LQR gain, ...).
 - the tests mirror the packages: ``test/core/`` for sioc_core, ``test/ros/`` for sioc_ros,
   only the repo-level checks directly in ``test/`` (test/README.md).
@@ -55,30 +55,12 @@ def test_mypy_strict_on_sioc_core_is_clean() -> None:
     assert 'Success: no issues found' in proc.stdout
 
 
-#: The modules of sioc_ros where ``mypy --strict`` still finds errors: helper rosuser's
-#: branch edits them (issue 20). The test requires exactly these: a new module with errors
-#: fails it, and so does an entry that is clean now (remove it), so the set only shrinks.
-MYPY_PENDING = {
-    'sioc_ros/cli/bag_commands.py',
-    'sioc_ros/cli/plots.py',
-    'sioc_ros/nodes/demo_lqr.py',
-    'sioc_ros/nodes/monitor.py',
-    'sioc_ros/nodes/outputs.py',
-    'sioc_ros/nodes/robot_planner.py',
-}
-
-
-def test_mypy_strict_on_sioc_ros_only_in_pending_modules() -> None:
+def test_mypy_strict_on_sioc_ros_is_clean() -> None:
     # strict by pyproject.toml's [tool.mypy] (its ``files`` are sioc_core's; named here)
     proc = subprocess.run([sys.executable, '-m', 'mypy', 'sioc_ros'], cwd=ROOT,
                           capture_output=True, text=True, timeout=600, check=False)
-    errors = [line for line in proc.stdout.splitlines() if ': error: ' in line]
-    assert errors or proc.returncode == 0, proc.stdout + proc.stderr
-    where = {line.split(':')[0] for line in errors}
-    new = [line for line in errors if line.split(':')[0] not in MYPY_PENDING]
-    assert not new, '\n'.join(new)
-    clean = sorted(MYPY_PENDING - where)
-    assert not clean, f'mypy --strict is clean on these now, remove from MYPY_PENDING: {clean}'
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'Success: no issues found' in proc.stdout
 
 
 def test_sioc_core_has_no_import_cycle() -> None:
@@ -146,16 +128,6 @@ def test_the_paper_module_is_short() -> None:
 #: Every module of the two packages is held to these limits (lines, counted from a
 #: definition's ``def``/``class`` line to its last line; decorators excluded).
 MODULE_LINES, CLASS_LINES, FUNCTION_LINES = 500, 300, 80
-#: The units still over their limit: ``path`` for a module, ``path:Qual.name`` for a class
-#: or a function. The test requires this to be exactly the set of offenders: a new
-#: offender fails it, and so does an entry that is no longer over (remove it), so the set
-#: only shrinks. Each is being split on another branch (issue 20):
-PENDING = {
-    # grew with issues 17, 19, 21 and 23 while the split went on (issue 20, still open)
-    'sioc_ros/pipeline/live.py',
-    'sioc_ros/pipeline/live.py:LiveEstimator',
-    'sioc_ros/pipeline/live.py:LiveEstimator.statuses',
-}
 
 
 def _over_limits(text: str) -> dict[str, str]:
@@ -186,10 +158,7 @@ def test_every_module_keeps_to_the_size_limits() -> None:
         where = str(path.relative_to(ROOT))
         for unit, why in _over_limits(path.read_text(encoding='utf-8')).items():
             over[f'{where}:{unit}' if unit else where] = why
-    new = sorted(f'{unit}: {why}' for unit, why in over.items() if unit not in PENDING)
-    assert not new, f'over the size limits: {new}'
-    fixed = sorted(PENDING - set(over))
-    assert not fixed, f'no longer over the limits, remove from PENDING: {fixed}'
+    assert not over, f'over the size limits: {sorted(f"{u}: {w}" for u, w in over.items())}'
 
 
 def test_the_size_check_counts_lines_as_documented() -> None:
@@ -207,9 +176,6 @@ def test_the_size_check_counts_lines_as_documented() -> None:
 
 
 # ------------------------------------------------------------------ one of each (issue 20)
-#: Not switched to the shared definitions yet: helper ``noisy``'s branch splits it into
-#: the package sioc_core/noisy/ and switches it (the package is checked like the rest).
-NOT_YET_SHARED: set[str] = set()
 #: ``(what, the one module allowed, pattern)``: the pattern marks a definition of it.
 ONE_OF_EACH = [
     ('a central difference', 'sioc_core/differences.py',
@@ -243,15 +209,13 @@ def _code(path: Path) -> str:
                          ids=[w for w, _h, _p in ONE_OF_EACH])
 def test_each_shared_definition_exists_once(what: str, home: str, pattern: str) -> None:
     found = sorted(str(p.relative_to(ROOT)) for p in _sources('sioc_core', 'sioc_ros')
-                   if str(p.relative_to(ROOT)) not in NOT_YET_SHARED
-                   and re.search(pattern, _code(p)))
+                   if re.search(pattern, _code(p)))
     assert found == [home], f'{what}: defined in {found}, expected only in {home}'
 
 
 def test_one_hamiltonian_hessian() -> None:
     found = sorted(f'{p.relative_to(ROOT)}:{node.name}'
                    for p in _sources('sioc_core', 'sioc_ros')
-                   if str(p.relative_to(ROOT)) not in NOT_YET_SHARED
                    for node in ast.walk(ast.parse(p.read_text(encoding='utf-8')))
                    if isinstance(node, ast.FunctionDef) and 'hessian' in node.name.lower()
                    and not p.match('sioc_core/hamiltonian.py'))
