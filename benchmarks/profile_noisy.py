@@ -17,12 +17,8 @@ Methods, timed per update (``perf_counter_ns`` around ``update``), interleaved: 
 on the machine hits them alike; medians and means pool the rounds:
 
 - ``rows``: the exact estimator;
-- ``noisy``: ``NoisyPMP`` as it is (its ``Taylor.prepare`` takes central differences of the
-  model's Jacobians, ``2(n + m)`` evaluations per pair);
-- ``noisy+slopes`` (URDF models only): the same estimator with ``Taylor.prepare`` taking
-  :func:`sioc_core.hamiltonian.slopes` (the model's ``jacobian_slopes``, structure-based),
-  patched in here because the noisy package is not this branch's to edit; the estimates are
-  checked to agree with ``noisy``'s (weights within 1e-6 relative).
+- ``noisy``: ``NoisyPMP`` (its ``Taylor.prepare`` takes :func:`sioc_core.hamiltonian.slopes`,
+  a URDF model's structured ``jacobian_slopes``).
 
 Then a cProfile of one pass of each noisy method per case: the top ``--top`` functions by cumulative
 and by total (own) time. BLAS pinned to one thread.
@@ -41,19 +37,12 @@ import io  # noqa: E402
 import pstats  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from contextlib import contextmanager  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import TYPE_CHECKING, Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from sioc_core.hamiltonian import slopes  # noqa: E402
-from sioc_core.noisy import linearisation  # noqa: E402
 from sioc_core.problem import Problem, load_problem  # noqa: E402
 from sioc_ros.pipeline.demo_data import clean_run, measurement_stds  # noqa: E402
-
-if TYPE_CHECKING:
-    from collections.abc import Iterator
 
 ROOT = Path(__file__).resolve().parent.parent
 NOISE = {'ur5': '{state_std: 1.0e-4, control_std: 1.0e-3}',
@@ -79,51 +68,30 @@ def data(problem: Problem, pairs: int) -> tuple[np.ndarray, np.ndarray]:
     return xs + rng.normal(0.0, sx, xs.shape), us + rng.normal(0.0, su, us.shape)
 
 
-def _prepare_via_slopes(self: Any, y: np.ndarray, w: np.ndarray) -> linearisation.Prepared:
-    s = slopes(self.model, y, w)
-    return linearisation.Prepared(s.Jf, s.JF, s.DJf, s.DJF,
-                                  np.asarray(self.model.f(y, w), dtype=float), s.DJf_t, s.DJF_t)
-
-
-@contextmanager
-def patched(method: str) -> Iterator[None]:
-    """``noisy+slopes``: ``Taylor.prepare`` through :func:`sioc_core.hamiltonian.slopes`."""
-    original = linearisation.Taylor.prepare
-    if method == 'noisy+slopes':
-        linearisation.Taylor.prepare = _prepare_via_slopes  # type: ignore[method-assign]
-    try:
-        yield
-    finally:
-        linearisation.Taylor.prepare = original  # type: ignore[method-assign]
-
-
 def run(problem: Problem, method: str, xs: np.ndarray, us: np.ndarray
         ) -> tuple[np.ndarray, np.ndarray | None]:
     """µs of each update and the last published weights."""
-    est = problem.estimator('noisy' if method.startswith('noisy') else method)
+    est = problem.estimator(method)
     out = np.empty(xs.shape[0])
     clock = time.perf_counter_ns
     last = None
-    with patched(method):
-        for i in range(xs.shape[0]):
-            t0 = clock()
-            rec = est.update(xs[i], us[i])
-            out[i] = (clock() - t0) * 1e-3
-            if rec.weights is not None:
-                last = np.asarray(rec.weights, dtype=float)
+    for i in range(xs.shape[0]):
+        t0 = clock()
+        rec = est.update(xs[i], us[i])
+        out[i] = (clock() - t0) * 1e-3
+        if rec.weights is not None:
+            last = np.asarray(rec.weights, dtype=float)
     return out, last
 
 
-def profile(problem: Problem, xs: np.ndarray, us: np.ndarray, top: int,
-            method: str = 'noisy') -> str:
-    """cProfile of one ``method`` pass: top functions by cumulative and by own time."""
+def profile(problem: Problem, xs: np.ndarray, us: np.ndarray, top: int) -> str:
+    """cProfile of one ``noisy`` pass: top functions by cumulative and by own time."""
     prof = cProfile.Profile()
     est = problem.estimator('noisy')
-    with patched(method):
-        prof.enable()
-        for i in range(xs.shape[0]):
-            est.update(xs[i], us[i])
-        prof.disable()
+    prof.enable()
+    for i in range(xs.shape[0]):
+        est.update(xs[i], us[i])
+    prof.disable()
     buf = io.StringIO()
     stats = pstats.Stats(prof, stream=buf).strip_dirs()
     for key in ('cumulative', 'tottime'):
@@ -145,7 +113,7 @@ def main() -> None:
     for case in cases:
         problem = problem_with_noise(case)
         setups[case] = (problem, *data(problem, args.pairs))
-    methods = {c: ['rows', 'noisy'] + (['noisy+slopes'] if c == 'ur5' else []) for c in cases}
+    methods = {c: ['rows', 'noisy'] for c in cases}
     times: dict[tuple[str, str], list[np.ndarray]] = {}
     finals: dict[tuple[str, str], np.ndarray | None] = {}
     for _round in range(args.repeat):
@@ -163,17 +131,11 @@ def main() -> None:
             med = float(np.median(t))
             print(f'{case:6} {method:13} {med:10.1f} {t.mean():9.1f} '
                   f'{np.percentile(t, 90):9.1f} {med / base:6.2f}')
-        a, b = finals.get((case, 'noisy')), finals.get((case, 'noisy+slopes'))
-        if a is not None and b is not None:
-            rel = float(np.abs(a - b).max() / np.abs(a).max())
-            print(f'{case}: final weights noisy vs noisy+slopes, max rel. difference {rel:.1e}')
-            assert rel <= 1e-6, rel
     if not args.no_profile:
         for case in cases:
             problem, xs, us = setups[case]
-            for method in methods[case][1:]:
-                print(f'\n=== cProfile, {method}, {case} ({xs.shape[0]} pairs)')
-                print(profile(problem, xs, us, args.top, method))
+            print(f'\n=== cProfile, noisy, {case} ({xs.shape[0]} pairs)')
+            print(profile(problem, xs, us, args.top))
 
 
 if __name__ == '__main__':
