@@ -3,16 +3,22 @@
 Usage::
 
     .venv/bin/python benchmarks/profile_noisy.py [--pairs 400] [--repeat 3] [--top 15]
-                                                 [--cases ur5,sim1] [--no-profile]
+                                                 [--cases ur5,sim1,n6,n50] [--no-profile]
 
 Data, as issue 21:
 
 - ``ur5``: config/ur5.yaml with ``noise: {state_std: 1e-4, control_std: 1e-3}``, ``--pairs``
   optimal pairs from ``demo.x0`` (one Crocoddyl FDDP episode, as ``sioc simulate --steps``)
   plus that noise (seed ``demo.seed``, the states' noise drawn first);
-- ``sim1``: config/sim1.yaml with the noise section of docs/noise.md, the same way.
+- ``sim1``: config/sim1.yaml with the noise section of docs/noise.md, the same way;
+- ``nN`` (``n6``, ``n50``): a random stable system with n = N, m = 2
+  (``sioc_core.simulate.random_system(1000 + N, n=N)``), LQR episodes of 40 pairs from
+  random x0 (a sequence break between them), noise 1e-3 times the clean data's std per
+  coordinate (as the ``timing`` section of ``benchmarks/noisy_quick.py``); ``rows`` is
+  :class:`sioc_core.SIOC` and ``noisy`` :class:`~sioc_core.noisy.NoisyPMP` on them.
 
-Methods, timed per update (``perf_counter_ns`` around ``update``), interleaved: each of
+Methods, timed per update (``perf_counter_ns`` around ``update``, and the thread's CPU
+time, ``thread_time_ns``, which a busy machine's waits do not inflate), interleaved: each of
 ``--repeat`` rounds runs every method once over the pairs with a fresh estimator, so load
 on the machine hits them alike; medians and means pool the rounds:
 
@@ -38,10 +44,14 @@ import pstats  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from sioc_core import SIOC, LinearModel, Normalization  # noqa: E402
+from sioc_core.noisy import NoisyPMP  # noqa: E402
 from sioc_core.problem import Problem, load_problem  # noqa: E402
+from sioc_core.simulate import dlqr_gain, random_system, simulate_lqr  # noqa: E402
 from sioc_ros.pipeline.demo_data import clean_run, measurement_stds  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -68,29 +78,71 @@ def data(problem: Problem, pairs: int) -> tuple[np.ndarray, np.ndarray]:
     return xs + rng.normal(0.0, sx, xs.shape), us + rng.normal(0.0, su, us.shape)
 
 
-def run(problem: Problem, method: str, xs: np.ndarray, us: np.ndarray
-        ) -> tuple[np.ndarray, np.ndarray | None]:
-    """µs of each update and the last published weights."""
-    est = problem.estimator(method)
-    out = np.empty(xs.shape[0])
-    clock = time.perf_counter_ns
-    last = None
-    for i in range(xs.shape[0]):
-        t0 = clock()
-        rec = est.update(xs[i], us[i])
-        out[i] = (clock() - t0) * 1e-3
-        if rec.weights is not None:
-            last = np.asarray(rec.weights, dtype=float)
-    return out, last
+class Case:
+    """A case's pairs (with step labels: a gap is a sequence break) and its estimators."""
+
+    def __init__(self, name: str, pairs: int) -> None:
+        self.name = name
+        self.problem: Problem | None = None
+        if name in CONFIG:
+            self.problem = problem_with_noise(name)
+            self.xs, self.us = data(self.problem, pairs)
+            self.steps = np.arange(pairs)
+            return
+        n = int(name[1:])
+        self.model, q, _x0 = random_system(1000 + n, n=n, m=2)
+        rng = np.random.default_rng(7)
+        gain = dlqr_gain(self.model, q)
+        xs, us, steps, k = [], [], [], 0
+        while k < pairs:
+            x, u = simulate_lqr(self.model, gain, rng.normal(size=n), 40)
+            xs.append(x)
+            us.append(u)
+            steps.append(np.arange(k, k + 40) + len(steps))  # a hole between episodes
+            k += 40
+        X, U = np.concatenate(xs)[:pairs], np.concatenate(us)[:pairs]
+        self.steps = np.concatenate(steps)[:pairs]
+        self.sx, self.su = 1e-3 * X.std(axis=0), 1e-3 * U.std(axis=0)
+        self.xs = X + rng.normal(size=X.shape) * self.sx
+        self.us = U + rng.normal(size=U.shape) * self.su
+
+    def estimator(self, method: str) -> Any:
+        """A fresh ``rows`` or ``noisy`` estimator."""
+        if self.problem is not None:
+            return self.problem.estimator(method)
+        model: LinearModel = self.model
+        norm = Normalization(index=model.n_f - 1)
+        if method == 'rows':
+            return SIOC(model, norm)
+        return NoisyPMP(model, norm, state_std=self.sx, control_std=self.su)
+
+    def feed(self, est: Any, i: int) -> Any:
+        """Pair ``i`` into ``est`` (a break first after a gap)."""
+        if i and self.steps[i] != self.steps[i - 1] + 1:
+            est.break_sequence()
+        return est.update(self.xs[i], self.us[i])
 
 
-def profile(problem: Problem, xs: np.ndarray, us: np.ndarray, top: int) -> str:
+def run(case: Case, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and CPU µs of each update."""
+    est = case.estimator(method)
+    k = case.xs.shape[0]
+    wall, cpu = np.empty(k), np.empty(k)
+    clock, thread = time.perf_counter_ns, time.thread_time_ns
+    for i in range(k):
+        c0, t0 = thread(), clock()
+        case.feed(est, i)
+        wall[i], cpu[i] = (clock() - t0) * 1e-3, (thread() - c0) * 1e-3
+    return wall, cpu
+
+
+def profile(case: Case, top: int) -> str:
     """cProfile of one ``noisy`` pass: top functions by cumulative and by own time."""
     prof = cProfile.Profile()
-    est = problem.estimator('noisy')
+    est = case.estimator('noisy')
     prof.enable()
-    for i in range(xs.shape[0]):
-        est.update(xs[i], us[i])
+    for i in range(case.xs.shape[0]):
+        case.feed(est, i)
     prof.disable()
     buf = io.StringIO()
     stats = pstats.Stats(prof, stream=buf).strip_dirs()
@@ -105,38 +157,32 @@ def main() -> None:
     parser.add_argument('--pairs', type=int, default=400)
     parser.add_argument('--repeat', type=int, default=3)
     parser.add_argument('--top', type=int, default=15)
-    parser.add_argument('--cases', default='ur5,sim1')
+    parser.add_argument('--cases', default='ur5,sim1,n6,n50')
     parser.add_argument('--no-profile', action='store_true')
     args = parser.parse_args()
-    cases = args.cases.split(',')
-    setups = {}
-    for case in cases:
-        problem = problem_with_noise(case)
-        setups[case] = (problem, *data(problem, args.pairs))
-    methods = {c: ['rows', 'noisy'] for c in cases}
-    times: dict[tuple[str, str], list[np.ndarray]] = {}
-    finals: dict[tuple[str, str], np.ndarray | None] = {}
+    cases = {name: Case(name, args.pairs) for name in args.cases.split(',')}
+    methods = ('rows', 'noisy')
+    times: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {}
     for _round in range(args.repeat):
-        for case in cases:
-            problem, xs, us = setups[case]
-            for method in methods[case]:
-                t, finals[case, method] = run(problem, method, xs, us)
-                times.setdefault((case, method), []).append(t)
-    print(f'{"case":6} {"method":13} {"median µs":>10} {"mean µs":>9} {"p90 µs":>9} '
-          f'{"/rows":>6}')
-    for case in cases:
-        base = float(np.median(np.concatenate(times[case, 'rows'])))
-        for method in methods[case]:
-            t = np.concatenate(times[case, method])
-            med = float(np.median(t))
-            print(f'{case:6} {method:13} {med:10.1f} {t.mean():9.1f} '
-                  f'{np.percentile(t, 90):9.1f} {med / base:6.2f}')
+        for name, case in cases.items():
+            for method in methods:
+                times.setdefault((name, method), []).append(run(case, method))
+    print(f'{"case":6} {"method":6} {"median µs":>10} {"mean µs":>9} {"p90 µs":>9} '
+          f'{"/rows":>6} {"CPU median µs":>13} {"CPU /rows":>9}')
+    for name in cases:
+        base = [float(np.median(np.concatenate([t[j] for t in times[name, 'rows']])))
+                for j in (0, 1)]
+        for method in methods:
+            wall = np.concatenate([t[0] for t in times[name, method]])
+            cpu = np.concatenate([t[1] for t in times[name, method]])
+            med, cmed = float(np.median(wall)), float(np.median(cpu))
+            print(f'{name:6} {method:6} {med:10.1f} {wall.mean():9.1f} '
+                  f'{np.percentile(wall, 90):9.1f} {med / base[0]:6.2f} {cmed:13.1f} '
+                  f'{cmed / base[1]:9.2f}')
     if not args.no_profile:
-        for case in cases:
-            problem, xs, us = setups[case]
-            print(f'\n=== cProfile, noisy, {case} ({xs.shape[0]} pairs)')
-            print(profile(problem, xs, us, args.top))
-
+        for name, case in cases.items():
+            print(f'\n=== cProfile, noisy, {name} ({case.xs.shape[0]} pairs)')
+            print(profile(case, args.top))
 
 if __name__ == '__main__':
     main()

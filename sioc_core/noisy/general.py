@@ -46,6 +46,10 @@ class General:
         self.lay = layout
         self.hard = hard
         self.lambda_free = points.exact  # linear dynamics: the rows ignore λ̂
+        self._convex_last: tuple[tuple[Pair, bytes, bytes, float], bool] | None = None
+        n, c = layout.n, layout.c
+        self._ident = np.zeros((n, c))  # the dynamics rows' ε_ξ', λ', θ columns
+        self._ident[np.arange(n), np.arange(n)] = layout.sigma_x
 
     def prepare(self, y: Array, w: Array) -> Prepared | None:
         """What the point evaluator keeps of the pair."""
@@ -78,10 +82,10 @@ class General:
         ox = -e.dz[:n] / sx  # (y − x̂)/σ_x
         ou = -e.dz[n:] / su
         if ms:  # stationarity, eq. (7)
-            S = A[:m]
-            S[:] = 0.0
+            S = A[:m]  # every column written once (A is np.empty)
             S[:, X:U] = pt.Hux * sx
             S[:, U:XI] = pt.Huu * su
+            S[:, XI:LAM] = 0.0
             S[:, LAM:TH] = pt.fu.T
             S[:, TH:-1] = pt.FuT[:, free]
             rhs = -(S[:, X:U] @ ox + S[:, U:XI] @ ou)
@@ -91,10 +95,9 @@ class General:
             whole = np.sqrt(np.einsum('ij,ij->i', S[:, :-1], S[:, :-1]))
             S *= (self.hard / np.maximum(noise, 1e-10 * whole + _TINY))[:, None]
         D = A[ms:ms + n]  # dynamics: x_{k+1} = f(x̂, û) + fx Δx + fu Δu
-        D[:] = 0.0
         D[:, X:U] = -pt.fx * sx
         D[:, U:XI] = -pt.fu * su
-        D[np.arange(n), XI + np.arange(n)] = sx
+        D[:, XI:-1] = self._ident  # σ_x on the diagonal of the ε_ξ' columns, zeros after
         D[:, -1] = pt.fx @ (sx * ox) + pt.fu @ (su * ou)
         D *= (self.hard / np.sqrt(np.einsum('ij,ij->i', D[:, :LAM], D[:, :LAM])))[:, None]
         lam = slice(n, 2 * n)  # G rows of the prior's λ_k; columns as A's
@@ -110,7 +113,9 @@ class General:
         G[:n, -1] = -shift
 
     def f_meas(self, e: Pair) -> Array:
-        """``f(y, w)``."""
+        """``f(y, w)`` (the prepared one when the points are Taylor's: the same call)."""
+        if e.prep is not None:
+            return e.prep.f0
         return np.asarray(self.model.f(e.y, e.w), dtype=float)
 
     def f_cov(self, e: Pair) -> Array:
@@ -126,8 +131,19 @@ class General:
                           dtype=float)
 
     def convex(self, e: Pair, q: Array, lam: Array, tol: float) -> bool:
-        """``∂²H/∂u² ≻ 0`` at the pair."""
-        return positive_definite(self.points.huu(e.prep, q, lam), tol)
+        """``∂²H/∂u² ≻ 0`` at the pair.
+
+        The last answer is kept: the estimator asks again at the same ``(e, q, λ)`` (the
+        solve of the linearisation and of the record often agree), about a third of the
+        calls on a UR5.
+        """
+        key = (e, q.tobytes(), lam.tobytes(), tol)
+        last = self._convex_last
+        if last is not None and last[0] == key:
+            return last[1]
+        ok = positive_definite(self.points.huu(e.prep, q, lam), tol)
+        self._convex_last = (key, ok)
+        return ok
 
     def lam_norms(self, e: Pair) -> tuple[float, float]:
         """``(‖fu‖, ‖Fu‖)`` at the pair."""

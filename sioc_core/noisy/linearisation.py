@@ -126,12 +126,15 @@ class Taylor:
         pr = _prepared(prep)
         sl = pr.slopes
         n, size = self.n, dz.shape[0]
-        row = dz.reshape(1, size)  # Σ_j Δz_j ∂J/∂z_j (np.tensordot(dz, dJ, axes=(0, 0)))
-        dJf_dz = np.dot(row, sl.DJf.reshape(size, -1)).reshape(n, size)
-        Jf_at = sl.Jf + dJf_dz
-        JF_at = sl.JF + np.dot(row, sl.DJF.reshape(size, -1)).reshape(self.n_f, size)
         H = hamiltonian.hessian(sl, q, lam)
-        f = pr.f0 + sl.Jf @ dz + 0.5 * dJf_dz @ dz
+        if not dz.any():  # at the measurement: the Taylor terms are exactly zero
+            Jf_at, JF_at, f = sl.Jf, sl.JF, pr.f0
+        else:
+            row = dz.reshape(1, size)  # Σ_j Δz_j ∂J/∂z_j (np.tensordot(dz, dJ, axes=(0, 0)))
+            dJf_dz = np.dot(row, sl.DJf.reshape(size, -1)).reshape(n, size)
+            Jf_at = sl.Jf + dJf_dz
+            JF_at = sl.JF + np.dot(row, sl.DJF.reshape(size, -1)).reshape(self.n_f, size)
+            f = pr.f0 + sl.Jf @ dz + 0.5 * dJf_dz @ dz
         return Point(Jf_at[:, :n], Jf_at[:, n:], JF_at[:, :n].T.copy(),
                      JF_at[:, n:].T.copy(), H[:n, :n], H[n:, :n], H[n:, n:], f)
 

@@ -49,15 +49,18 @@ def urdf_slopes(model: Any, x: Array, u: Array) -> tuple[Array, Array, Array, Ar
     Jf, JF = np.hstack((fx, fu)), np.hstack((Fx, Fu))
     target = model.target
 
+    rows = nv if target is None else nv + 1
+
     def at(qq: Array) -> Array:
-        """``[a_q a_v M⁻¹]`` (nv, 3 nv), with ``Jᵀ(p − t)`` as a last row if any."""
-        out = np.hstack(pin.computeABADerivatives(pm, data, qq, v, tau))
-        if target is None:
-            return out
-        p, jac = model.frame_jacobian(qq)
-        row = np.zeros((1, size))
-        row[0, :nv] = jac.T @ (p - target)
-        return np.vstack((out, row))
+        """``[a_q a_v M⁻¹]`` (nv, 3 nv), with ``[Jᵀ(p − t), 0]`` as a last row if any."""
+        out = np.empty((rows, size))
+        out[:nv, :nv], out[:nv, nv:n], out[:nv, n:] = pin.computeABADerivatives(
+            pm, data, qq, v, tau)
+        if target is not None:
+            p, jac = model.frame_jacobian(qq)
+            out[nv, :nv] = jac.T @ (p - target)
+            out[nv, nv:] = 0.0
+        return out
 
     dq = partials(at, q, relative_steps(q, model.fd_step))  # (nv, nv [+ 1], 3 nv)
     A = np.zeros((size, nv, size))  # A[j] = ∂[a_q a_v a_τ]/∂z_j
