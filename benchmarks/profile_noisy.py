@@ -168,7 +168,7 @@ def main() -> None:
             for method in methods:
                 times.setdefault((name, method), []).append(run(case, method))
     print(f'{"case":6} {"method":6} {"median µs":>10} {"mean µs":>9} {"p90 µs":>9} '
-          f'{"/rows":>6} {"CPU median µs":>13} {"CPU /rows":>9}')
+          f'{"/rows":>6} {"CPU median µs":>13} {"CPU mean µs":>11} {"CPU /rows":>9}')
     for name in cases:
         base = [float(np.median(np.concatenate([t[j] for t in times[name, 'rows']])))
                 for j in (0, 1)]
@@ -178,7 +178,7 @@ def main() -> None:
             med, cmed = float(np.median(wall)), float(np.median(cpu))
             print(f'{name:6} {method:6} {med:10.1f} {wall.mean():9.1f} '
                   f'{np.percentile(wall, 90):9.1f} {med / base[0]:6.2f} {cmed:13.1f} '
-                  f'{cmed / base[1]:9.2f}')
+                  f'{cpu.mean():11.1f} {cmed / base[1]:9.2f}')
     if not args.no_profile:
         for name, case in cases.items():
             print(f'\n=== cProfile, noisy, {name} ({case.xs.shape[0]} pairs)')

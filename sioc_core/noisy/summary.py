@@ -112,8 +112,8 @@ def estimate(z: Array, R: Array, lay: Layout, s: float, model: Model, e: Pair) -
     q_z = lay.q_of(z)
     q, C = (q_z, C) if lay.norm is None else published(
         q_z, C, lay, np.asarray(model.F(e.y, e.w), dtype=float))
-    std = np.sqrt(np.clip(np.diag(C), 0.0, None))
-    rel = float(math.sqrt(max(float(np.trace(C)), 0.0)) / np.linalg.norm(q))
+    std = np.sqrt(np.maximum(C.diagonal(), 0.0))  # (np.clip's overhead is 10x)
+    rel = math.sqrt(max(float(C.trace()), 0.0)) / math.sqrt(float(q.dot(q)))  # ‖q‖, as norm
     return Fit(z, q_z, q, C, std, rel)
 
 
