@@ -300,6 +300,7 @@ def start_target(target: str, env: dict, listener: Listener, depth: int) -> subp
             cmd[-2:-2] = ['-p', f"node.executor:={os.environ['BENCH_EXECUTOR']}"]
     else:
         cmd = [sys.executable, __file__, '--role', 'relay', '--count', str(depth)]
+    listener.diag = {}  # the previous target's last counters are not this one's baseline
     proc = subprocess.Popen(cmd, env=env)
     ok = listener.spin_until(lambda: listener.node.count_publishers(
         '/sioc_estimator/intersection_dim') > 0, timeout=20)
