@@ -83,6 +83,7 @@ def test_readme_commands_from_a_fresh_shell(tmp_path):
     assert lines[-3:] == ['rc 2'] * 3  # started, refused the file (demo_lqr: next test)
 
 
+@pytest.mark.ros
 def test_nodes_from_two_fresh_shells_meet(tmp_path):
     """``estimator`` in one shell, ``demo_lqr`` in another: same default domain, they talk."""
     _, out, _ = run_shell('. scripts/rosenv.sh; echo $ROS_DOMAIN_ID', tmp_path)
@@ -116,6 +117,7 @@ def can_unshare():
         ['unshare', '-n', 'true'], check=False).returncode == 0
 
 
+@pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.parametrize('flag', [[], ['--no-netns']], ids=['default', 'no-netns'])
 def test_demo_isolated_by_default_visible_with_no_netns(tmp_path, flag):

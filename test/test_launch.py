@@ -232,6 +232,7 @@ def ros2_launch(tmp_path, file, *args):
                  DOMAIN, tmp_path, env_extra=extra)
 
 
+@pytest.mark.ros
 @needs_launch
 def test_estimator_launch_namespace_remaps_sim_time_and_ctrl_c(tmp_path):
     """estimator.launch.xml config:= namespace:= use_sim_time:= state:= control:=: the
@@ -268,6 +269,7 @@ def test_estimator_launch_namespace_remaps_sim_time_and_ctrl_c(tmp_path):
     assert 'process has finished cleanly' in text, text
 
 
+@pytest.mark.ros
 @needs_launch
 def test_demo_launch_runs_with_the_configs_mode(tmp_path):
     """demo.launch.xml with its defaults: both nodes in /sioc_demo, stamped (the

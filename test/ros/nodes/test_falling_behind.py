@@ -12,6 +12,7 @@ import signal
 import time
 
 import numpy as np
+import pytest
 from helpers_nodes import CONFIG, Capture, RosNode, diag_values, finish, node_cmd, spawn
 
 DOMAIN = 200
@@ -29,6 +30,7 @@ def _episode():
     return problem.model, np.asarray(xs), np.asarray(us)
 
 
+@pytest.mark.ros
 def test_node_reports_lag_and_backlog_when_the_input_is_faster(tmp_path):
     from sensor_msgs.msg import JointState
 
