@@ -12,7 +12,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from sioc_ros.cli.args import positive
+from sioc_ros.cli.args import add_allow_code, positive
 
 if TYPE_CHECKING:
     from sioc_ros.cli.args import Subparsers
@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
         dashboard=None if args.dashboard == 'none' else args.dashboard,
         timeout=None if args.timeout == 0 else args.timeout, level=args.level,
         retry_errors=args.retry_errors, plot=args.plot,
-        progress=False if args.no_progress else None)
+        progress=False if args.no_progress else None, allow_code=args.allow_code)
     result = run_fleet(opts)
     sys.stdout.write(summary(result, args.out))
     return FAILED if result.failed else 0
@@ -86,5 +86,6 @@ def add_fleet_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
                    help='also rerun the recordings whose earlier row is an error')
     p.add_argument('--plot', metavar='PNG', help='figure: weights per recording, pooled band')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    add_allow_code(p)
     p.set_defaults(run=_run)
     return p

@@ -55,7 +55,8 @@ class FleetOptions:
     existing cluster instead), ``dashboard`` (``host:port`` of the embedded cluster's
     dashboard, ``None``: off), ``timeout`` (seconds per recording, ``None``: none),
     ``level`` (of the pooled tests), ``retry_errors`` (rerun the error rows of an
-    earlier run too), ``plot`` (figure file), ``progress`` (``None``: on a terminal).
+    earlier run too), ``plot`` (figure file), ``progress`` (``None``: on a terminal),
+    ``allow_code`` (``--allow-code``: a ``system.model`` factory may run).
     """
 
     config: str
@@ -72,6 +73,7 @@ class FleetOptions:
     retry_errors: bool = False
     plot: str | None = None
     progress: bool | None = None
+    allow_code: bool = False
 
 
 @dataclass
@@ -172,7 +174,7 @@ def _run_jobs(client: Any, todo: list[Recording], opts: FleetOptions, journal: J
     config = os.path.abspath(opts.config)
     futures = client.map(run_recording, todo, config=config, method=opts.method,
                          bag_options=opts.bag_options or None, timeout=opts.timeout,
-                         pure=False)
+                         allow_code=opts.allow_code, pure=False)
     which = {f.key: rec for f, rec in zip(futures, todo, strict=True)}
     show = opts.progress if opts.progress is not None else stream.isatty()
     bar = Progress(len(todo), stream, 'fleet', 'recordings') if show and todo else None
@@ -247,7 +249,7 @@ def run_fleet(opts: FleetOptions, stream: TextIO | None = None) -> FleetResult:
         A bad problem file (checked once, before anything runs).
     """
     stream = sys.stderr if stream is None else stream
-    problem = load_problem(opts.config)
+    problem = load_problem(opts.config, allow_code=opts.allow_code)
     problem.estimator(opts.method)  # a bad method stops here, not once per recording
     if opts.fmt not in ('parquet', 'csv'):
         msg = f'--format {opts.fmt!r}: expected parquet or csv'

@@ -121,7 +121,8 @@ def _fill(row: dict[str, Any], records: list[Estimate], counts: dict[str, int]) 
 
 def run_recording(rec: Recording, config: str, method: str | None = None,
                   bag_options: dict[str, Any] | None = None,
-                  timeout: float | None = None) -> dict[str, Any]:
+                  timeout: float | None = None, *,
+                  allow_code: bool = False) -> dict[str, Any]:
     """The row of one recording: ``sioc estimate CONFIG --data PATH``'s final estimate.
 
     Parameters
@@ -136,6 +137,8 @@ def run_recording(rec: Recording, config: str, method: str | None = None,
         ``state_topic`` / ``control_topic`` for bags (``--state-topic``, ...).
     timeout : float, optional
         Seconds after which the recording is an error row (:func:`deadline`).
+    allow_code : bool, optional
+        ``--allow-code``: a ``system.model`` factory of the problem file may run.
 
     Returns
     -------
@@ -156,7 +159,7 @@ def run_recording(rec: Recording, config: str, method: str | None = None,
             raise SiocError(msg)
         with contextlib.redirect_stderr(err), deadline(timeout):
             problem, records = estimate_records(config, rec.path, method, bag_options,
-                                                counts=counts)
+                                                counts=counts, allow_code=allow_code)
         row['method'] = method or problem.method
         _fill(row, records, counts)
     except RecordingTimeout:

@@ -316,3 +316,23 @@ def test_bad_rows_are_counted_and_their_warning_kept(fleet, tmp_path):
     assert 'non_finite 1 (line 6)' in row['warning']
     _, records = cli.estimate_records(str(fleet.config), str(path))
     assert row['weights'] == [r for r in records if r.identified][-1].weights.tolist()
+
+
+def test_a_user_model_needs_allow_code(tmp_path, capsys):
+    """``system.model`` runs code: refused at start without ``--allow-code``, as in
+    ``sioc estimate``; with it every recording is estimated on the workers."""
+    cfg = tmp_path / 'pend.yaml'
+    cfg.write_text('/**:\n  ros__parameters:\n'
+                   '    system: {model: "sioc_core.examples:pendulum", params: {dt: 0.05}}\n'
+                   '    normalization: {index: 2}\n'
+                   '    demo: {q_true: [2.0, 0.5, 1.0], x0: [1.5, 0.0], steps: 30}\n')
+    data = tmp_path / 'p.csv'
+    assert cli.main(['simulate', str(cfg), '--out', str(data), '--allow-code']) == 0
+    out = tmp_path / 'user.csv'
+    args = ['fleet', str(cfg), str(data), '--out', str(out), '--format', 'csv',
+            '--workers', '1', '--dashboard', 'none', '--no-progress']
+    assert cli.main(args) == 2
+    assert '--allow-code' in capsys.readouterr().err and not out.exists()
+    assert cli.main([*args, '--allow-code']) == 0
+    (row,) = read_table(out, 'csv')
+    assert row['error'] is None and row['weights'][0] == pytest.approx(2.0, rel=1e-6)
