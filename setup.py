@@ -42,7 +42,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sioc = sioc_ros.cli.main:main',
+            'sioc = sioc_ros.cli.main:console',
             'estimator = sioc_ros.nodes.estimator:main',
             'lifecycle_estimator = sioc_ros.nodes.lifecycle_estimator:main',
             'demo_lqr = sioc_ros.nodes.demo_lqr:main',

@@ -15,6 +15,6 @@ def _interrupted_at_start(signum: int, frame: object) -> None:
 for _sig in (signal.SIGINT, signal.SIGTERM):
     signal.signal(_sig, _interrupted_at_start)
 
-from sioc_ros.cli.main import main  # noqa: E402 - after the handlers: imports take a while
+from sioc_ros.cli.main import console  # noqa: E402 - after the handlers: imports take a while
 
-sys.exit(main())
+sys.exit(console())

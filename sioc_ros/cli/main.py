@@ -24,6 +24,7 @@ import numpy as np
 from sioc_core.errors import SiocError
 from sioc_core.limits import MAX_STEPS
 from sioc_ros.cli.args import add_allow_code, floats
+from sioc_ros.nodes.signals import Stop
 from sioc_ros.pipeline.params import load_problem
 
 if TYPE_CHECKING:
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
     from sioc_core.problem import Problem
     from sioc_core.records import Estimate
 
-__all__ = ['main']
+__all__ = ['console', 'main']
 
 BAG_SUFFIXES = ('.mcap', '.db3')
 
@@ -342,8 +343,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'sioc: interrupted ({signal.Signals(signum).name})', file=sys.stderr)
         return 128 + signum
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        for sig, handler in previous.items():  # ending (console): a late signal is ignored
+            signal.signal(sig, signal.SIG_IGN if Stop.process_exits_after else handler)
+
+
+def console(argv: Sequence[str] | None = None) -> int:
+    """The ``sioc`` console script: :func:`main` in a process that ends when it returns.
+
+    A second Ctrl-C after the command has cleaned up (a bag closed, ROS shut down) is
+    then ignored instead of raising ``KeyboardInterrupt`` on the way out
+    (:attr:`sioc_ros.nodes.signals.Stop.process_exits_after`).
+    """
+    Stop.process_exits_after = True
+    return main(argv)
 
 
 def _run(argv: Sequence[str] | None) -> int:

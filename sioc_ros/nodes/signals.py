@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import signal
 import time
-from typing import Any
+from typing import Any, ClassVar
 
 __all__ = ['Stop']
 
@@ -19,6 +19,11 @@ class Stop:
     ms later (``ros2 launch`` forwards the terminal's Ctrl-C: two SIGINTs) only sets it
     again. Used by the nodes' :func:`~sioc_ros.nodes.common.run` and by the bag commands.
     """
+
+    #: Set by a process that ends when its command returns (the ``sioc`` CLI): then
+    #: :meth:`release` ignores further signals instead of handing them back to Python's
+    #: handlers, where a late second Ctrl-C would raise ``KeyboardInterrupt`` at exit.
+    process_exits_after: ClassVar[bool] = False
 
     def __init__(self) -> None:
         self.signal: int | None = None
@@ -39,6 +44,18 @@ class Stop:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
+
+    def release(self) -> None:
+        """At the end of a command: put the handlers back, or ignore further signals.
+
+        :meth:`ignore_further` when the process ends right after
+        (:attr:`process_exits_after`), else :meth:`restore`.
+        """
+        if Stop.process_exits_after:
+            self._previous.clear()
+            self.ignore_further()
+        else:
+            self.restore()
 
     def ignore_further(self) -> None:
         """Ignore SIGINT and SIGTERM from now on (a process that has cleaned up, ending).

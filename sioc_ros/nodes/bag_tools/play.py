@@ -111,7 +111,7 @@ def play(path: str, rate: float = 1.0, clock: float | None = None, loop: bool = 
     finally:
         reader.close()
         finish_ros(node)
-        stop.restore()
+        stop.release()
     return 0
 
 

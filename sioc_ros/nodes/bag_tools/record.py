@@ -170,7 +170,7 @@ def record(out: str, topics: list[str], duration: float | None = None,
         with contextlib.suppress(BagWriteError):
             bag.close()  # whatever was written stays a readable bag
         finish_ros(node)
-        stop.restore()
+        stop.release()
         raise
     failed = None
     try:
@@ -178,8 +178,9 @@ def record(out: str, topics: list[str], duration: float | None = None,
     except BagWriteError as exc:
         failed = str(exc)
     finish_ros(node)
-    stop.restore()
-    return _summary(bag, out, failed)
+    code = _summary(bag, out, failed)
+    stop.release()
+    return code
 
 
 def _spin(rec: Recorder, stop: Stop, duration: float | None, bar: Progress) -> None:

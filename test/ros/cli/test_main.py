@@ -116,3 +116,27 @@ def test_simulate_user_model(tmp_path: Path) -> None:
     ids = [json.loads(line) for line in proc.stdout.splitlines()]
     ids = [r for r in ids if r['identified']]
     assert ids and max(abs(r['weights'][0] - 2.0) for r in ids) < 1e-6
+
+
+LATE_SIGNAL = """
+import os, signal, sys
+from sioc_ros.cli.main import {entry}
+code = {entry}(['simulate', sys.argv[1], '--out', sys.argv[2]])
+os.kill(os.getpid(), signal.SIGINT)  # a second Ctrl-C once the command has cleaned up
+os.kill(os.getpid(), signal.SIGTERM)
+print('alive', code, flush=True)
+"""
+
+
+@pytest.mark.parametrize(('entry', 'survives'), [('console', True), ('main', False)])
+def test_a_late_signal_after_the_command_is_ignored_only_by_the_console(
+        tmp_path: Path, entry: str, survives: bool) -> None:
+    """The console script ignores signals once its command is done (the process ends);
+    :func:`main` called in a process of its own puts the caller's handlers back."""
+    proc = subprocess.run([sys.executable, '-c', LATE_SIGNAL.format(entry=entry),
+                           str(config_path('sim1')), str(tmp_path / 'x.csv')],
+                          capture_output=True, text=True, timeout=120, check=False)
+    if survives:
+        assert proc.returncode == 0 and proc.stdout.split() == ['alive', '0'], proc.stderr
+    else:  # Python's default SIGINT handler is back: KeyboardInterrupt
+        assert proc.returncode != 0 and 'KeyboardInterrupt' in proc.stderr
