@@ -29,14 +29,15 @@ import family_bench as fb  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sioc_core import crb  # noqa: E402
+from sioc_core.crb import fits, pmp  # noqa: E402
 
 
 def profile_cost(data: dict[str, Any], q: np.ndarray) -> float:
     """``½‖r‖²`` of all the stream's pairs at ``q`` (nuisance fitted; ``fit_pmp``'s cost)."""
     system, s = data['system'], data['stream']
-    segs = crb._segments(data['xn'], data['un'], data['sx'], data['su'], None, s.segments,
-                         None)
-    vp = crb._VarPro(system.model, system.normalization,
+    segs = pmp.segments(data['xn'], data['un'], data['sx'], data['su'], None, s.segments,
+                        None)
+    vp = fits._VarPro(system.model, system.normalization,
                      crb.normalise(system.normalization, q), segs)
     r = vp.residuals(np.zeros(vp.T.shape[1]))
     return float('nan') if vp.failed else 0.5 * float(r @ r)

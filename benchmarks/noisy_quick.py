@@ -144,7 +144,12 @@ def efficient_samples(case: Case, sigma: float, draws: int, rng: np.random.Gener
 
 
 class Counting(NoisyPMP):
-    """NoisyPMP that counts its re-filters and change tests (for the table only)."""
+    """NoisyPMP that counts its re-filters and change tests (for the table only).
+
+    A re-filter is one Gauss–Newton pass over the window (``Window.relinearise``: the
+    policy's, the smoothing before pairs leave the window, a rebuild of the prior, the
+    mode checks); a change test, an identified pair at which the test ran.
+    """
 
     def reset(self) -> None:
         self.refilters = 0
@@ -152,13 +157,22 @@ class Counting(NoisyPMP):
         self.alarms = 0
         super().reset()
 
-    def _relinearise(self, z: np.ndarray) -> None:
-        self.refilters += 1
-        super()._relinearise(z)
+    def _restart_segment(self) -> None:
+        super()._restart_segment()
+        window = self.window
+        relinearise = window.relinearise
 
-    def _change_test(self) -> int | None:
-        self.tested += 1
-        return super()._change_test()
+        def counted(z: np.ndarray, settled: bool) -> None:
+            self.refilters += 1
+            relinearise(z, settled)
+
+        window.relinearise = counted  # type: ignore[method-assign]
+
+    def _check_mode(self, fit: Any, change: int | None, e: Any) -> Any:
+        settled_at = self._settled_at
+        if settled_at is not None and self.k - settled_at >= self.tuning.min_segment:
+            self.tested += 1  # the change test ran on this identified pair
+        return super()._check_mode(fit, change, e)
 
     def _changed(self, label: int, action: Any, start: int) -> Any:
         self.alarms += 1

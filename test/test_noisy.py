@@ -297,7 +297,8 @@ def test_bounded_memory_and_state_unchanged_by_a_bad_pair() -> None:
     for _ in range(3):
         est.batch(xn, un)
         est.break_sequence()
-    assert est.kept == Tuning().window
+    tun = Tuning()  # settled: pairs leave the window tun.lag at a time
+    assert tun.window <= est.kept < tun.window + tun.lag
     k, R = est.k, est.R.copy()
     with pytest.raises(ValueError, match='len'):
         est.update(np.ones(2), np.ones(2))

@@ -64,10 +64,6 @@ def test_final_estimate_is_the_batch_ml_on_noisy_sim1(seed: int) -> None:
     assert distance_to_ml(sim1_case(), seed) <= TOLERANCE
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'issue 18: at ed390e3 the online estimate stops 0.13-0.30 ML stds from the batch ML '
-    'on random4 (window of 20 pairs: older pairs enter the prior linearised at an earlier '
-    'estimate; re-filters stop at a predicted move of 0.1 std)'))
 @pytest.mark.parametrize('seed', SEEDS)
 def test_final_estimate_is_the_batch_ml_on_a_noisy_random_system(seed: int) -> None:
     assert distance_to_ml(random_case(), seed) <= TOLERANCE

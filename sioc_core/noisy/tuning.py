@@ -36,6 +36,13 @@ class Tuning:
     history : int
         Marginalised pairs kept (with their factors) so the prior can be re-linearised;
         0: none (the prior's linearisation is final).
+    lag : int
+        Once settled (linear models), pairs leave the window ``lag`` at a time: when it
+        holds ``window + lag`` pairs it is re-filtered once (every pair at its smoothed
+        values) and the oldest ``lag`` are marginalised, so each pair enters the prior
+        linearised at its values smoothed by at least ``window`` later pairs, not at its
+        filtered value (whose noise, left in the Jacobians, biases ``q̂`` pair after pair);
+        0: one pair at a time, at its latest linearisation.
     relin_prior : float
         Re-linearise the prior (the history with the window) when the estimate is this
         many of its stds from the history's linearisation points.
@@ -86,6 +93,7 @@ class Tuning:
     relin_rel: float = 0.1
     max_relin: int = 2
     history: int = 1000
+    lag: int = 20
     relin_prior: float = 1.0
     mode_passes: int = 6
     mode_p: float = 1e-4
@@ -106,7 +114,7 @@ class Tuning:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not (value > 0 or (f.name == 'history' and value == 0)):
+            if not (value > 0 or (f.name in ('history', 'lag') and value == 0)):
                 msg = f'Tuning.{f.name} must be positive, got {value!r}'
                 raise ValueError(msg)
         if self.window_max < self.window:
