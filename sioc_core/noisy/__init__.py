@@ -45,7 +45,10 @@ estimate's distance from the window's linearisation in stds, times the contracti
 last re-filters showed). A re-filter that fits worse at its own point is undone. The
 oldest pair is then marginalised into the prior; until the estimate has settled (below)
 the window grows to ``Tuning.window_max`` pairs instead, so no pair enters the prior
-linearised at an undetermined ``q̂``. The pairs stay linearised at their
+linearised at an undetermined ``q̂``; once settled, pairs leave it ``Tuning.lag`` at a
+time, after one more re-filter, so each enters the prior linearised at its values smoothed
+by at least ``Tuning.window`` later pairs (at its filtered value, the noise left in the
+Jacobians biases ``q̂`` pair after pair). The pairs stay linearised at their
 measurements (which keeps noise-free data exact for any ``q̂``) until the relative rms
 std is below ``Tuning.settle``; before the weights are determined, ``q̂`` of the
 linearisation is the estimate under a weak prior (every weight the known element's value,

@@ -294,7 +294,11 @@ class NoisyPMP(Settling, EstimatorBase):
         return self._output(label, e, moved)
 
     def _smooth_out(self, z: Array, keep: int) -> tuple[Array, float]:
-        """One Gauss–Newton pass over the window, then its oldest pairs into the prior."""
+        """One Gauss–Newton pass over the window, then all but ``keep`` into the prior.
+
+        Every pair marginalised then is linearised at its values smoothed by at least
+        ``keep`` later pairs (``Tuning.lag``).
+        """
         self.window.relinearise(z, settled=True)
         z, self._q_lin, moved = self.policy.converge(
             self.window, self._point_of, self._q_lin, settled=True,
