@@ -398,8 +398,9 @@ class NoisyPMP(Settling, EstimatorBase):
                                reason='degenerate weights: d2H/du2 not positive definite')
         self._identified = True
         tested = self._settled_at is not None and self.k - self._settled_at >= tun.min_segment
+        noise = self.s * (self._misdeclared or 1.0)  # once misdeclared: the noise found
         change = None if not tested else change_point(
-            win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s, rss=self.rss, dof=self.dof)
+            win.pairs, alpha=tun.alpha, scale=self.scale, s=noise, rss=self.rss, dof=self.dof)
         fit, consistent, change = self._check_mode(fit, change, e)
         if fit is None:
             return self.record(label, action, dim=dim, gap=gap,
@@ -407,7 +408,8 @@ class NoisyPMP(Settling, EstimatorBase):
         if change is not None:
             return self._changed(label, action, change)
         q_z, q, C, std, rel = fit.q_z, fit.q, fit.C, fit.std, fit.rel
-        self.publish(q, std, C)
+        f = self._misdeclared or 1.0  # found misdeclared: the std of the noise found
+        self.publish(q, std * f, C * (f * f))
         self._settled = rel <= tun.settle and consistent
         if self._settled and self._settled_at is None:
             self._settled_at = self.k  # first settled on the global mode
@@ -427,7 +429,7 @@ class NoisyPMP(Settling, EstimatorBase):
             self.certificate = Verdict(False, 'profile likelihood flatter than the std says '
                                               'along the scale of q (a wrong mode?)')
         return self.record(label, action, dim=1, identified=True, gap=gap,
-                           residual=residual, error_bound=rel,
+                           residual=residual, error_bound=rel * f,
                            certified=self.certificate.certified, reason=why or 'identified')
 
     def _changed(self, label: int, action: Action, start: int) -> Estimate:

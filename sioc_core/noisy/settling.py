@@ -7,6 +7,7 @@ and at an alarm (:mod:`~sioc_core.noisy.modes`) and the certificate's ray check.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -21,6 +22,8 @@ from sioc_core.noisy.summary import covariance as q_covariance
 from sioc_core.noisy.summary import estimate as fit_at
 
 if TYPE_CHECKING:
+    from collections import deque
+
     from numpy.typing import NDArray
 
     from sioc_core.models import Model
@@ -53,6 +56,8 @@ class Settling:
     _settled: bool
     _settled_at: int | None
     _misdeclared: float | None
+    _recent: deque[float]
+    _chi2_median: float
     _next_check: int
     _ray_ok_until: int
     _a2: tuple[float, int]
@@ -116,8 +121,6 @@ class Settling:
             return fit, True, change
         if change is None and not (self._settled_at is None and fit.rel <= tun.settle):
             return fit, True, None
-        if change is not None and self._misdeclared is not None:
-            return fit, False, None  # the residuals are the noise's, not a change
         if change is None and self.k < self._next_check:
             return fit, False, None  # checked a moment ago: wait before settling
         z, consistent = self._global_mode(fit.z)
@@ -148,7 +151,25 @@ class Settling:
         self._z_lin, self._q_lin = mode.z, self.layout.q_of(mode.z)
         dof, s = self.window.dof(), self.s * (self._misdeclared or 1.0)
         ok = bool(special.chdtrc(dof, mode.cost / (s * s)) >= self.tuning.mode_p)
+        if not ok and self.scale == 'given':
+            found = self._dynamics_factor()  # the noise the dynamics show, q-free
+            s = self.s * found
+            if (found >= max(self.tuning.misdeclared, self._misdeclared or 0.0)
+                    and special.chdtrc(dof, mode.cost / (s * s)) >= self.tuning.mode_p):
+                self._misdeclared, ok = found, True  # the noise's level, not a wrong mode
         return srif_solve(self.R, self.b), ok
+
+    def _dynamics_factor(self) -> float:
+        """The noise level the recent pairs' dynamics show, in units of the declared.
+
+        ``sqrt(median d² / median χ²_n)`` of the recent whitened offsets
+        ``x_{k+1} − f(y_k, w_k)`` (the jump test's): it does not depend on ``q``, so a
+        wrong mode cannot pass for a misdeclared noise; 1 until ``tuning.window`` are known.
+        """
+        recent = self._recent
+        if len(recent) < (recent.maxlen or 0):
+            return 1.0
+        return math.sqrt(float(np.median(recent)) / self._chi2_median)
 
     def _ray(self, fit: Fit) -> bool:
         """:func:`~sioc_core.noisy.modes.ray_check` at ``fit``; a pass holds for a window."""
