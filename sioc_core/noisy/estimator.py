@@ -270,42 +270,9 @@ class NoisyPMP(Settling, EstimatorBase):
         label = self.label(step)
         e = self._new_pair(xa, ua, label, prep)
         self._add(e)
-        z, self._q_lin, moved = self.policy.converge(
-            self.window, self._point_of, self._q_lin, settled=self._settled,
-            identified=self._identified, s=self.s)
-        self._z_lin = z
-        tun = self.tuning
-        keep = tun.window if self._settled else tun.window_max
-        if self._settled and self.lin.lambda_free and tun.lag:
-            if len(self.window) >= keep + tun.lag:
-                z, moved = self._smooth_out(z, keep)
-        else:
-            self.window.marginalise_oldest(keep)
-        spacing = max(tun.window, len(self.window.history) // 2)  # amortised: ≤ 2 steps/pair
-        if (self._settled and self._identified and self.k - self._started > tun.window
-                and self.k - self._rebuilt >= spacing
-                and self.window.drift_of(z[2 * self.n:], self.s) > tun.relin_prior):
-            self._rebuilt = self.k
-            self.window.rebuild(z, keep)  # the prior re-linearised at the estimate
-            z, self._q_lin, moved = self.policy.converge(
-                self.window, self._point_of, self._q_lin, settled=True, identified=True,
-                s=self.s)
-            self._z_lin = z
+        z, moved = self._converge(settled=self._settled, identified=self._identified)
+        z, moved = self._leave_window(z, moved)
         return self._output(label, e, moved)
-
-    def _smooth_out(self, z: Array, keep: int) -> tuple[Array, float]:
-        """One Gauss–Newton pass over the window, then all but ``keep`` into the prior.
-
-        Every pair marginalised then is linearised at its values smoothed by at least
-        ``keep`` later pairs (``Tuning.lag``).
-        """
-        self.window.relinearise(z, settled=True)
-        z, self._q_lin, moved = self.policy.converge(
-            self.window, self._point_of, self._q_lin, settled=True,
-            identified=self._identified, s=self.s)
-        self._z_lin = z
-        self.window.marginalise_oldest(keep)
-        return z, moved
 
     def _new_pair(self, x: Array, u: Array, label: int, prep: Any) -> Pair:
         """The window entry of a pair: interior (eq. 18), and whether it starts a sequence.

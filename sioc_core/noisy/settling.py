@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from sioc_core.noisy.layout import Layout
     from sioc_core.noisy.linearisation import Linearisation
     from sioc_core.noisy.pair import Pair
+    from sioc_core.noisy.relinearise import Relinearisation
     from sioc_core.noisy.tuning import Tuning
     from sioc_core.noisy.window import Window
 
@@ -63,6 +64,10 @@ class Settling:
     _a2: tuple[float, int]
     _z_lin: Array
     _q_lin: Array
+    policy: Relinearisation
+    _identified: bool
+    _started: int
+    _rebuilt: int
 
     @property
     def kept(self) -> int:
@@ -90,6 +95,43 @@ class Settling:
             if z is not None and self._convex(z):
                 return z
         return self._solve_lin(R, b)
+
+    def _leave_window(self, z: Array, moved: float) -> tuple[Array, float]:
+        """Marginalise the window's oldest pairs; re-linearise the prior when it drifted.
+
+        Unsettled the window keeps ``window_max`` pairs; settled (linear models) pairs
+        leave it ``tuning.lag`` at a time after one more re-filter, so each enters the
+        prior linearised at its values smoothed by at least ``tuning.window`` later pairs
+        (at its filtered value, the noise left in its Jacobians biases ``q̂`` pair after
+        pair). The kept history is re-linearised at the estimate when that is more than
+        ``relin_prior`` stds from it (at most every ``max(window, history/2)`` pairs:
+        amortised, at most about two pair-steps per pair). Returns ``(z, moved)``.
+        """
+        tun, win = self.tuning, self.window
+        keep = tun.window if self._settled else tun.window_max
+        if self._settled and self.lin.lambda_free and tun.lag:
+            if len(win) >= keep + tun.lag:
+                win.relinearise(z, settled=True)
+                z, moved = self._converge(settled=True, identified=self._identified)
+                win.marginalise_oldest(keep)
+        else:
+            win.marginalise_oldest(keep)
+        spacing = max(tun.window, len(win.history) // 2)
+        if (self._settled and self._identified and self.k - self._started > tun.window
+                and self.k - self._rebuilt >= spacing
+                and win.drift_of(z[2 * self.n:], self.s) > tun.relin_prior):
+            self._rebuilt = self.k
+            win.rebuild(z, keep)  # the prior re-linearised at the estimate
+            z, moved = self._converge(settled=True, identified=True)
+        return z, moved
+
+    def _converge(self, *, settled: bool, identified: bool) -> tuple[Array, float]:
+        """The policy's re-filters (:meth:`Relinearisation.converge`); ``(z, moved)``."""
+        z, self._q_lin, moved = self.policy.converge(
+            self.window, self._point_of, self._q_lin, settled=settled,
+            identified=identified, s=self.s)
+        self._z_lin = z
+        return z, moved
 
     def _convex(self, z: Array) -> bool:
         """``∂²H/∂u² ≻ 0`` at the newest pair for ``q(z)``.
