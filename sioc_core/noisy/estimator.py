@@ -273,23 +273,8 @@ class NoisyPMP(Settling, EstimatorBase):
         label = self.label(step)
         e = self._new_pair(xa, ua, label, prep)
         self._add(e)
-        z, self._q_lin, moved = self.policy.converge(
-            self.window, self._point_of, self._q_lin, settled=self._settled,
-            identified=self._identified, s=self.s)
-        self._z_lin = z
-        tun = self.tuning
-        keep = tun.window if self._settled else tun.window_max
-        self.window.marginalise_oldest(keep)
-        spacing = max(tun.window, len(self.window.history) // 2)  # amortised: ≤ 2 steps/pair
-        if (self._settled and self._identified and self.k - self._started > tun.window
-                and self.k - self._rebuilt >= spacing
-                and self.window.drift_of(z[2 * self.n:], self.s) > tun.relin_prior):
-            self._rebuilt = self.k
-            self.window.rebuild(z, keep)  # the prior re-linearised at the estimate
-            z, self._q_lin, moved = self.policy.converge(
-                self.window, self._point_of, self._q_lin, settled=True, identified=True,
-                s=self.s)
-            self._z_lin = z
+        z, moved = self._converge(settled=self._settled, identified=self._identified)
+        z, moved = self._leave_window(z, moved)
         return self._output(label, e, moved)
 
     def _new_pair(self, x: Array, u: Array, label: int, prep: Any) -> Pair:
@@ -383,8 +368,9 @@ class NoisyPMP(Settling, EstimatorBase):
                                reason='degenerate weights: d2H/du2 not positive definite')
         self._identified = True
         tested = self._settled_at is not None and self.k - self._settled_at >= tun.min_segment
+        noise = self.s * (self._misdeclared or 1.0)  # once misdeclared: the noise found
         change = None if not tested else change_point(
-            win.pairs, alpha=tun.alpha, scale=self.scale, s=self.s, rss=self.rss, dof=self.dof)
+            win.pairs, alpha=tun.alpha, scale=self.scale, s=noise, rss=self.rss, dof=self.dof)
         fit, consistent, change = self._check_mode(fit, change, e)
         if fit is None:
             return self.record(label, action, dim=dim, stats={'info_gap': gap},
@@ -392,7 +378,8 @@ class NoisyPMP(Settling, EstimatorBase):
         if change is not None:
             return self._changed(label, action, change)
         q_z, q, C, std, rel = fit.q_z, fit.q, fit.C, fit.std, fit.rel
-        self.publish(q, std, C)
+        f = self._misdeclared or 1.0  # found misdeclared: the std of the noise found
+        self.publish(q, std * f, C * (f * f))
         self._settled = rel <= tun.settle and consistent
         if self._settled and self._settled_at is None:
             self._settled_at = self.k  # first settled on the global mode
@@ -410,7 +397,7 @@ class NoisyPMP(Settling, EstimatorBase):
                 and not self._ray(fit)):
             self.certificate = Verdict(False, 'profile likelihood flatter than the std says '
                                               'along the scale of q (a wrong mode?)')
-        stats = statistics(gap, self.rss, self.dof, rel)
+        stats = statistics(gap, self.rss, self.dof, rel * f)  # the published std's
         return self.record(label, action, dim=1, identified=True, stats=stats,
                            certified=self.certificate.certified, reason=why or 'identified')
 

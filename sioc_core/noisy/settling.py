@@ -7,6 +7,7 @@ and at an alarm (:mod:`~sioc_core.noisy.modes`) and the certificate's ray check.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -21,12 +22,15 @@ from sioc_core.noisy.summary import covariance as q_covariance
 from sioc_core.noisy.summary import estimate as fit_at
 
 if TYPE_CHECKING:
+    from collections import deque
+
     from numpy.typing import NDArray
 
     from sioc_core.models import Model
     from sioc_core.noisy.layout import Layout
     from sioc_core.noisy.linearisation import Linearisation
     from sioc_core.noisy.pair import Pair
+    from sioc_core.noisy.relinearise import Relinearisation
     from sioc_core.noisy.tuning import Tuning
     from sioc_core.noisy.window import Window
 
@@ -53,11 +57,17 @@ class Settling:
     _settled: bool
     _settled_at: int | None
     _misdeclared: float | None
+    _recent: deque[float]
+    _chi2_median: float
     _next_check: int
     _ray_ok_until: int
     _a2: tuple[float, int]
     _z_lin: Array
     _q_lin: Array
+    policy: Relinearisation
+    _identified: bool
+    _started: int
+    _rebuilt: int
 
     @property
     def kept(self) -> int:
@@ -85,6 +95,43 @@ class Settling:
             if z is not None and self._convex(z):
                 return z
         return self._solve_lin(R, b)
+
+    def _leave_window(self, z: Array, moved: float) -> tuple[Array, float]:
+        """Marginalise the window's oldest pairs; re-linearise the prior when it drifted.
+
+        Unsettled the window keeps ``window_max`` pairs; settled (linear models) pairs
+        leave it ``tuning.lag`` at a time after one more re-filter, so each enters the
+        prior linearised at its values smoothed by at least ``tuning.window`` later pairs
+        (at its filtered value, the noise left in its Jacobians biases ``q̂`` pair after
+        pair). The kept history is re-linearised at the estimate when that is more than
+        ``relin_prior`` stds from it (at most every ``max(window, history/2)`` pairs:
+        amortised, at most about two pair-steps per pair). Returns ``(z, moved)``.
+        """
+        tun, win = self.tuning, self.window
+        keep = tun.window if self._settled else tun.window_max
+        if self._settled and self.lin.lambda_free and tun.lag:
+            if len(win) >= keep + tun.lag:
+                win.relinearise(z, settled=True)
+                z, moved = self._converge(settled=True, identified=self._identified)
+                win.marginalise_oldest(keep)
+        else:
+            win.marginalise_oldest(keep)
+        spacing = max(tun.window, len(win.history) // 2)
+        if (self._settled and self._identified and self.k - self._started > tun.window
+                and self.k - self._rebuilt >= spacing
+                and win.drift_of(z[2 * self.n:], self.s) > tun.relin_prior):
+            self._rebuilt = self.k
+            win.rebuild(z, keep)  # the prior re-linearised at the estimate
+            z, moved = self._converge(settled=True, identified=True)
+        return z, moved
+
+    def _converge(self, *, settled: bool, identified: bool) -> tuple[Array, float]:
+        """The policy's re-filters (:meth:`Relinearisation.converge`); ``(z, moved)``."""
+        z, self._q_lin, moved = self.policy.converge(
+            self.window, self._point_of, self._q_lin, settled=settled,
+            identified=identified, s=self.s)
+        self._z_lin = z
+        return z, moved
 
     def _convex(self, z: Array) -> bool:
         """``∂²H/∂u² ≻ 0`` at the newest pair for ``q(z)``.
@@ -116,8 +163,6 @@ class Settling:
             return fit, True, change
         if change is None and not (self._settled_at is None and fit.rel <= tun.settle):
             return fit, True, None
-        if change is not None and self._misdeclared is not None:
-            return fit, False, None  # the residuals are the noise's, not a change
         if change is None and self.k < self._next_check:
             return fit, False, None  # checked a moment ago: wait before settling
         z, consistent = self._global_mode(fit.z)
@@ -148,7 +193,25 @@ class Settling:
         self._z_lin, self._q_lin = mode.z, self.layout.q_of(mode.z)
         dof, s = self.window.dof(), self.s * (self._misdeclared or 1.0)
         ok = bool(special.chdtrc(dof, mode.cost / (s * s)) >= self.tuning.mode_p)
+        if not ok and self.scale == 'given':
+            found = self._dynamics_factor()  # the noise the dynamics show, q-free
+            s = self.s * found
+            if (found >= max(self.tuning.misdeclared, self._misdeclared or 0.0)
+                    and special.chdtrc(dof, mode.cost / (s * s)) >= self.tuning.mode_p):
+                self._misdeclared, ok = found, True  # the noise's level, not a wrong mode
         return srif_solve(self.R, self.b), ok
+
+    def _dynamics_factor(self) -> float:
+        """The noise level the recent pairs' dynamics show, in units of the declared.
+
+        ``sqrt(median d² / median χ²_n)`` of the recent whitened offsets
+        ``x_{k+1} − f(y_k, w_k)`` (the jump test's): it does not depend on ``q``, so a
+        wrong mode cannot pass for a misdeclared noise; 1 until ``tuning.window`` are known.
+        """
+        recent = self._recent
+        if len(recent) < (recent.maxlen or 0):
+            return 1.0
+        return math.sqrt(float(np.median(recent)) / self._chi2_median)
 
     def _ray(self, fit: Fit) -> bool:
         """:func:`~sioc_core.noisy.modes.ray_check` at ``fit``; a pass holds for a window."""
