@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 import time
 from typing import TYPE_CHECKING
 
@@ -19,10 +18,10 @@ from std_msgs.msg import Float64MultiArray, UInt32
 
 from sioc_ros.nodes.common import LATCHED_QOS, data_qos
 from sioc_ros.nodes.outputs import read_estimate
+from sioc_ros.nodes.signals import Stop
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable
-    from types import FrameType
 
 __all__ = ['INTERRUPTS', 'DemoMonitor']
 
@@ -40,24 +39,16 @@ def _fmt(values: Iterable[float]) -> str:
     return '[' + ' '.join(f'{v:8.5f}' for v in values) + ']'
 
 
-def _interrupt(signum: int, frame: FrameType | None) -> None:
-    """SIGINT/SIGTERM: a ``KeyboardInterrupt`` in the demo's loop, once.
-
-    rclpy's own handlers are not installed: they shut the context down from the signal,
-    and the next ``spin_once`` raised ``RCLError`` (context not valid) with a traceback.
-    Later signals are ignored while the demo stops its nodes and writes its plot.
-    """
-    del signum, frame
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_IGN)
-    raise KeyboardInterrupt
-
-
 class DemoMonitor:
     """The demo's listener node: dims, weights, truth, and the published states.
 
-    Starts rclpy (``rclpy.init``, SIGINT and SIGTERM raising ``KeyboardInterrupt``) and
-    shuts it down again in :meth:`close`.
+    Starts rclpy (``rclpy.init``) and shuts it down again in :meth:`close`. SIGINT and
+    SIGTERM end :meth:`spin_until` with a ``KeyboardInterrupt``, raised between two spins
+    from the :class:`~sioc_ros.nodes.signals.Stop` flag: rclpy's own handlers shut the
+    context down from the signal (the next ``spin_once`` raised ``RCLError``), and an
+    exception raised by a handler inside rclpy's message conversion came out as
+    ``RuntimeError: Unable to convert call argument``. Later signals are ignored while the
+    demo stops its nodes and writes its plot.
     """
 
     def __init__(self, n_f: int, mode: str, namespace: str,
@@ -72,8 +63,7 @@ class DemoMonitor:
         from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, _interrupt)
+        self.stop = Stop().install()
         self.node = Node('sioc_demo_monitor', namespace=namespace)
         self.dims: list[int] = []
         self.identified: list[tuple[int, NDArray[np.float64]]] = []  # (step, q̂)
@@ -197,6 +187,9 @@ class DemoMonitor:
         """Spin until ``done()`` is true (``True``) or ``timeout`` s have passed (``False``)."""
         end = time.monotonic() + timeout
         while not done():
+            if self.stop:
+                self.stop.ignore_further()
+                raise KeyboardInterrupt
             if time.monotonic() > end:
                 return False
             try:
