@@ -54,6 +54,7 @@ from sioc_core.noise_model import noise_from_params, stds
 from sioc_core.noisy.change import change_point
 from sioc_core.noisy.factor import PairFactor
 from sioc_core.noisy.general import General
+from sioc_core.noisy.guard import JumpGuard
 from sioc_core.noisy.layout import Layout
 from sioc_core.noisy.linear_quadratic import LinearQuadratic
 from sioc_core.noisy.linearisation import ClosedForm, Taylor
@@ -252,6 +253,7 @@ class NoisyPMP(Settling, EstimatorBase):
         self._settled_at: int | None = None  # first settled: the change test waits from it
         self.h: int | None = None
         self.steps_in_cycle = 0
+        self.guard = JumpGuard(lay.p, self.tuning.alpha)
 
     def break_sequence(self) -> None:
         """The next pair does not follow the last one: state and costate start afresh."""
@@ -388,6 +390,8 @@ class NoisyPMP(Settling, EstimatorBase):
         young = self._settled_at is None or self.k - self._settled_at < tun.window
         if self.certificate.certified and young:
             self.certificate = Verdict(False, 'not settled for a window yet (a new segment)')
+        self.certificate = self.guard.check(self.certificate, q, C * (f * f),
+                                            armed=self._settled_at is not None)
         if self._misdeclared is not None and not self.certificate.certified:
             why = (f'noise misdeclared: residuals {self._misdeclared:.3g} times the declared '
                    'noise; set noise.scale: estimate')
