@@ -26,7 +26,8 @@ pairs at ``q̂``); the residuals are consistent with the noise model: no change 
 and, with ``scale='given'``, ``RSS`` is below the ``1 − 10⁻³`` quantile of ``χ²_dof``;
 the estimate settled on the global mode (:mod:`sioc_core.noisy.modes`) at least
 ``tuning.window`` pairs ago; the profile likelihood along the scale of ``q`` is as curved
-as the std says (checked once a window). A misdeclared noise is named in the reason.
+as the std says (checked once a window); the estimate has not jumped without a detected
+change (:mod:`sioc_core.noisy.guard`). A misdeclared noise is named in the reason.
 
 Change detection (:mod:`sioc_core.noisy.change`): at every identified pair; on an alarm
 the estimate restarts from the change point, re-fitting the window's pairs from there (the
