@@ -13,6 +13,7 @@ change alarm).
 from __future__ import annotations
 
 import numpy as np
+from helpers_core import lqr_episodes
 from scipy.stats import chi2
 
 from sioc_core import crb
@@ -20,7 +21,7 @@ from sioc_core.certificate import Verdict
 from sioc_core.constraints import Normalization
 from sioc_core.noisy import NoisyPMP
 from sioc_core.noisy.guard import JumpGuard
-from sioc_core.simulate import dlqr_gain, random_system, simulate_lqr
+from sioc_core.simulate import dlqr_gain, random_system
 
 EPISODES, LENGTH, SIGMA = 4, 60, 1e-3
 BURST = slice(150, 156)
@@ -31,13 +32,8 @@ JUMPED = 'the estimate jumped'
 def burst_stream() -> tuple[NoisyPMP, list, np.ndarray]:
     model, q, x0 = random_system(4)
     rng = np.random.default_rng(0)
-    xs, us = [], []
-    for _ in range(EPISODES):
-        x, u = simulate_lqr(model, dlqr_gain(model, q),
-                            rng.normal(size=model.n) * np.linalg.norm(x0), LENGTH + 1)
-        xs.append(x[:LENGTH])
-        us.append(u[:LENGTH])
-    X, U = np.concatenate(xs), np.concatenate(us)
+    X, U = lqr_episodes(model, dlqr_gain(model, q), rng, EPISODES, LENGTH,
+                        float(np.linalg.norm(x0)))
     sx, su = crb.relative_noise(X, U, SIGMA)
     xn = X + rng.normal(size=X.shape) * sx
     un = U + rng.normal(size=U.shape) * su

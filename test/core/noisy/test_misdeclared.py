@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers_core import sim_problem
+from helpers_core import lqr_episodes, sim_problem
 from scipy.stats import chi2
 
 from sioc_core import crb
 from sioc_core.noisy import NoisyPMP
-from sioc_core.simulate import dlqr_gain, simulate_lqr
+from sioc_core.simulate import dlqr_gain
 
 Q_SIM = np.array([1.0, 4.0, 2.0, 3.0, 1.0])
 FACTOR = 3.0  # true noise / declared noise
@@ -31,12 +31,7 @@ def episodes(seed: int) -> tuple[object, object, np.ndarray, np.ndarray, np.ndar
     model = problem.model
     gain = dlqr_gain(model, Q_SIM)
     rng = np.random.default_rng(seed)
-    xs, us = [], []
-    for _ in range(EPISODES):
-        x, u = simulate_lqr(model, gain, 2.0 * rng.normal(size=model.n), LENGTH + 1)
-        xs.append(x[:LENGTH])
-        us.append(u[:LENGTH])
-    X, U = np.concatenate(xs), np.concatenate(us)
+    X, U = lqr_episodes(model, gain, rng, EPISODES, LENGTH, 2.0)
     sx, su = crb.relative_noise(X, U, SIGMA)
     xn = X + rng.normal(size=X.shape) * sx
     un = U + rng.normal(size=U.shape) * su
