@@ -546,25 +546,34 @@ def git_commit() -> str:
     return out.stdout.strip() + (' (plus uncommitted changes)' if dirty else '')
 
 
-def family_main(args: argparse.Namespace, seeds: int, argv: list[str] | None) -> int:
-    """``--family``: the issue-18 family's cases (:mod:`family_bench`), one table."""
-    t_start = time.perf_counter()
-    cases = tuple(args.family.split(','))
-    meta = {'command': ' '.join(['benchmarks/noise.py', *(argv if argv is not None
+def start_meta(seeds: int, argv: list[str] | None, **extra: Any) -> dict[str, Any]:
+    """The run's metadata at its start: command, date, commit, versions, ``extra``, load."""
+    return {'command': ' '.join(['benchmarks/noise.py', *(argv if argv is not None
                                                         else sys.argv[1:])]),
             'date': time.strftime('%Y-%m-%d'), 'commit': git_commit(), 'seeds': seeds,
-            'long_seeds': args.long_seeds, 'python': platform.python_version(),
-            'numpy': np.__version__, 'scipy': scipy.__version__,
-            'loadavg_start': list(os.getloadavg())}
-    print(f'noise benchmark, issue-18 family: {seeds} seeds ({args.long_seeds} for the long '
-          f"streams), cases {', '.join(cases)}")
-    results = family_bench.run_family(cases, seeds, args.long_seeds)
+            'python': platform.python_version(), 'numpy': np.__version__,
+            'scipy': scipy.__version__, **extra, 'loadavg_start': list(os.getloadavg())}
+
+
+def finish_meta(meta: dict[str, Any], t_start: float) -> None:
+    """Add the run's seconds and final load to ``meta`` and print its summary line."""
     meta['seconds'] = time.perf_counter() - t_start
     meta['loadavg_end'] = list(os.getloadavg())
     print(f"\n{meta['date']}, commit {meta['commit']}, python {meta['python']}, numpy "
           f"{meta['numpy']}, scipy {meta['scipy']}; {meta['seconds']:.0f} s; load average "
           f"{meta['loadavg_start'][0]:.1f} at the start, {meta['loadavg_end'][0]:.1f} at the "
           f"end (2 cores)")
+
+
+def family_main(args: argparse.Namespace, seeds: int, argv: list[str] | None) -> int:
+    """``--family``: the issue-18 family's cases (:mod:`family_bench`), one table."""
+    t_start = time.perf_counter()
+    cases = tuple(args.family.split(','))
+    meta = start_meta(seeds, argv, long_seeds=args.long_seeds)
+    print(f'noise benchmark, issue-18 family: {seeds} seeds ({args.long_seeds} for the long '
+          f"streams), cases {', '.join(cases)}")
+    results = family_bench.run_family(cases, seeds, args.long_seeds)
+    finish_meta(meta, t_start)
     family_bench.print_family(results)
     if args.json:
         Path(args.json).write_text(json.dumps({'meta': meta, 'family': results}, indent=1)
@@ -609,12 +618,7 @@ def main(argv: list[str] | None = None) -> int:
         names = tuple(n for n in names if n in wanted)
     sys_names = tuple(args.systems.split(',')) if args.systems else SYSTEMS
     t_start = time.perf_counter()
-    meta = {'command': ' '.join(['benchmarks/noise.py', *(argv if argv is not None
-                                                        else sys.argv[1:])]),
-            'date': time.strftime('%Y-%m-%d'), 'commit': git_commit(), 'seeds': seeds,
-            'python': platform.python_version(), 'numpy': np.__version__,
-            'scipy': scipy.__version__, 'methods': list(names),
-            'loadavg_start': list(os.getloadavg())}
+    meta = start_meta(seeds, argv, methods=list(names))
     results: dict[str, Any] = {'meta': meta, 'systems': {}}
     print(f"noise benchmark: {seeds} seeds, methods {', '.join(names)}")
     for system in systems(seeds, sys_names):
@@ -628,12 +632,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'  {system.name} σ={sigma:g}: {time.perf_counter() - t0:.1f} s',
                   file=sys.stderr, flush=True)
         results['systems'][system.name] = entry
-    meta['seconds'] = time.perf_counter() - t_start
-    meta['loadavg_end'] = list(os.getloadavg())
-    print(f"\n{meta['date']}, commit {meta['commit']}, python {meta['python']}, numpy "
-          f"{meta['numpy']}, scipy {meta['scipy']}; {meta['seconds']:.0f} s; load average "
-          f"{meta['loadavg_start'][0]:.1f} at the start, {meta['loadavg_end'][0]:.1f} at the "
-          f"end (2 cores)")
+    finish_meta(meta, t_start)
     for name, entry in results['systems'].items():
         q = f", q = {entry['q']}" if 'q' in entry else ''
         print(f'- {name}: {entry["title"]}{q}')
