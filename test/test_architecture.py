@@ -48,19 +48,13 @@ def _sources(*packages: str) -> list[Path]:
     return sorted(p for pkg in packages for p in (ROOT / pkg).rglob('*.py'))
 
 
-def test_mypy_strict_on_sioc_core_is_clean() -> None:
+def test_mypy_strict_on_both_packages_is_clean() -> None:
+    # strict, on sioc_core and sioc_ros: pyproject.toml's [tool.mypy]
     proc = subprocess.run([sys.executable, '-m', 'mypy'], cwd=ROOT, capture_output=True,
                           text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert 'Success: no issues found' in proc.stdout
-
-
-def test_mypy_strict_on_sioc_ros_is_clean() -> None:
-    # strict by pyproject.toml's [tool.mypy] (its ``files`` are sioc_core's; named here)
-    proc = subprocess.run([sys.executable, '-m', 'mypy', 'sioc_ros'], cwd=ROOT,
-                          capture_output=True, text=True, timeout=600, check=False)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert 'Success: no issues found' in proc.stdout
+    files = len(_sources('sioc_core', 'sioc_ros'))  # every module of both was checked
+    assert f'Success: no issues found in {files} source files' in proc.stdout, proc.stdout
 
 
 def test_sioc_core_has_no_import_cycle() -> None:
